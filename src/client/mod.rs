@@ -1,0 +1,1 @@
+//! The planner-side subscriber API. Depends on the payload types only.

@@ -1,0 +1,26 @@
+//! mosts: drivable-area perception for indoor robots.
+//!
+//! The framework of Chen et al., "A Self-Supervised Miniature One-Shot Texture Segmentation (MOSTS)
+//! Model for Real-Time Robot Navigation and Embedded Applications" (arXiv 2306.08814):
+//!
+//! * [`ingest`]: the RGB-D + IMU camera shim (frame type, sources: replay, real-frame readers,
+//!   synthetic camera).
+//! * [`cloud`]: the motion-robust ground-plane stage (levelling, voxel grid, outlier removal,
+//!   RANSAC + PCA, masking, obstacle grid).
+//! * [`kernels`]: numeric kernels with a scalar reference and AVX2 / AVX-512 bodies chosen at run time.
+//! * [`nn`]: the MOSTS network engine (MobileNetV3-Large backbone, MOSTS head, checkpoint loading).
+//! * [`publish`] / [`client`]: iceoryx2 payload types, the publishing side and the planner-side API.
+//!
+//! Dependencies point downwards: `kernels` knows nothing of ours, `nn` uses `kernels` only, `cloud`
+//! and `nn` never import each other, and `client` depends only on the payload types.
+#![warn(missing_docs)]
+
+pub mod client;
+pub mod cloud;
+pub mod config;
+pub mod ingest;
+pub mod kernels;
+pub mod nn;
+pub mod publish;
+pub mod util;
+pub mod viz;

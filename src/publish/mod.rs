@@ -1,0 +1,1 @@
+//! iceoryx2 payload types and the publishing side.

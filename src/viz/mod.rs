@@ -1,0 +1,2 @@
+//! Overlays for people to look at (drawn with tiny-skia): ground masks, grids, segmentation.
+//! Plumbing, not hot path.
