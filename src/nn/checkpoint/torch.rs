@@ -23,7 +23,8 @@ const LEGACY_PROTOCOL: i64 = 1001;
 /// Largest `data.pkl` accepted (a state_dict pickle is kilobytes to a few megabytes).
 const MAX_PICKLE_BYTES: u64 = 1 << 30;
 /// A tensor may have more elements than its storage only through stride-0 (expanded) or
-/// overlapping views; such a tensor is materialised only up to this many elements.
+/// overlapping views; all such tensors of one file together may have at most this many elements
+/// (otherwise a few bytes could ask for gigabytes).
 const MAX_EXPANDED_ELEMENTS: u64 = 1 << 24;
 /// Deflate cannot expand by more than about 1032:1; a record claiming more is corrupt.
 const MAX_DEFLATE_RATIO: u64 = 1100;
@@ -40,6 +41,7 @@ enum Source<'a> {
         archive: Box<zip::ZipArchive<Cursor<&'a [u8]>>>,
         prefix: String,
         cache: HashMap<String, Vec<u8>>,
+        file_len: u64,
     },
 }
 
@@ -51,6 +53,8 @@ pub(crate) struct Loaded<'a> {
     pub part: String,
     /// Storages are stored big-endian.
     big_endian: bool,
+    /// What is left of [`MAX_EXPANDED_ELEMENTS`].
+    expanded_left: u64,
     source: Source<'a>,
 }
 
@@ -110,7 +114,7 @@ fn load_zip<'a>(bytes: &'a [u8], file: &str) -> Result<Loaded<'a>, CheckpointErr
         }
     };
     let pkl_name = format!("{prefix}/data.pkl");
-    let pkl = read_record(&mut archive, &pkl_name, None, file)?;
+    let pkl = read_record(&mut archive, &pkl_name, None, bytes.len() as u64, file)?;
     let big_endian = match archive.by_name(&format!("{prefix}/byteorder")) {
         Ok(mut f) => {
             let mut s = String::new();
@@ -138,10 +142,12 @@ fn load_zip<'a>(bytes: &'a [u8], file: &str) -> Result<Loaded<'a>, CheckpointErr
         pickled,
         part: pkl_name,
         big_endian,
+        expanded_left: MAX_EXPANDED_ELEMENTS,
         source: Source::Zip {
             archive: Box::new(archive),
             prefix,
             cache: HashMap::new(),
+            file_len: bytes.len() as u64,
         },
     })
 }
@@ -151,6 +157,7 @@ fn read_record(
     archive: &mut zip::ZipArchive<Cursor<&[u8]>>,
     name: &str,
     expected: Option<u64>,
+    file_len: u64,
     file: &str,
 ) -> Result<Vec<u8>, CheckpointError> {
     let mut f = archive
@@ -158,8 +165,9 @@ fn read_record(
         .map_err(|e| malformed(file, name, 0, format!("cannot open record: {e}")))?;
     let size = f.size();
     let stored = f.compression() == zip::CompressionMethod::Stored;
+    // A record cannot hold more than the file (stored) or than deflate can expand it to.
     let bound = if stored {
-        f.compressed_size()
+        f.compressed_size().min(file_len)
     } else {
         f.compressed_size().saturating_mul(MAX_DEFLATE_RATIO)
     };
@@ -177,7 +185,8 @@ fn read_record(
     }
     let n = usize::try_from(want)
         .map_err(|_| malformed(file, name, 0, "record too large for this machine"))?;
-    let mut out = Vec::with_capacity(n);
+    // Grow with the data actually read, not with sizes the file claims.
+    let mut out = Vec::with_capacity(n.min(file_len as usize));
     (&mut f)
         .take(want)
         .read_to_end(&mut out)
@@ -304,6 +313,7 @@ fn load_legacy<'a>(bytes: &'a [u8], file: &str) -> Result<Loaded<'a>, Checkpoint
         pickled,
         part: part.to_string(),
         big_endian,
+        expanded_left: MAX_EXPANDED_ELEMENTS,
         source: Source::Legacy { bytes, ranges },
     })
 }
@@ -413,6 +423,7 @@ impl Loaded<'_> {
                 archive,
                 prefix,
                 cache,
+                file_len,
             } => {
                 if !cache.contains_key(&sr.key) {
                     let need = sr
@@ -423,6 +434,7 @@ impl Loaded<'_> {
                         archive,
                         &format!("{prefix}/data/{}", sr.key),
                         Some(need),
+                        *file_len,
                         file,
                     )?;
                     cache.insert(sr.key.clone(), rec);
@@ -432,9 +444,22 @@ impl Loaded<'_> {
             }
         };
         let data = gather(
-            storage, elem, numel, tr.offset, &tr.shape, &tr.stride, big_endian,
+            storage,
+            elem,
+            numel,
+            StridedView {
+                offset: tr.offset,
+                shape: &tr.shape,
+                stride: &tr.stride,
+            },
+            big_endian,
+            self.expanded_left,
         )
         .map_err(terr)?;
+        let count = (data.len() / elem.max(1)) as u64;
+        if count > numel {
+            self.expanded_left = self.expanded_left.saturating_sub(count);
+        }
         let shape = tr.shape.iter().map(|&d| d as usize).collect();
         Ok(Tensor {
             dtype: sr.dtype,
@@ -444,17 +469,32 @@ impl Loaded<'_> {
     }
 }
 
+/// Where a tensor's elements are in its storage, in elements.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct StridedView<'a> {
+    /// First element.
+    pub offset: u64,
+    /// Shape.
+    pub shape: &'a [u64],
+    /// Strides.
+    pub stride: &'a [u64],
+}
+
 /// Copy the elements of a strided view of `storage` (of `numel` elements of `elem` bytes) into a
 /// contiguous row-major little-endian buffer.
 pub(crate) fn gather(
     storage: &[u8],
     elem: usize,
     numel: u64,
-    offset: u64,
-    shape: &[u64],
-    stride: &[u64],
+    view: StridedView<'_>,
     big_endian: bool,
+    expanded_left: u64,
 ) -> Result<Vec<u8>, String> {
+    let StridedView {
+        offset,
+        shape,
+        stride,
+    } = view;
     if storage.len() as u64 != numel.saturating_mul(elem as u64) {
         return Err(format!(
             "storage has {} bytes, {numel} x {elem} expected",
@@ -478,8 +518,8 @@ pub(crate) fn gather(
     if last >= numel {
         return Err(format!("view (offset {offset}, size {shape:?}, stride {stride:?}) reaches element {last} of a storage of {numel}"));
     }
-    if count > numel && count > MAX_EXPANDED_ELEMENTS {
-        return Err(format!("expanded view of {count} elements over a storage of {numel} exceeds the limit of {MAX_EXPANDED_ELEMENTS}"));
+    if count > numel && count > expanded_left {
+        return Err(format!("expanded view of {count} elements over a storage of {numel}: over the {expanded_left} expanded elements left of the file's budget of {MAX_EXPANDED_ELEMENTS}"));
     }
     let (count, off) = (count as usize, offset as usize);
     let mut out = Vec::with_capacity(count * elem);
@@ -542,6 +582,30 @@ fn is_contiguous(shape: &[u64], stride: &[u64]) -> bool {
 mod tests {
     use super::*;
 
+    /// `gather` with the whole expanded budget.
+    fn g(
+        s: &[u8],
+        elem: usize,
+        numel: u64,
+        offset: u64,
+        shape: &[u64],
+        stride: &[u64],
+        be: bool,
+    ) -> Result<Vec<u8>, String> {
+        gather(
+            s,
+            elem,
+            numel,
+            StridedView {
+                offset,
+                shape,
+                stride,
+            },
+            be,
+            MAX_EXPANDED_ELEMENTS,
+        )
+    }
+
     fn bytes_u16(v: &[u16]) -> Vec<u8> {
         v.iter().flat_map(|x| x.to_le_bytes()).collect()
     }
@@ -550,35 +614,45 @@ mod tests {
     fn gather_transpose_and_slices() {
         // storage 0..12 as u16, view 3x4 transposed to 4x3.
         let s = bytes_u16(&(0..12).collect::<Vec<_>>());
-        let out = gather(&s, 2, 12, 0, &[4, 3], &[1, 4], false).expect("valid view");
+        let out = g(&s, 2, 12, 0, &[4, 3], &[1, 4], false).expect("valid view");
         assert_eq!(out, bytes_u16(&[0, 4, 8, 1, 5, 9, 2, 6, 10, 3, 7, 11]));
         // every other column with an offset
-        let out = gather(&s, 2, 12, 1, &[3, 2], &[4, 2], false).expect("valid view");
+        let out = g(&s, 2, 12, 1, &[3, 2], &[4, 2], false).expect("valid view");
         assert_eq!(out, bytes_u16(&[1, 3, 5, 7, 9, 11]));
-        // 1-d strided, 3-d permuted
-        let out = gather(&s, 2, 12, 0, &[4], &[3], false).expect("valid view");
+        // 1-d strided, 3-d permuted, size-1 dims with odd strides
+        let out = g(&s, 2, 12, 0, &[4], &[3], false).expect("valid view");
         assert_eq!(out, bytes_u16(&[0, 3, 6, 9]));
-        let out = gather(&s, 2, 12, 0, &[2, 3, 2], &[1, 4, 2], false).expect("valid view");
+        let out = g(&s, 2, 12, 0, &[2, 3, 2], &[1, 4, 2], false).expect("valid view");
         assert_eq!(out, bytes_u16(&[0, 2, 4, 6, 8, 10, 1, 3, 5, 7, 9, 11]));
+        let out = g(&s, 2, 12, 0, &[1, 4, 1], &[u64::MAX, 3, 7], false).expect("valid view");
+        assert_eq!(out, bytes_u16(&[0, 3, 6, 9]));
         // scalar
-        let out = gather(&s, 2, 12, 5, &[], &[], false).expect("valid view");
+        let out = g(&s, 2, 12, 5, &[], &[], false).expect("valid view");
         assert_eq!(out, bytes_u16(&[5]));
+        // expanded (stride 0)
+        let out = g(&s, 2, 12, 2, &[3, 2], &[0, 1], false).expect("valid view");
+        assert_eq!(out, bytes_u16(&[2, 3, 2, 3, 2, 3]));
         // big-endian swap
-        let out = gather(&[1, 2, 3, 4], 2, 2, 0, &[2], &[1], true).expect("valid view");
+        let out = g(&[1, 2, 3, 4], 2, 2, 0, &[2], &[1], true).expect("valid view");
         assert_eq!(out, vec![2, 1, 4, 3]);
     }
 
     #[test]
     fn gather_rejects_views_outside_storage() {
         let s = vec![0u8; 24];
-        assert!(gather(&s, 2, 12, 1, &[12], &[1], false).is_err());
-        assert!(gather(&s, 2, 12, 0, &[3, 4], &[5, 1], false).is_err());
-        assert!(gather(&s, 2, 12, 0, &[u64::MAX, 2], &[1, 1], false).is_err());
-        assert!(gather(&s, 2, 12, 0, &[1 << 30], &[0], false).is_err());
-        assert!(gather(&s, 2, 11, 0, &[1], &[1], false).is_err());
-        assert_eq!(
-            gather(&s, 2, 12, 0, &[0, 7], &[7, 1], false),
-            Ok(Vec::new())
-        );
+        assert!(g(&s, 2, 12, 1, &[12], &[1], false).is_err());
+        assert!(g(&s, 2, 12, 0, &[3, 4], &[5, 1], false).is_err());
+        assert!(g(&s, 2, 12, 0, &[u64::MAX, 2], &[1, 1], false).is_err());
+        assert!(g(&s, 2, 12, 0, &[1 << 30], &[0], false).is_err());
+        assert!(g(&s, 2, 11, 0, &[1], &[1], false).is_err());
+        assert_eq!(g(&s, 2, 12, 0, &[0, 7], &[7, 1], false), Ok(Vec::new()));
+        // the expanded budget is shared: a second large expansion fails
+        let view = StridedView {
+            offset: 0,
+            shape: &[1000],
+            stride: &[0],
+        };
+        assert!(gather(&s, 2, 12, view, false, 999).is_err());
+        assert!(gather(&s, 2, 12, view, false, 1000).is_ok());
     }
 }
