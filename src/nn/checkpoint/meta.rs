@@ -94,7 +94,8 @@ impl FromStr for Backbone {
 ///
 /// * MOSTS (authors' layout): `encode.mbnet_layer*` -> MobileNetV3-Large; head tensors
 ///   (`encode_texture*`, `embedding*`, `decode*`, `ca.*`) make it a model, else a backbone.
-/// * torchvision: `features.N.conv.*` -> MobileNetV2, `features.N.block.*` -> MobileNetV3-Large.
+/// * torchvision: `features.N.conv.*` -> MobileNetV2, `features.N.block.*` up to `features.16`
+///   -> MobileNetV3-Large (Small, which stops at `features.12`, is not recognised).
 /// * `_conv_stem.*` and `_blocks.*` -> EfficientNet-Lite0.
 pub fn detect<'a>(
     names: impl IntoIterator<Item = &'a str> + Clone,
@@ -111,7 +112,8 @@ pub fn detect<'a>(
     } else if any(&|n| n.starts_with("_conv_stem.")) && any(&|n| n.starts_with("_blocks.")) {
         Some(Backbone::EfficientNetLite0)
     } else if any(&|n| n.starts_with("features.") && n.contains(".block.")) {
-        Some(Backbone::MobileNetV3Large)
+        // torchvision MobileNetV3: Large has features.0..16, Small only features.0..12.
+        any(&|n| n.starts_with("features.16.")).then_some(Backbone::MobileNetV3Large)
     } else if any(&|n| n.starts_with("features.") && n.contains(".conv.")) {
         Some(Backbone::MobileNetV2)
     } else {
@@ -238,7 +240,7 @@ mod tests {
             (Some(Kind::Backbone), Some(Backbone::MobileNetV2))
         );
         assert_eq!(
-            detect(["features.1.block.0.0.weight"]),
+            detect(["features.1.block.0.0.weight", "features.16.0.weight"]),
             (Some(Kind::Backbone), Some(Backbone::MobileNetV3Large))
         );
         assert_eq!(
@@ -246,6 +248,10 @@ mod tests {
             (Some(Kind::Backbone), Some(Backbone::EfficientNetLite0))
         );
         assert_eq!(detect(["fc.weight"]), (None, None));
+        assert_eq!(
+            detect(["features.1.block.0.0.weight", "features.12.0.weight"]),
+            (None, None)
+        );
     }
 
     #[test]
