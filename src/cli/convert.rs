@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mosts::nn::checkpoint::{convert_checkpoint, Backbone, ConvertOptions, Kind};
+use mosts::nn::checkpoint::{convert_checkpoint, parse_rgb, Backbone, ConvertOptions, Kind};
 
 /// Arguments of `mosts convert`.
 #[derive(Debug, clap::Args)]
@@ -42,25 +42,14 @@ fn parse_kind(s: &str) -> Result<Kind, String> {
     s.parse()
 }
 
-fn parse_rgb(s: &str, what: &str) -> anyhow::Result<[f32; 3]> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f32>()
-                .with_context(|| format!("--{what}: `{p}` is not a number"))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    match v.as_slice() {
-        [r, g, b] if v.iter().all(|x| x.is_finite()) => Ok([*r, *g, *b]),
-        _ => anyhow::bail!("--{what} needs three finite numbers r,g,b, got `{s}`"),
-    }
+fn rgb(s: &str, what: &str) -> anyhow::Result<[f32; 3]> {
+    parse_rgb(s).map_err(|e| anyhow::anyhow!("--{what}: {e}"))
 }
 
 /// Run `mosts convert`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mean_std = match (&args.mean, &args.std) {
-        (Some(m), Some(s)) => Some((parse_rgb(m, "mean")?, parse_rgb(s, "std")?)),
+        (Some(m), Some(s)) => Some((rgb(m, "mean")?, rgb(s, "std")?)),
         _ => None,
     };
     let opts = ConvertOptions {

@@ -150,8 +150,8 @@ fn rgb_string(v: [f32; 3]) -> String {
     format!("{},{},{}", v[0], v[1], v[2])
 }
 
-/// Parse `r,g,b` (three finite numbers).
-pub(crate) fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+/// Parse `r,g,b` (three finite numbers), as in `mosts.mean` and `--mean`.
+pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 3 {
         return Err(format!("`{s}` is not three comma-separated numbers"));

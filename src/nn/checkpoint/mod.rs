@@ -24,7 +24,7 @@ use std::path::Path;
 pub use convert::{
     convert_checkpoint, prepare as prepare_conversion, ConvertOptions, ConvertSummary,
 };
-pub use meta::{detect, Backbone, Kind, ModelMeta};
+pub use meta::{detect, parse_rgb, Backbone, Kind, ModelMeta};
 pub use safetensors_io::{
     read_safetensors, write_f32_safetensors, write_safetensors, SafetensorsFile,
 };
