@@ -49,6 +49,9 @@ pub enum IngestError {
     /// Intrinsics that cannot describe a camera (NaN, non-positive focal length, ...).
     #[error("invalid intrinsics: {0}")]
     Intrinsics(String),
+    /// A source's configuration is out of range.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
 }
 
 /// What a call to [`Source::next_into`] produced.

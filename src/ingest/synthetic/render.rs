@@ -1,0 +1,274 @@
+//! Per-frame ray casting of a [`Scene`] from a [`CameraPose`]: colour, depth with the sensor model,
+//! per-pixel truth labels and object ids, into caller-owned buffers (nothing is allocated per frame).
+//!
+//! Pixel (u, v) looks along the camera-frame direction `((u - cx) / fx, (v - cy) / fy, 1)` (pixel
+//! centres at integer coordinates, the convention of OpenCV and librealsense deprojection), so the
+//! ray parameter of a hit is the depth z in metres. Speed: the room (floor, walls, ceiling) is
+//! intersected analytically for every pixel; objects are culled per 16 x 16 pixel tile by
+//! projecting their world bounding boxes (clipped at a near plane) once per frame, so a pixel tests
+//! only the few objects whose box covers its tile. Textures are pre-baked mip chains (one lookup).
+//!
+//! Depth model: 0 (no measurement) below `min_range_m`, beyond `max_range_m`, at incidence angles
+//! beyond `grazing_angle_deg`, and with probability `dark_dropout` on surfaces darker than
+//! `dark_luma`; otherwise z + N(0, sigma(z)) with sigma = k z^2 (k from the RMS fraction at 4 m),
+//! quantised to the depth scale. The normal deviate is an Irwin-Hall sum of four 12-bit uniforms
+//! from one 64-bit draw (bounded at +-3.46 sigma; cheap and seeded).
+
+use glam::Vec3;
+
+use super::motion::CameraPose;
+use super::scene::{class, Scene};
+use crate::ingest::Intrinsics;
+use crate::util::rng::Rng;
+
+/// Tile side, pixels.
+const TILE: usize = 16;
+/// Near plane for culling, metres.
+const NEAR_M: f32 = 0.01;
+
+/// Sensor-model parameters, derived from the configuration once.
+#[derive(Debug, Clone, Copy)]
+pub struct SensorModel {
+    /// Minimum measurable depth, metres.
+    pub min_range_m: f32,
+    /// Maximum measurable depth, metres.
+    pub max_range_m: f32,
+    /// sigma(z) = `noise_k * z^2`, metres.
+    pub noise_k: f32,
+    /// Cosine of the largest incidence angle that still returns depth.
+    pub cos_grazing: f32,
+    /// Surfaces with a texel luminance (0..1) below this lose depth with probability `dark_dropout`.
+    pub dark_luma: f32,
+    /// Dropout probability on dark surfaces.
+    pub dark_dropout: f32,
+    /// Metres per depth unit.
+    pub depth_scale_m: f32,
+}
+
+/// Output buffers of one render (all `width * height` long, colour 3 bytes a pixel).
+pub struct Targets<'a> {
+    /// RGB8 colour.
+    pub color: &'a mut [u8],
+    /// Depth in units of `depth_scale_m`.
+    pub depth: &'a mut [u16],
+    /// Truth labels (see [`class`]).
+    pub labels: &'a mut [u8],
+    /// 0 for the room, 1 + object index for objects.
+    pub instance: &'a mut [u8],
+}
+
+/// The renderer's per-frame working memory (tile candidate masks), sized once.
+#[derive(Debug, Clone, Default)]
+pub struct Renderer {
+    masks: Vec<u64>,
+    tiles_x: usize,
+    tiles_y: usize,
+}
+
+impl Renderer {
+    /// A renderer for images of `width` x `height`.
+    pub fn new(width: u32, height: u32) -> Self {
+        let tiles_x = (width as usize).div_ceil(TILE);
+        let tiles_y = (height as usize).div_ceil(TILE);
+        Self {
+            masks: vec![0; tiles_x * tiles_y],
+            tiles_x,
+            tiles_y,
+        }
+    }
+
+    /// Mark, per tile, the objects whose bounding box may cover it.
+    fn cull(&mut self, scene: &Scene, pose: &CameraPose, k: &Intrinsics) {
+        self.masks.iter_mut().for_each(|m| *m = 0);
+        let camera_from_world = pose.world_from_camera().transpose();
+        let (w, h) = (k.width as f32, k.height as f32);
+        for (oi, o) in scene.objects.iter().enumerate().take(64) {
+            let mut pc = [Vec3::ZERO; 8];
+            for (i, c) in pc.iter_mut().enumerate() {
+                let p = Vec3::new(
+                    if i & 1 == 0 {
+                        o.aabb_min.x
+                    } else {
+                        o.aabb_max.x
+                    },
+                    if i & 2 == 0 {
+                        o.aabb_min.y
+                    } else {
+                        o.aabb_max.y
+                    },
+                    if i & 4 == 0 {
+                        o.aabb_min.z
+                    } else {
+                        o.aabb_max.z
+                    },
+                );
+                *c = camera_from_world * (p - pose.position);
+            }
+            let (mut u0, mut u1, mut v0, mut v1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+            let mut add = |q: Vec3| {
+                let u = k.fx * q.x / q.z + k.cx;
+                let v = k.fy * q.y / q.z + k.cy;
+                u0 = u0.min(u);
+                u1 = u1.max(u);
+                v0 = v0.min(v);
+                v1 = v1.max(v);
+            };
+            for c in pc.iter().filter(|c| c.z >= NEAR_M) {
+                add(*c);
+            }
+            // Edges crossing the near plane contribute their crossing point.
+            for i in 0..8 {
+                for b in [1usize, 2, 4] {
+                    if i & b != 0 {
+                        continue;
+                    }
+                    let (a, c) = (pc[i], pc[i | b]);
+                    if (a.z < NEAR_M) != (c.z < NEAR_M) {
+                        let s = (NEAR_M - a.z) / (c.z - a.z);
+                        add(a + (c - a) * s);
+                    }
+                }
+            }
+            if u0 > u1 || u1 < -1.0 || v1 < -1.0 || u0 > w || v0 > h {
+                continue;
+            }
+            let tx0 = ((u0 - 1.0).max(0.0) as usize / TILE).min(self.tiles_x - 1);
+            let tx1 = ((u1 + 1.0).clamp(0.0, w - 1.0) as usize / TILE).min(self.tiles_x - 1);
+            let ty0 = ((v0 - 1.0).max(0.0) as usize / TILE).min(self.tiles_y - 1);
+            let ty1 = ((v1 + 1.0).clamp(0.0, h - 1.0) as usize / TILE).min(self.tiles_y - 1);
+            for ty in ty0..=ty1 {
+                for m in &mut self.masks[ty * self.tiles_x + tx0..=ty * self.tiles_x + tx1] {
+                    *m |= 1u64 << oi;
+                }
+            }
+        }
+    }
+
+    /// Render `scene` from `pose` with intrinsics `k` (whose size must match the renderer's and the
+    /// targets'); `rng` drives the depth noise and dropout.
+    pub fn render(
+        &mut self,
+        scene: &Scene,
+        pose: &CameraPose,
+        k: &Intrinsics,
+        sensor: &SensorModel,
+        rng: &mut Rng,
+        out: Targets<'_>,
+    ) {
+        self.cull(scene, pose, k);
+        let rot = pose.world_from_camera();
+        let o = pose.position;
+        let step = rot.x_axis / k.fx;
+        let inv_fx = 1.0 / k.fx;
+        let light = Vec3::new(0.3, 0.2, 1.0).normalize();
+        let (width, height) = (k.width as usize, k.height as usize);
+        let inv_scale = 1.0 / sensor.depth_scale_m;
+        for v in 0..height {
+            let ty = v / TILE;
+            let d_row = rot * Vec3::new(-k.cx / k.fx, (v as f32 - k.cy) / k.fy, 1.0);
+            for tx in 0..self.tiles_x {
+                let mask = self.masks[ty * self.tiles_x + tx];
+                for u in tx * TILE..((tx + 1) * TILE).min(width) {
+                    let d = d_row + step * u as f32;
+                    let (mut hit, which) = scene.hit_room(o, d);
+                    let mut hit_prim = usize::MAX;
+                    let mut hit_obj = usize::MAX;
+                    let mut m = mask;
+                    while m != 0 {
+                        let oi = m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        for pi in scene.objects[oi].prims.clone() {
+                            if let Some(t) = scene.prims[pi].intersect(o, d, hit.t) {
+                                hit.t = t;
+                                hit_prim = pi;
+                                hit_obj = oi;
+                            }
+                        }
+                    }
+                    let p = o + d * hit.t;
+                    let mut ao = 1.0;
+                    let (normal, material, label, inst, s, t) = if hit_prim != usize::MAX {
+                        let prim = &scene.prims[hit_prim];
+                        let n = prim.normal_at(p);
+                        let a = n.abs();
+                        let (s, t) = if a.z >= a.x && a.z >= a.y {
+                            (p.x, p.y)
+                        } else if a.x >= a.y {
+                            (p.y, p.z)
+                        } else {
+                            (p.x, p.z)
+                        };
+                        let obj = &scene.objects[hit_obj];
+                        (n, prim.material, obj.class, hit_obj as u8 + 1, s, t)
+                    } else {
+                        match which {
+                            0 => {
+                                ao = scene.floor_ao(p.x, p.y);
+                                (hit.normal, scene.floor_material, class::FLOOR, 0, p.x, p.y)
+                            }
+                            1 => (
+                                hit.normal,
+                                scene.ceiling_material,
+                                class::WALL_OTHER,
+                                0,
+                                p.x,
+                                p.y,
+                            ),
+                            _ => {
+                                let s = if hit.normal.x != 0.0 { p.y } else { p.x };
+                                (
+                                    hit.normal,
+                                    scene.wall_material,
+                                    class::WALL_OTHER,
+                                    0,
+                                    s,
+                                    p.z,
+                                )
+                            }
+                        }
+                    };
+                    let dlen = d.length();
+                    let cos_i = (normal.dot(d) / dlen).abs();
+                    let footprint = hit.t * dlen * inv_fx / cos_i.max(0.02).sqrt();
+                    let tex = scene.materials[material].sample(s, t, footprint);
+                    let shade = (0.6 + 0.42 * normal.dot(light).max(0.0)) * ao;
+                    let r = rng.next_u64();
+                    // Colour: albedo * shading + +-2 levels of sensor noise.
+                    let cn = ((r >> 48) & 0x7) as f32 - 3.5;
+                    let i3 = (v * width + u) * 3;
+                    for (dst, &src) in out.color[i3..i3 + 3].iter_mut().zip(&tex) {
+                        *dst = (src as f32 * shade + cn * 0.6).clamp(0.0, 255.0) as u8;
+                    }
+                    // Depth.
+                    let z = hit.t;
+                    let mut valid = z >= sensor.min_range_m
+                        && z <= sensor.max_range_m
+                        && cos_i >= sensor.cos_grazing;
+                    if valid {
+                        let luma =
+                            (0.299 * tex[0] as f32 + 0.587 * tex[1] as f32 + 0.114 * tex[2] as f32)
+                                * (1.0 / 255.0);
+                        if luma < sensor.dark_luma {
+                            valid = !rng.chance(sensor.dark_dropout);
+                        }
+                    }
+                    let i = v * width + u;
+                    if valid {
+                        let sum = (r & 0xFFF)
+                            + ((r >> 12) & 0xFFF)
+                            + ((r >> 24) & 0xFFF)
+                            + ((r >> 36) & 0xFFF);
+                        let n = (sum as f32 * (1.0 / 4096.0) - 2.0) * 1.732_050_8;
+                        let zn = z + sensor.noise_k * z * z * n;
+                        out.depth[i] = (zn * inv_scale).round().clamp(1.0, 65535.0) as u16;
+                        out.labels[i] = label;
+                    } else {
+                        out.depth[i] = 0;
+                        out.labels[i] = label | class::NO_DEPTH_FLAG;
+                    }
+                    out.instance[i] = inst;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,698 @@
+//! The synthetic room: a box-shaped room (floor, four walls, ceiling) holding furniture (boxes,
+//! upright cylinders, tables made of a top on four legs) and small low objects (flat boxes, cables
+//! lying down, discs), each with its own material, plus ray-primitive intersection.
+//!
+//! World frame: x and y horizontal, z up, metres; the floor is the plane z = 0 and the room spans
+//! [0, size_x] x [0, size_y] x [0, height]. Every primitive is a box or a finite cylinder in its own
+//! local frame (`local = local_from_world * (world - center)`; cylinders have their axis along local
+//! z). Scenes are generated from a seed with [`crate::util::rng::Rng`] only.
+
+use glam::{Mat3, Vec2, Vec3};
+
+use super::texture::{Pattern, Texture};
+use super::SyntheticConfig;
+use crate::util::rng::Rng;
+
+/// Per-pixel truth classes (values of the label image; see [`super::Truth`]).
+pub mod class {
+    /// Drivable floor.
+    pub const FLOOR: u8 = 1;
+    /// Small low object on the floor (under 5 cm tall).
+    pub const SMALL_OBJECT: u8 = 2;
+    /// Large obstacle (furniture, boxes, table tops and legs; 5 cm tall or more).
+    pub const LARGE_OBSTACLE: u8 = 3;
+    /// Walls, ceiling and anything else that is not floor or an obstacle on it.
+    pub const WALL_OTHER: u8 = 4;
+    /// Flag or-ed into the label where the depth image has no measurement.
+    pub const NO_DEPTH_FLAG: u8 = 0x80;
+}
+
+/// Primitive shape in its local frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    /// Axis-aligned box with these half extents (metres) in the local frame.
+    Box {
+        /// Half extents.
+        half: Vec3,
+    },
+    /// Finite cylinder around the local z axis.
+    Cylinder {
+        /// Radius, metres.
+        radius: f32,
+        /// Half the length along the axis, metres.
+        half_len: f32,
+    },
+}
+
+/// One primitive: a shape placed in the world with a material.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Primitive {
+    /// Centre in world coordinates, metres.
+    pub center: Vec3,
+    /// Rotation taking world directions into the local frame.
+    pub local_from_world: Mat3,
+    /// The shape.
+    pub shape: Shape,
+    /// Index into [`Scene::materials`].
+    pub material: usize,
+}
+
+/// What kind of object a group of primitives is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObjectKind {
+    /// A table: a top on four legs (the top must never be taken for the floor).
+    Table,
+    /// A furniture-sized box (cabinet, sofa block, crate).
+    Cabinet,
+    /// An upright cylinder (bin, pot, pillar).
+    Pillar,
+    /// A flat box lying on the floor (book, board, mat), 0.5-5 cm tall.
+    FlatBox,
+    /// A cylinder lying on the floor (cable, pen), 0.5-5 cm thick.
+    Cable,
+    /// A flat upright cylinder (coaster, lid, puck), 0.5-5 cm tall.
+    Disc,
+}
+
+/// A scene object: one or more primitives with one truth class.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Object {
+    /// What it is.
+    pub kind: ObjectKind,
+    /// [`class::SMALL_OBJECT`] or [`class::LARGE_OBSTACLE`].
+    pub class: u8,
+    /// Height of its highest point above the floor, metres.
+    pub height_m: f32,
+    /// Its primitives: indices `prims.start..prims.end` of [`Scene::prims`].
+    pub prims: std::ops::Range<usize>,
+    /// World-space bounding box, minimum corner.
+    pub aabb_min: Vec3,
+    /// World-space bounding box, maximum corner.
+    pub aabb_max: Vec3,
+}
+
+/// A generated room.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Room extent along x and y, metres.
+    pub size: Vec2,
+    /// Ceiling height, metres.
+    pub height_m: f32,
+    /// All primitives.
+    pub prims: Vec<Primitive>,
+    /// Objects (at most 64, so a tile's candidate set is one `u64`).
+    pub objects: Vec<Object>,
+    /// Baked textures; `floor`, `walls`, `ceiling` index into it, as do the primitives.
+    pub materials: Vec<Texture>,
+    /// Material of the floor.
+    pub floor_material: usize,
+    /// Material of the walls.
+    pub wall_material: usize,
+    /// Material of the ceiling.
+    pub ceiling_material: usize,
+    /// The procedural pattern of the floor (`None` for an image texture).
+    pub floor_pattern: Option<Pattern>,
+    /// Ambient-occlusion factor over the floor (1 = fully lit), `ao_n.x` x `ao_n.y` cells of
+    /// `ao_cell_m`; darkens the floor under tables and next to furniture.
+    ao: Vec<f32>,
+    ao_n: (usize, usize),
+    ao_cell_m: f32,
+    /// The camera path: an ellipse kept free of furniture (centre, semi-axes), metres.
+    pub path_center: Vec2,
+    /// Semi-axes of the camera path ellipse, metres.
+    pub path_radii: Vec2,
+}
+
+/// A ray hit.
+#[derive(Debug, Clone, Copy)]
+pub struct Hit {
+    /// Ray parameter (for camera rays with a unit-z camera direction, the depth z).
+    pub t: f32,
+    /// Unit surface normal in world coordinates (facing the ray origin for room surfaces).
+    pub normal: Vec3,
+}
+
+const MAX_OBJECTS: usize = 64;
+
+fn yaw_rot(yaw: f32) -> Mat3 {
+    // local_from_world for a rotation by `yaw` about z: the transpose of Rz(yaw).
+    Mat3::from_rotation_z(yaw).transpose()
+}
+
+/// Upper bound on the horizontal distance from a primitive's centre to its footprint edge.
+fn footprint_radius(p: &Primitive) -> f32 {
+    match p.shape {
+        Shape::Box { half } => Vec2::new(half.x, half.y).length(),
+        Shape::Cylinder { radius, half_len } => {
+            let axis = p.local_from_world.row(2);
+            (Vec2::new(axis.x, axis.y).length() * half_len) + radius
+        }
+    }
+}
+
+fn prim_aabb(p: &Primitive) -> (Vec3, Vec3) {
+    let world_from_local = p.local_from_world.transpose();
+    let ext = match p.shape {
+        Shape::Box { half } => {
+            let m = world_from_local;
+            Vec3::new(
+                m.x_axis.x.abs() * half.x + m.y_axis.x.abs() * half.y + m.z_axis.x.abs() * half.z,
+                m.x_axis.y.abs() * half.x + m.y_axis.y.abs() * half.y + m.z_axis.y.abs() * half.z,
+                m.x_axis.z.abs() * half.x + m.y_axis.z.abs() * half.y + m.z_axis.z.abs() * half.z,
+            )
+        }
+        Shape::Cylinder { radius, half_len } => {
+            let a = world_from_local.z_axis;
+            let r = |c: f32| half_len * c.abs() + radius * (1.0 - c * c).max(0.0).sqrt();
+            Vec3::new(r(a.x), r(a.y), r(a.z))
+        }
+    };
+    (p.center - ext, p.center + ext)
+}
+
+/// Distance from the ellipse (centre c, radii r) to point q, approximately (sampled).
+fn dist_to_ellipse(c: Vec2, r: Vec2, q: Vec2) -> f32 {
+    let mut best = f32::MAX;
+    for i in 0..96 {
+        let a = i as f32 * std::f32::consts::TAU / 96.0;
+        let p = c + Vec2::new(r.x * a.cos(), r.y * a.sin());
+        best = best.min(p.distance(q));
+    }
+    best
+}
+
+impl Scene {
+    /// Generate a room from `cfg` and `seed`. `textures` are optional image tiles (may be empty).
+    pub fn generate(cfg: &SyntheticConfig, seed: u64, textures: &[Texture]) -> Self {
+        let mut rng = Rng::fork(seed, 0x5CE7E);
+        let size = Vec2::new(
+            rng.range_f32(cfg.room_size_min_m, cfg.room_size_max_m),
+            rng.range_f32(cfg.room_size_min_m, cfg.room_size_max_m),
+        );
+        let height_m = cfg.room_height_m;
+        let mut materials = Vec::new();
+        let mut trng = Rng::fork(seed, 0x7E47);
+        let floor_patterns = [
+            Pattern::WoodPlanks,
+            Pattern::Carpet,
+            Pattern::Tiles,
+            Pattern::Concrete,
+        ];
+        let use_image = !textures.is_empty() && trng.chance(cfg.image_texture_probability);
+        let floor_pattern = if use_image {
+            materials.push(textures[trng.below(textures.len())].clone());
+            None
+        } else {
+            let p = floor_patterns[trng.below(floor_patterns.len())];
+            let size_t = cfg.floor_texture_size;
+            materials.push(Texture::procedural(
+                p,
+                size_t,
+                size_t as f32 * 0.003,
+                &mut trng,
+            ));
+            Some(p)
+        };
+        let floor_material = 0;
+        materials.push(Texture::procedural(Pattern::Paint, 256, 2.0, &mut trng));
+        let wall_material = 1;
+        materials.push(Texture::procedural(Pattern::Paint, 64, 2.0, &mut trng));
+        let ceiling_material = 2;
+        let furniture_mat = |trng: &mut Rng, materials: &mut Vec<Texture>| {
+            let p = [
+                Pattern::WoodPlanks,
+                Pattern::Plastic,
+                Pattern::Fabric,
+                Pattern::Paint,
+            ][trng.below(4)];
+            materials.push(Texture::procedural(p, 256, 1.0, trng));
+            materials.len() - 1
+        };
+
+        // Camera path: an ellipse around the room centre, at least 0.8 m from the walls.
+        let path_center = size * 0.5;
+        let path_radii = Vec2::new(
+            (size.x * 0.5 - 1.0).max(0.3) * rng.range_f32(0.5, 0.9),
+            (size.y * 0.5 - 1.0).max(0.3) * rng.range_f32(0.5, 0.9),
+        );
+        let clearance = cfg.path_clearance_m;
+
+        let mut prims: Vec<Primitive> = Vec::new();
+        let mut objects: Vec<Object> = Vec::new();
+        let mut footprints: Vec<(Vec2, f32)> = Vec::new();
+        let fits = |c: Vec2, r: f32, fp: &[(Vec2, f32)], near_path_ok: bool| {
+            if c.x - r < 0.05
+                || c.y - r < 0.05
+                || c.x + r > size.x - 0.05
+                || c.y + r > size.y - 0.05
+            {
+                return false;
+            }
+            if !near_path_ok && dist_to_ellipse(path_center, path_radii, c) < r + clearance {
+                return false;
+            }
+            fp.iter().all(|&(q, rq)| q.distance(c) > r + rq + 0.05)
+        };
+        let push_object = |kind: ObjectKind,
+                           class_v: u8,
+                           parts: Vec<Primitive>,
+                           prims: &mut Vec<Primitive>,
+                           objects: &mut Vec<Object>| {
+            let start = prims.len();
+            let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+            for p in parts {
+                let (a, b) = prim_aabb(&p);
+                lo = lo.min(a);
+                hi = hi.max(b);
+                prims.push(p);
+            }
+            objects.push(Object {
+                kind,
+                class: class_v,
+                height_m: hi.z,
+                prims: start..prims.len(),
+                aabb_min: lo,
+                aabb_max: hi,
+            });
+        };
+
+        // Tables first (at least one is placed when there is room), then other furniture.
+        let n_large = cfg.table_count + cfg.furniture_count;
+        for i in 0..n_large {
+            let is_table = i < cfg.table_count;
+            for attempt in 0..100 {
+                // Later attempts try smaller pieces, so a small room still gets its tables.
+                let shrink = 1.0 - 0.006 * attempt as f32;
+                let c = Vec2::new(rng.f32() * size.x, rng.f32() * size.y);
+                let yaw = rng.f32() * std::f32::consts::PI;
+                let rot = yaw_rot(yaw);
+                let mat = materials.len();
+                let parts: Vec<Primitive>;
+                let kind;
+                if is_table {
+                    kind = ObjectKind::Table;
+                    let hx = rng.range_f32(0.35, 0.8) * shrink;
+                    let hy = rng.range_f32(0.3, 0.5) * shrink;
+                    let h = rng.range_f32(0.45, 0.8);
+                    let top = 0.03;
+                    let leg = rng.range_f32(0.02, 0.04);
+                    let round_legs = rng.chance(0.5);
+                    let mut v = vec![Primitive {
+                        center: Vec3::new(c.x, c.y, h - top * 0.5),
+                        local_from_world: rot,
+                        shape: Shape::Box {
+                            half: Vec3::new(hx, hy, top * 0.5),
+                        },
+                        material: mat,
+                    }];
+                    let world_from_local = rot.transpose();
+                    for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+                        let off = world_from_local
+                            * Vec3::new(sx * (hx - leg * 1.5), sy * (hy - leg * 1.5), 0.0);
+                        let center = Vec3::new(c.x + off.x, c.y + off.y, (h - top) * 0.5);
+                        let shape = if round_legs {
+                            Shape::Cylinder {
+                                radius: leg,
+                                half_len: (h - top) * 0.5,
+                            }
+                        } else {
+                            Shape::Box {
+                                half: Vec3::new(leg, leg, (h - top) * 0.5),
+                            }
+                        };
+                        v.push(Primitive {
+                            center,
+                            local_from_world: rot,
+                            shape,
+                            material: mat,
+                        });
+                    }
+                    parts = v;
+                } else if rng.chance(0.65) {
+                    kind = ObjectKind::Cabinet;
+                    let half = Vec3::new(
+                        rng.range_f32(0.2, 0.7) * shrink,
+                        rng.range_f32(0.2, 0.5) * shrink,
+                        rng.range_f32(0.15, 0.6),
+                    );
+                    parts = vec![Primitive {
+                        center: Vec3::new(c.x, c.y, half.z),
+                        local_from_world: rot,
+                        shape: Shape::Box { half },
+                        material: mat,
+                    }];
+                } else {
+                    kind = ObjectKind::Pillar;
+                    let radius = rng.range_f32(0.1, 0.3);
+                    let half_len = rng.range_f32(0.2, 0.5);
+                    parts = vec![Primitive {
+                        center: Vec3::new(c.x, c.y, half_len),
+                        local_from_world: Mat3::IDENTITY,
+                        shape: Shape::Cylinder { radius, half_len },
+                        material: mat,
+                    }];
+                }
+                let r = parts.iter().map(footprint_radius).fold(0.0, f32::max)
+                    + parts[0].center.truncate().distance(c);
+                if fits(c, r, &footprints, false) {
+                    footprints.push((c, r));
+                    furniture_mat(&mut trng, &mut materials);
+                    push_object(kind, class::LARGE_OBSTACLE, parts, &mut prims, &mut objects);
+                    break;
+                }
+            }
+        }
+
+        // Small low objects: anywhere on the floor, including on the camera's path.
+        let obj_patterns = [
+            Pattern::Plastic,
+            Pattern::Stripes,
+            Pattern::Checker,
+            Pattern::Fabric,
+            Pattern::DarkRubber,
+        ];
+        for _ in 0..cfg.small_object_count {
+            if objects.len() >= MAX_OBJECTS {
+                break;
+            }
+            for _attempt in 0..40 {
+                let c = Vec2::new(rng.f32() * size.x, rng.f32() * size.y);
+                let yaw = rng.f32() * std::f32::consts::PI;
+                let h_total = rng.range_f32(cfg.small_object_min_m, cfg.small_object_max_m);
+                let choice = rng.below(3);
+                let pattern = if choice == 1 && rng.chance(0.4) {
+                    Pattern::DarkRubber
+                } else {
+                    obj_patterns[rng.below(obj_patterns.len() - 1)]
+                };
+                let (kind, prim) = match choice {
+                    0 => {
+                        let half = Vec3::new(
+                            rng.range_f32(0.04, 0.2),
+                            rng.range_f32(0.03, 0.15),
+                            h_total * 0.5,
+                        );
+                        let p = Primitive {
+                            center: Vec3::new(c.x, c.y, half.z),
+                            local_from_world: yaw_rot(yaw),
+                            shape: Shape::Box { half },
+                            material: 0,
+                        };
+                        (ObjectKind::FlatBox, p)
+                    }
+                    1 => {
+                        // Lying cylinder: axis horizontal; local z along the cable.
+                        let radius = h_total * 0.5;
+                        let half_len = rng.range_f32(0.15, 0.6);
+                        let axis = Vec3::new(yaw.cos(), yaw.sin(), 0.0);
+                        let side = Vec3::new(-yaw.sin(), yaw.cos(), 0.0);
+                        let world_from_local = Mat3::from_cols(side, Vec3::Z, axis);
+                        let p = Primitive {
+                            center: Vec3::new(c.x, c.y, radius),
+                            local_from_world: world_from_local.transpose(),
+                            shape: Shape::Cylinder { radius, half_len },
+                            material: 0,
+                        };
+                        (ObjectKind::Cable, p)
+                    }
+                    _ => {
+                        let radius = rng.range_f32(0.03, 0.15);
+                        let p = Primitive {
+                            center: Vec3::new(c.x, c.y, h_total * 0.5),
+                            local_from_world: Mat3::IDENTITY,
+                            shape: Shape::Cylinder {
+                                radius,
+                                half_len: h_total * 0.5,
+                            },
+                            material: 0,
+                        };
+                        (ObjectKind::Disc, p)
+                    }
+                };
+                let r = footprint_radius(&prim);
+                if fits(c, r, &footprints, true) {
+                    footprints.push((c, r));
+                    let tile = if pattern == Pattern::Stripes {
+                        0.1
+                    } else {
+                        0.5
+                    };
+                    materials.push(Texture::procedural(pattern, 64, tile, &mut trng));
+                    let prim = Primitive {
+                        material: materials.len() - 1,
+                        ..prim
+                    };
+                    push_object(
+                        kind,
+                        class::SMALL_OBJECT,
+                        vec![prim],
+                        &mut prims,
+                        &mut objects,
+                    );
+                    break;
+                }
+            }
+        }
+
+        let mut scene = Self {
+            size,
+            height_m,
+            prims,
+            objects,
+            materials,
+            floor_material,
+            wall_material,
+            ceiling_material,
+            floor_pattern,
+            ao: Vec::new(),
+            ao_n: (0, 0),
+            ao_cell_m: 0.05,
+            path_center,
+            path_radii,
+        };
+        scene.bake_ao();
+        scene
+    }
+
+    /// Floor darkening: under table tops and within 20 cm of large objects.
+    fn bake_ao(&mut self) {
+        let cell = self.ao_cell_m;
+        let nx = (self.size.x / cell).ceil() as usize + 1;
+        let ny = (self.size.y / cell).ceil() as usize + 1;
+        let mut ao = vec![1.0f32; nx * ny];
+        for o in self
+            .objects
+            .iter()
+            .filter(|o| o.class == class::LARGE_OBSTACLE)
+        {
+            let reach = 0.2
+                + if o.kind == ObjectKind::Table {
+                    0.2
+                } else {
+                    0.0
+                };
+            let (x0, x1) = (
+                ((o.aabb_min.x - reach) / cell).floor().max(0.0) as usize,
+                ((o.aabb_max.x + reach) / cell).ceil() as usize,
+            );
+            let (y0, y1) = (
+                ((o.aabb_min.y - reach) / cell).floor().max(0.0) as usize,
+                ((o.aabb_max.y + reach) / cell).ceil() as usize,
+            );
+            let p0 = &self.prims[o.prims.start];
+            for iy in y0..y1.min(ny) {
+                for ix in x0..x1.min(nx) {
+                    let q = Vec3::new(ix as f32 * cell, iy as f32 * cell, p0.center.z);
+                    let local = p0.local_from_world * (q - p0.center);
+                    // Signed distance to the first primitive's footprint (table top / body).
+                    let dist = match p0.shape {
+                        Shape::Box { half } => {
+                            let d = Vec2::new(local.x.abs() - half.x, local.y.abs() - half.y);
+                            d.max(Vec2::ZERO).length() + d.x.max(d.y).min(0.0)
+                        }
+                        Shape::Cylinder { radius, .. } => {
+                            Vec2::new(local.x, local.y).length() - radius
+                        }
+                    };
+                    let f = if dist <= 0.0 {
+                        if o.kind == ObjectKind::Table {
+                            0.6
+                        } else {
+                            0.5
+                        }
+                    } else {
+                        1.0 - 0.4 * (1.0 - dist / reach).max(0.0).powi(2)
+                    };
+                    let a = &mut ao[iy * nx + ix];
+                    *a = a.min(f);
+                }
+            }
+        }
+        self.ao = ao;
+        self.ao_n = (nx, ny);
+    }
+
+    /// Floor ambient-occlusion factor at world (x, y).
+    #[inline]
+    pub fn floor_ao(&self, x: f32, y: f32) -> f32 {
+        let ix = ((x / self.ao_cell_m + 0.5) as usize).min(self.ao_n.0 - 1);
+        let iy = ((y / self.ao_cell_m + 0.5) as usize).min(self.ao_n.1 - 1);
+        self.ao[iy * self.ao_n.0 + ix]
+    }
+
+    /// Whether `p` (world) lies inside the room and outside every object (the camera must).
+    pub fn is_free(&self, p: Vec3, margin: f32) -> bool {
+        if p.x < margin || p.y < margin || p.x > self.size.x - margin || p.y > self.size.y - margin
+        {
+            return false;
+        }
+        self.objects
+            .iter()
+            .all(|o| (p.cmplt(o.aabb_min - margin) | p.cmpgt(o.aabb_max + margin)).any())
+    }
+
+    /// Intersect a ray with the room's inner surfaces (the origin must be inside the room).
+    /// Returns the hit and which surface: 0 floor, 1 ceiling, 2 wall.
+    #[inline]
+    pub fn hit_room(&self, o: Vec3, d: Vec3) -> (Hit, u8) {
+        let mut best = Hit {
+            t: f32::MAX,
+            normal: Vec3::Z,
+        };
+        let mut which = 0u8;
+        if d.z < 0.0 {
+            best.t = -o.z / d.z;
+        } else if d.z > 0.0 {
+            best.t = (self.height_m - o.z) / d.z;
+            best.normal = -Vec3::Z;
+            which = 1;
+        }
+        if d.x != 0.0 {
+            let (t, n) = if d.x < 0.0 {
+                (-o.x / d.x, Vec3::X)
+            } else {
+                ((self.size.x - o.x) / d.x, -Vec3::X)
+            };
+            if t < best.t {
+                best = Hit { t, normal: n };
+                which = 2;
+            }
+        }
+        if d.y != 0.0 {
+            let (t, n) = if d.y < 0.0 {
+                (-o.y / d.y, Vec3::Y)
+            } else {
+                ((self.size.y - o.y) / d.y, -Vec3::Y)
+            };
+            if t < best.t {
+                best = Hit { t, normal: n };
+                which = 2;
+            }
+        }
+        (best, which)
+    }
+}
+
+impl Primitive {
+    /// Ray parameter of the nearest hit in (0, t_max), if any.
+    #[inline]
+    pub fn intersect(&self, o: Vec3, d: Vec3, t_max: f32) -> Option<f32> {
+        let lo = self.local_from_world * (o - self.center);
+        let ld = self.local_from_world * d;
+        match self.shape {
+            Shape::Box { half } => {
+                let inv = ld.recip();
+                let t0 = (-half - lo) * inv;
+                let t1 = (half - lo) * inv;
+                let tn = t0.min(t1).max_element();
+                let tf = t0.max(t1).min_element();
+                (tn <= tf && tn > 0.0 && tn < t_max).then_some(tn)
+            }
+            Shape::Cylinder { radius, half_len } => {
+                let mut best = t_max;
+                let a = ld.x * ld.x + ld.y * ld.y;
+                if a > 1e-12 {
+                    let b = lo.x * ld.x + lo.y * ld.y;
+                    let c = lo.x * lo.x + lo.y * lo.y - radius * radius;
+                    let disc = b * b - a * c;
+                    if disc >= 0.0 {
+                        let t = (-b - disc.sqrt()) / a;
+                        if t > 0.0 && t < best && (lo.z + t * ld.z).abs() <= half_len {
+                            best = t;
+                        }
+                    }
+                }
+                if ld.z != 0.0 {
+                    let cap = if ld.z < 0.0 { half_len } else { -half_len };
+                    let t = (cap - lo.z) / ld.z;
+                    if t > 0.0 && t < best {
+                        let (x, y) = (lo.x + t * ld.x, lo.y + t * ld.y);
+                        if x * x + y * y <= radius * radius {
+                            best = t;
+                        }
+                    }
+                }
+                (best < t_max).then_some(best)
+            }
+        }
+    }
+
+    /// Unit world normal at world point `p` on the surface.
+    #[inline]
+    pub fn normal_at(&self, p: Vec3) -> Vec3 {
+        let l = self.local_from_world * (p - self.center);
+        let ln = match self.shape {
+            Shape::Box { half } => {
+                let q = (l / half).abs();
+                if q.x >= q.y && q.x >= q.z {
+                    Vec3::new(l.x.signum(), 0.0, 0.0)
+                } else if q.y >= q.z {
+                    Vec3::new(0.0, l.y.signum(), 0.0)
+                } else {
+                    Vec3::new(0.0, 0.0, l.z.signum())
+                }
+            }
+            Shape::Cylinder { radius, half_len } => {
+                let radial = Vec2::new(l.x, l.y);
+                if l.z.abs() / half_len > radial.length() / radius {
+                    Vec3::new(0.0, 0.0, l.z.signum())
+                } else {
+                    radial.normalize_or_zero().extend(0.0)
+                }
+            }
+        };
+        self.local_from_world.transpose() * ln
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_and_cylinder_hits() {
+        let b = Primitive {
+            center: Vec3::new(0.0, 0.0, 0.5),
+            local_from_world: Mat3::IDENTITY,
+            shape: Shape::Box {
+                half: Vec3::splat(0.5),
+            },
+            material: 0,
+        };
+        let t = b.intersect(Vec3::new(-2.0, 0.0, 0.5), Vec3::X, 10.0);
+        assert!((t.unwrap_or(0.0) - 1.5).abs() < 1e-6);
+        assert_eq!(b.normal_at(Vec3::new(-0.5, 0.0, 0.5)), -Vec3::X);
+        let c = Primitive {
+            shape: Shape::Cylinder {
+                radius: 0.5,
+                half_len: 0.5,
+            },
+            ..b
+        };
+        let t = c.intersect(Vec3::new(0.0, 0.0, 3.0), -Vec3::Z, 10.0);
+        assert!((t.unwrap_or(0.0) - 2.0).abs() < 1e-6);
+        assert!(c
+            .intersect(Vec3::new(0.0, 0.6, 3.0), -Vec3::Z, 10.0)
+            .is_none());
+    }
+}
