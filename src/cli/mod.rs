@@ -2,6 +2,7 @@
 
 pub mod config_cmd;
 pub mod logging;
+pub mod record;
 
 use clap::{Parser, Subcommand};
 
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the documented default configuration, or check a configuration file.
     Config(config_cmd::Args),
+    /// Record frames (today: the synthetic camera, with ground truth) in the replay format.
+    Record(record::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -27,5 +30,6 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
+        Command::Record(a) => record::run(a),
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod attitude;
 pub mod frame;
+pub mod replay;
 pub mod rgbd;
 pub mod synthetic;
 

@@ -136,12 +136,12 @@ impl Trajectory {
         let pitch0 = max_tilt * rng.range_f32(-0.2, 0.5) as f64;
         let room = (max_tilt - pitch0.abs()).max(0.0);
         let p1 = room * rng.range_f32(0.3, 0.75) as f64;
-        let p2 = (room - p1) * rng.range_f32(0.2, 0.9) as f64;
+        let p2 = (room - p1) * rng.range_f32(0.1, 0.4) as f64;
         let r1 = max_tilt * rng.range_f32(0.3, 0.75) as f64;
-        let r2 = (max_tilt - r1) * rng.range_f32(0.2, 0.9) as f64;
+        let r2 = (max_tilt - r1) * rng.range_f32(0.1, 0.4) as f64;
         let fr = |rng: &mut Rng, k: f64| f * k * rng.range_f32(0.7, 1.3) as f64;
-        let (fp1, fp2) = (fr(&mut rng, 1.0), fr(&mut rng, 2.7));
-        let (fr1, fr2) = (fr(&mut rng, 1.1), fr(&mut rng, 3.1));
+        let (fp1, fp2) = (fr(&mut rng, 1.0), fr(&mut rng, 2.1));
+        let (fr1, fr2) = (fr(&mut rng, 1.1), fr(&mut rng, 2.3));
         let pitch = [Wave::draw(&mut rng, p1, fp1), Wave::draw(&mut rng, p2, fp2)];
         let roll = [Wave::draw(&mut rng, r1, fr1), Wave::draw(&mut rng, r2, fr2)];
         let bias = |rng: &mut Rng, b: f32| {
