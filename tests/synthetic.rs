@@ -387,3 +387,39 @@ fn write_previews() {
         save("truth", &label_rgb);
     }
 }
+
+/// CPU time of this thread in seconds (utime + stime from /proc; Linux only, 10 ms ticks).
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Prints the CPU time per rendered frame (not an assertion: speed lives in the bench). Run with
+/// `cargo test --release --test synthetic -- --ignored --nocapture cpu_time`.
+#[test]
+#[ignore]
+fn cpu_time_per_frame() {
+    for (w, h) in [(848u32, 480u32), (640, 480)] {
+        let c = SyntheticConfig {
+            width: w,
+            height: h,
+            ..cfg(1)
+        };
+        let mut cam = SyntheticCamera::new(&c).expect("camera");
+        let (mut frame, mut truth) = (Frame::default(), Truth::default());
+        cam.render_into(&mut frame, &mut truth).expect("warm-up");
+        let n = 90;
+        let t0 = thread_cpu_s().unwrap_or(0.0);
+        for _ in 0..n {
+            cam.render_into(&mut frame, &mut truth).expect("render");
+        }
+        let t1 = thread_cpu_s().unwrap_or(0.0);
+        println!(
+            "{w}x{h}: {:.2} ms CPU per frame over {n} frames",
+            (t1 - t0) * 1e3 / n as f64
+        );
+    }
+}

@@ -14,10 +14,10 @@
 //! quantised to the depth scale. The normal deviate is an Irwin-Hall sum of four 12-bit uniforms
 //! from one 64-bit draw (bounded at +-3.46 sigma; cheap and seeded).
 
-use glam::Vec3;
+use glam::{Mat3A, Vec3, Vec3A};
 
 use super::motion::CameraPose;
-use super::scene::{class, Scene};
+use super::scene::{class, Scene, Shape};
 use crate::ingest::Intrinsics;
 use crate::util::rng::Rng;
 
@@ -57,12 +57,67 @@ pub struct Targets<'a> {
     pub instance: &'a mut [u8],
 }
 
-/// The renderer's per-frame working memory (tile candidate masks), sized once.
+/// A primitive prepared for one frame: the camera origin already in its local frame.
+#[derive(Debug, Clone, Copy)]
+struct PrimCache {
+    rot: Mat3A,
+    lo: Vec3A,
+    half: Vec3A,
+    radius: f32,
+    half_len: f32,
+    is_box: bool,
+}
+
+impl PrimCache {
+    /// Ray parameter of the nearest hit in (0, t_max) for world direction `d`, if any.
+    #[inline(always)]
+    fn intersect(&self, d: Vec3A, t_max: f32) -> Option<f32> {
+        let ld = self.rot * d;
+        let lo = self.lo;
+        if self.is_box {
+            let inv = ld.recip();
+            let t0 = (-self.half - lo) * inv;
+            let t1 = (self.half - lo) * inv;
+            let tn = t0.min(t1).max_element();
+            let tf = t0.max(t1).min_element();
+            return (tn <= tf && tn > 0.0 && tn < t_max).then_some(tn);
+        }
+        let (radius, half_len) = (self.radius, self.half_len);
+        let mut best = t_max;
+        let a = ld.x * ld.x + ld.y * ld.y;
+        if a > 1e-12 {
+            let b = lo.x * ld.x + lo.y * ld.y;
+            let c = lo.x * lo.x + lo.y * lo.y - radius * radius;
+            let disc = b * b - a * c;
+            if disc >= 0.0 {
+                let t = (-b - disc.sqrt()) / a;
+                if t > 0.0 && t < best && (lo.z + t * ld.z).abs() <= half_len {
+                    best = t;
+                }
+            }
+        }
+        if ld.z != 0.0 {
+            let cap = if ld.z < 0.0 { half_len } else { -half_len };
+            let t = (cap - lo.z) / ld.z;
+            if t > 0.0 && t < best {
+                let (x, y) = (lo.x + t * ld.x, lo.y + t * ld.y);
+                if x * x + y * y <= radius * radius {
+                    best = t;
+                }
+            }
+        }
+        (best < t_max).then_some(best)
+    }
+}
+
+/// The renderer's per-frame working memory (tile candidate masks, prepared primitives), sized
+/// once: after the first frame nothing is allocated.
 #[derive(Debug, Clone, Default)]
 pub struct Renderer {
     masks: Vec<u64>,
     tiles_x: usize,
     tiles_y: usize,
+    prims: Vec<PrimCache>,
 }
 
 impl Renderer {
@@ -74,6 +129,7 @@ impl Renderer {
             masks: vec![0; tiles_x * tiles_y],
             tiles_x,
             tiles_y,
+            prims: Vec::new(),
         }
     }
 
@@ -156,21 +212,60 @@ impl Renderer {
         out: Targets<'_>,
     ) {
         self.cull(scene, pose, k);
-        let rot = pose.world_from_camera();
-        let o = pose.position;
+        let o3 = pose.position;
+        self.prims.clear();
+        self.prims.extend(scene.prims.iter().map(|p| {
+            let (is_box, half, radius, half_len) = match p.shape {
+                Shape::Box { half } => (true, half, 0.0, 0.0),
+                Shape::Cylinder { radius, half_len } => (false, Vec3::ZERO, radius, half_len),
+            };
+            PrimCache {
+                rot: Mat3A::from(p.local_from_world),
+                lo: Vec3A::from(p.local_from_world * (o3 - p.center)),
+                half: half.into(),
+                radius,
+                half_len,
+                is_box,
+            }
+        }));
+        let rot = Mat3A::from(pose.world_from_camera());
+        let o = Vec3A::from(o3);
         let step = rot.x_axis / k.fx;
         let inv_fx = 1.0 / k.fx;
         let light = Vec3::new(0.3, 0.2, 1.0).normalize();
         let (width, height) = (k.width as usize, k.height as usize);
         let inv_scale = 1.0 / sensor.depth_scale_m;
+        let (room_x, room_y, room_z) = (scene.size.x, scene.size.y, scene.height_m);
         for v in 0..height {
             let ty = v / TILE;
-            let d_row = rot * Vec3::new(-k.cx / k.fx, (v as f32 - k.cy) / k.fy, 1.0);
+            let d_row = rot * Vec3A::new(-k.cx / k.fx, (v as f32 - k.cy) / k.fy, 1.0);
             for tx in 0..self.tiles_x {
                 let mask = self.masks[ty * self.tiles_x + tx];
                 for u in tx * TILE..((tx + 1) * TILE).min(width) {
                     let d = d_row + step * u as f32;
-                    let (mut hit, which) = scene.hit_room(o, d);
+                    // Room: floor, ceiling and the four walls, by the exit distance per axis.
+                    let inv = d.recip();
+                    let (mut t, mut which, mut normal) = if d.z < 0.0 {
+                        (-o.z * inv.z, 0u8, Vec3A::Z)
+                    } else {
+                        ((room_z - o.z) * inv.z, 1u8, Vec3A::NEG_Z)
+                    };
+                    let (tx_w, nx) = if d.x < 0.0 {
+                        (-o.x * inv.x, Vec3A::X)
+                    } else {
+                        ((room_x - o.x) * inv.x, Vec3A::NEG_X)
+                    };
+                    if tx_w < t {
+                        (t, which, normal) = (tx_w, 2, nx);
+                    }
+                    let (ty_w, ny) = if d.y < 0.0 {
+                        (-o.y * inv.y, Vec3A::Y)
+                    } else {
+                        ((room_y - o.y) * inv.y, Vec3A::NEG_Y)
+                    };
+                    if ty_w < t {
+                        (t, which, normal) = (ty_w, 2, ny);
+                    }
                     let mut hit_prim = usize::MAX;
                     let mut hit_obj = usize::MAX;
                     let mut m = mask;
@@ -178,13 +273,19 @@ impl Renderer {
                         let oi = m.trailing_zeros() as usize;
                         m &= m - 1;
                         for pi in scene.objects[oi].prims.clone() {
-                            if let Some(t) = scene.prims[pi].intersect(o, d, hit.t) {
-                                hit.t = t;
+                            if let Some(th) = self.prims[pi].intersect(d, t) {
+                                t = th;
                                 hit_prim = pi;
                                 hit_obj = oi;
                             }
                         }
                     }
+                    let hit = super::scene::Hit {
+                        t,
+                        normal: normal.into(),
+                    };
+                    let d = Vec3::from(d);
+                    let o = o3;
                     let p = o + d * hit.t;
                     let mut ao = 1.0;
                     let (normal, material, label, inst, s, t) = if hit_prim != usize::MAX {
@@ -227,17 +328,21 @@ impl Renderer {
                             }
                         }
                     };
-                    let dlen = d.length();
+                    let dlen2 = d.length_squared();
+                    let dlen = dlen2.sqrt();
                     let cos_i = (normal.dot(d) / dlen).abs();
-                    let footprint = hit.t * dlen * inv_fx / cos_i.max(0.02).sqrt();
-                    let tex = scene.materials[material].sample(s, t, footprint);
+                    // Squared pixel footprint on the surface (geometric mean of the two axes).
+                    let tex_m = &scene.materials[material];
+                    let fp = hit.t * inv_fx * tex_m.texels_per_m();
+                    let tex = tex_m.sample_sq(s, t, fp * fp * dlen2 / cos_i.max(0.02));
                     let shade = (0.6 + 0.42 * normal.dot(light).max(0.0)) * ao;
                     let r = rng.next_u64();
-                    // Colour: albedo * shading + +-2 levels of sensor noise.
-                    let cn = ((r >> 48) & 0x7) as f32 - 3.5;
+                    // Colour: albedo * shading (8.8 fixed point) + up to 2 levels of sensor noise.
+                    let shade_fx = (shade * 256.0) as u32;
+                    let noise = ((r >> 48) & 0x7) as u32 * 128;
                     let i3 = (v * width + u) * 3;
                     for (dst, &src) in out.color[i3..i3 + 3].iter_mut().zip(&tex) {
-                        *dst = (src as f32 * shade + cn * 0.6).clamp(0.0, 255.0) as u8;
+                        *dst = ((src as u32 * shade_fx + noise) >> 8).min(255) as u8;
                     }
                     // Depth.
                     let z = hit.t;
@@ -260,7 +365,7 @@ impl Renderer {
                             + ((r >> 36) & 0xFFF);
                         let n = (sum as f32 * (1.0 / 4096.0) - 2.0) * 1.732_050_8;
                         let zn = z + sensor.noise_k * z * z * n;
-                        out.depth[i] = (zn * inv_scale).round().clamp(1.0, 65535.0) as u16;
+                        out.depth[i] = (zn * inv_scale + 0.5).clamp(1.0, 65535.0) as u16;
                         out.labels[i] = label;
                     } else {
                         out.depth[i] = 0;

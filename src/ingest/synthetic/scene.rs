@@ -535,8 +535,9 @@ impl Scene {
     /// Floor ambient-occlusion factor at world (x, y).
     #[inline]
     pub fn floor_ao(&self, x: f32, y: f32) -> f32 {
-        let ix = ((x / self.ao_cell_m + 0.5) as usize).min(self.ao_n.0 - 1);
-        let iy = ((y / self.ao_cell_m + 0.5) as usize).min(self.ao_n.1 - 1);
+        let inv = 1.0 / self.ao_cell_m;
+        let ix = ((x * inv + 0.5) as usize).min(self.ao_n.0 - 1);
+        let iy = ((y * inv + 0.5) as usize).min(self.ao_n.1 - 1);
         self.ao[iy * self.ao_n.0 + ix]
     }
 

@@ -18,8 +18,8 @@ struct Level {
     size: u32,
     /// log2(size): texel index = (y << shift) | x.
     shift: u32,
-    /// `size * size` RGB texels.
-    texels: Vec<[u8; 3]>,
+    /// `size * size` texels, RGB in the low three bytes (one aligned load per lookup).
+    texels: Vec<u32>,
 }
 
 /// A baked, seamlessly tiling texture with its mip chain.
@@ -363,10 +363,11 @@ impl Texture {
 
     fn from_level0(size: u32, texels: Vec<[u8; 3]>, texel_m: f32) -> Self {
         let mean_luma = texels.iter().map(|&t| luma(t)).sum::<f32>() / texels.len().max(1) as f32;
+        let pack = |t: [u8; 3]| u32::from_le_bytes([t[0], t[1], t[2], 0]);
         let mut levels = vec![Level {
             size,
             shift: size.trailing_zeros(),
-            texels,
+            texels: texels.iter().map(|&t| pack(t)).collect(),
         }];
         while let Some(prev) = levels.last() {
             if prev.size <= 1 {
@@ -378,16 +379,17 @@ impl Texture {
                 for x in 0..s {
                     let mut acc = [0u32; 3];
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let p = prev.texels[(((2 * y + dy) << prev.shift) | (2 * x + dx)) as usize];
+                        let p = prev.texels[(((2 * y + dy) << prev.shift) | (2 * x + dx)) as usize]
+                            .to_le_bytes();
                         for c in 0..3 {
                             acc[c] += p[c] as u32;
                         }
                     }
-                    t.push([
+                    t.push(pack([
                         ((acc[0] + 2) / 4) as u8,
                         ((acc[1] + 2) / 4) as u8,
                         ((acc[2] + 2) / 4) as u8,
-                    ]);
+                    ]));
                 }
             }
             levels.push(Level {
@@ -414,10 +416,18 @@ impl Texture {
     /// Texel at world coordinates (s, t) metres for a pixel footprint of `footprint_m` metres.
     #[inline]
     pub fn sample(&self, s: f32, t: f32, footprint_m: f32) -> [u8; 3] {
-        let ratio = footprint_m * self.inv_texel[0];
-        // floor(log2(ratio)) from the float's exponent; ratios below 1 use level 0.
-        let lvl = if ratio > 1.0 {
-            (((ratio.to_bits() >> 23) as i32 - 127).max(0) as usize).min(self.levels.len() - 1)
+        let r = footprint_m * self.inv_texel[0];
+        self.sample_sq(s, t, r * r)
+    }
+
+    /// Like [`Self::sample`] with the squared footprint already in level-0 texels
+    /// (`footprint_texels_sq`), which saves the caller a square root.
+    #[inline]
+    pub fn sample_sq(&self, s: f32, t: f32, footprint_texels_sq: f32) -> [u8; 3] {
+        // floor(log2(ratio)) = floor(log2(ratio^2) / 2) from the float's exponent; below 1: level 0.
+        let lvl = if footprint_texels_sq > 1.0 {
+            ((((footprint_texels_sq.to_bits() >> 23) as i32 - 127) >> 1).max(0) as usize)
+                .min(self.levels.len() - 1)
         } else {
             0
         };
@@ -426,7 +436,14 @@ impl Texture {
         let mask = level.size as i32 - 1;
         let x = ifloor(s * inv) & mask;
         let y = ifloor(t * inv) & mask;
-        level.texels[((y << level.shift) | x) as usize]
+        let [r, g, b, _] = level.texels[((y << level.shift) | x) as usize].to_le_bytes();
+        [r, g, b]
+    }
+
+    /// Texels per metre at level 0.
+    #[inline]
+    pub fn texels_per_m(&self) -> f32 {
+        self.inv_texel[0]
     }
 }
 
