@@ -423,3 +423,80 @@ fn cpu_time_per_frame() {
         );
     }
 }
+
+/// `$MOSTS_SHARED`, then `<crate>/../shared`, then `/work/shared`.
+fn shared_dir() -> Option<std::path::PathBuf> {
+    let crate_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::env::var_os("MOSTS_SHARED")
+        .map(std::path::PathBuf::from)
+        .into_iter()
+        .chain([crate_dir.join("../shared"), "/work/shared".into()])
+        .find(|p| p.is_dir())
+}
+
+#[test]
+fn image_textures_are_used_and_bad_files_skipped() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let class_dir = tmp.path().join("Checker");
+    std::fs::create_dir_all(&class_dir).expect("mkdir");
+    let mut px = vec![0u8; 32 * 32 * 3];
+    for (i, p) in px.chunks_exact_mut(3).enumerate() {
+        let on = ((i % 32) / 4 + (i / 32) / 4) % 2 == 0;
+        p.copy_from_slice(if on { &[250, 250, 250] } else { &[120, 40, 40] });
+    }
+    image::save_buffer(
+        class_dir.join("a.png"),
+        &px,
+        32,
+        32,
+        image::ExtendedColorType::Rgb8,
+    )
+    .expect("png");
+    std::fs::write(class_dir.join("broken.png"), b"not a png").expect("write");
+    let c = SyntheticConfig {
+        texture_dir: tmp.path().display().to_string(),
+        image_texture_probability: 1.0,
+        ..cfg(2)
+    };
+    let cam = SyntheticCamera::new(&c).expect("camera");
+    assert!(
+        cam.scene().floor_pattern.is_none(),
+        "floor uses the image texture"
+    );
+    let skipped = cam.skipped_textures();
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    assert!(skipped[0].0.ends_with("broken.png"));
+}
+
+/// With the shared texture photos present, render a room with a photographed floor and save it.
+#[test]
+fn shared_photo_floor_preview() {
+    let Some(shared) = shared_dir() else {
+        println!("skipping: no shared/ folder (set MOSTS_SHARED)");
+        return;
+    };
+    let dir = shared.join("textures/ambientcg/WoodFloor");
+    if !dir.is_dir() {
+        println!("skipping: {} absent", dir.display());
+        return;
+    }
+    let c = SyntheticConfig {
+        texture_dir: dir.display().to_string(),
+        image_texture_probability: 1.0,
+        ..cfg(3)
+    };
+    let mut cam = SyntheticCamera::new(&c).expect("camera");
+    assert!(cam.scene().floor_pattern.is_none());
+    let (mut frame, mut truth) = (Frame::default(), Truth::default());
+    cam.render_into(&mut frame, &mut truth).expect("render");
+    let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/synthetic");
+    std::fs::create_dir_all(&out).expect("mkdir");
+    image::save_buffer(
+        out.join("photo_floor_color.png"),
+        &frame.color.data,
+        frame.color.width,
+        frame.color.height,
+        image::ExtendedColorType::Rgb8,
+    )
+    .expect("write preview");
+}
