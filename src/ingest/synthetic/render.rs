@@ -235,6 +235,7 @@ impl Renderer {
         let light = Vec3::new(0.3, 0.2, 1.0).normalize();
         let (width, height) = (k.width as usize, k.height as usize);
         let inv_scale = 1.0 / sensor.depth_scale_m;
+        let dark_luma_fx = (sensor.dark_luma * 255.0 * 256.0) as u32;
         let (room_x, room_y, room_z) = (scene.size.x, scene.size.y, scene.height_m);
         for v in 0..height {
             let ty = v / TILE;
@@ -350,10 +351,9 @@ impl Renderer {
                         && z <= sensor.max_range_m
                         && cos_i >= sensor.cos_grazing;
                     if valid {
-                        let luma =
-                            (0.299 * tex[0] as f32 + 0.587 * tex[1] as f32 + 0.114 * tex[2] as f32)
-                                * (1.0 / 255.0);
-                        if luma < sensor.dark_luma {
+                        // Luminance x 256 x 255 (Rec. 601 weights in 8-bit fixed point).
+                        let luma = 77 * tex[0] as u32 + 150 * tex[1] as u32 + 29 * tex[2] as u32;
+                        if luma < dark_luma_fx {
                             valid = !rng.chance(sensor.dark_dropout);
                         }
                     }

@@ -14,12 +14,42 @@ use crate::util::rng::Rng;
 /// One level of a mip chain.
 #[derive(Debug, Clone)]
 struct Level {
-    /// Side length in texels (power of two).
+    /// Side length in texels (power of two, at least 4).
     size: u32,
-    /// log2(size): texel index = (y << shift) | x.
+    /// log2(size).
     shift: u32,
-    /// `size * size` texels, RGB in the low three bytes (one aligned load per lookup).
+    /// `size * size` texels, RGB in the low three bytes (one aligned load per lookup), stored in
+    /// 4 x 4 blocks of 64 bytes (one cache line) so that perspective-skewed walks over the floor
+    /// touch few lines; see [`Level::index`].
     texels: Vec<u32>,
+}
+
+impl Level {
+    /// Position of texel (x, y) in the blocked layout.
+    #[inline(always)]
+    fn index(&self, x: u32, y: u32) -> usize {
+        let block = ((y >> 2) << (self.shift - 2)) | (x >> 2);
+        ((block << 4) | ((y & 3) << 2) | (x & 3)) as usize
+    }
+
+    fn from_rows(size: u32, rows: &[u32]) -> Self {
+        let mut l = Self {
+            size,
+            shift: size.trailing_zeros(),
+            texels: vec![0; (size * size) as usize],
+        };
+        for y in 0..size {
+            for x in 0..size {
+                let i = l.index(x, y);
+                l.texels[i] = rows[(y * size + x) as usize];
+            }
+        }
+        l
+    }
+
+    fn at(&self, x: u32, y: u32) -> [u8; 4] {
+        self.texels[self.index(x, y)].to_le_bytes()
+    }
 }
 
 /// A baked, seamlessly tiling texture with its mip chain.
@@ -364,13 +394,11 @@ impl Texture {
     fn from_level0(size: u32, texels: Vec<[u8; 3]>, texel_m: f32) -> Self {
         let mean_luma = texels.iter().map(|&t| luma(t)).sum::<f32>() / texels.len().max(1) as f32;
         let pack = |t: [u8; 3]| u32::from_le_bytes([t[0], t[1], t[2], 0]);
-        let mut levels = vec![Level {
-            size,
-            shift: size.trailing_zeros(),
-            texels: texels.iter().map(|&t| pack(t)).collect(),
-        }];
+        let rows: Vec<u32> = texels.iter().map(|&t| pack(t)).collect();
+        let mut levels = vec![Level::from_rows(size, &rows)];
+        // Mip levels down to 4 x 4 (the block size).
         while let Some(prev) = levels.last() {
-            if prev.size <= 1 {
+            if prev.size <= 4 {
                 break;
             }
             let s = prev.size / 2;
@@ -379,8 +407,7 @@ impl Texture {
                 for x in 0..s {
                     let mut acc = [0u32; 3];
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let p = prev.texels[(((2 * y + dy) << prev.shift) | (2 * x + dx)) as usize]
-                            .to_le_bytes();
+                        let p = prev.at(2 * x + dx, 2 * y + dy);
                         for c in 0..3 {
                             acc[c] += p[c] as u32;
                         }
@@ -392,11 +419,7 @@ impl Texture {
                     ]));
                 }
             }
-            levels.push(Level {
-                size: s,
-                shift: s.trailing_zeros(),
-                texels: t,
-            });
+            levels.push(Level::from_rows(s, &t));
         }
         let inv_texel = (0..levels.len())
             .map(|l| 1.0 / ((1u32 << l) as f32 * texel_m))
@@ -433,10 +456,12 @@ impl Texture {
         };
         let level = &self.levels[lvl];
         let inv = self.inv_texel[lvl];
-        let mask = level.size as i32 - 1;
-        let x = ifloor(s * inv) & mask;
-        let y = ifloor(t * inv) & mask;
-        let [r, g, b, _] = level.texels[((y << level.shift) | x) as usize].to_le_bytes();
+        let mask = level.size - 1;
+        // Truncation equals floor for the non-negative coordinates inside the room; outside it
+        // the pattern is merely mirrored, the index stays in range either way.
+        let x = (s * inv) as i32 as u32 & mask;
+        let y = (t * inv) as i32 as u32 & mask;
+        let [r, g, b, _] = level.at(x, y);
         [r, g, b]
     }
 
@@ -522,7 +547,7 @@ mod tests {
         let a = Texture::procedural(Pattern::WoodPlanks, 64, 1.0, &mut Rng::new(3));
         let b = Texture::procedural(Pattern::WoodPlanks, 64, 1.0, &mut Rng::new(3));
         assert_eq!(a.levels[0].texels, b.levels[0].texels);
-        assert_eq!(a.levels.last().map(|l| l.size), Some(1));
+        assert_eq!(a.levels.last().map(|l| l.size), Some(4));
         // Sampling one tile period apart gives the same texel.
         assert_eq!(a.sample(0.3, 0.7, 0.0), a.sample(1.3, 2.7, 0.0));
     }
