@@ -65,6 +65,9 @@ pub struct SyntheticConfig {
     pub dark_luma: f32,
     /// Depth dropout probability on dark surfaces.
     pub dark_dropout: f32,
+    /// Stereo baseline, metres: surfaces the second imager cannot see (left of near objects)
+    /// get no depth (D455: 0.095; 0 = off).
+    pub stereo_baseline_m: f32,
     /// Smallest room side, metres.
     pub room_size_min_m: f32,
     /// Largest room side, metres.
@@ -134,6 +137,7 @@ impl Default for SyntheticConfig {
             grazing_angle_deg: 82.0,
             dark_luma: 0.08,
             dark_dropout: 0.7,
+            stereo_baseline_m: 0.095,
             room_size_min_m: 4.0,
             room_size_max_m: 8.0,
             room_height_m: 2.6,
@@ -183,6 +187,7 @@ impl SyntheticConfig {
         check_range(&f("grazing_angle_deg"), self.grazing_angle_deg, 0.0, 90.0)?;
         check_range(&f("dark_luma"), self.dark_luma, 0.0, 1.0)?;
         check_range(&f("dark_dropout"), self.dark_dropout, 0.0, 1.0)?;
+        check_range(&f("stereo_baseline_m"), self.stereo_baseline_m, 0.0, 0.5)?;
         check_range(&f("room_size_min_m"), self.room_size_min_m, 2.5, 50.0)?;
         check_range(
             &f("room_size_max_m"),
@@ -404,6 +409,7 @@ impl SyntheticCamera {
             dark_luma: cfg.dark_luma,
             dark_dropout: cfg.dark_dropout,
             depth_scale_m: cfg.depth_scale_m,
+            baseline_m: cfg.stereo_baseline_m,
         };
         let mut truth = Truth::default();
         truth.reshape(cfg.width, cfg.height);

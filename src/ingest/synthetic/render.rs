@@ -12,7 +12,9 @@
 //! beyond `grazing_angle_deg`, and with probability `dark_dropout` on surfaces darker than
 //! `dark_luma`; otherwise z + N(0, sigma(z)) with sigma = k z^2 (k from the RMS fraction at 4 m),
 //! quantised to the depth scale. The normal deviate is an Irwin-Hall sum of four 12-bit uniforms
-//! from one 64-bit draw (bounded at +-3.46 sigma; cheap and seeded).
+//! from one 64-bit draw (bounded at +-3.46 sigma; cheap and seeded). Surfaces hidden from the
+//! second imager of the stereo pair (`baseline_m` to the right) get no depth either: the invalid
+//! band left of near objects that D400 cameras show.
 
 use glam::{Mat3A, Vec3, Vec3A};
 
@@ -43,6 +45,8 @@ pub struct SensorModel {
     pub dark_dropout: f32,
     /// Metres per depth unit.
     pub depth_scale_m: f32,
+    /// Stereo baseline for the occlusion shadow, metres (0 = no shadow).
+    pub baseline_m: f32,
 }
 
 /// Output buffers of one render (all `width * height` long, colour 3 bytes a pixel).
@@ -118,6 +122,8 @@ pub struct Renderer {
     tiles_x: usize,
     tiles_y: usize,
     prims: Vec<PrimCache>,
+    /// Noise-free depth of the current row (0 = no measurement), for the stereo shadow.
+    row_z: Vec<f32>,
 }
 
 impl Renderer {
@@ -130,6 +136,7 @@ impl Renderer {
             tiles_x,
             tiles_y,
             prims: Vec::new(),
+            row_z: vec![0.0; width as usize],
         }
     }
 
@@ -209,7 +216,7 @@ impl Renderer {
         k: &Intrinsics,
         sensor: &SensorModel,
         rng: &mut Rng,
-        out: Targets<'_>,
+        mut out: Targets<'_>,
     ) {
         self.cull(scene, pose, k);
         let o3 = pose.position;
@@ -372,7 +379,34 @@ impl Renderer {
                         out.labels[i] = label | class::NO_DEPTH_FLAG;
                     }
                     out.instance[i] = inst;
+                    self.row_z[u] = if valid { z } else { 0.0 };
                 }
+            }
+            if sensor.baseline_m > 0.0 {
+                self.stereo_shadow(v, width, k.fx * sensor.baseline_m, &mut out);
+            }
+        }
+    }
+
+    /// Stereo occlusion ("depth shadow"): a point that the second imager, `baseline_m` to the
+    /// right, cannot see because a nearer surface covers it gets no depth. Pixel u lands at
+    /// u - f B / z in the second image; scanning right to left, a pixel whose landing spot lies
+    /// more than a pixel right of the leftmost landing spot of the pixels to its right is hidden.
+    /// Uses the noise-free depth of the row, so flat surfaces never shadow themselves.
+    fn stereo_shadow(&mut self, v: usize, width: usize, f_b: f32, out: &mut Targets<'_>) {
+        let mut min_x = f32::MAX;
+        for u in (0..width).rev() {
+            let z = self.row_z[u];
+            if z <= 0.0 {
+                continue;
+            }
+            let x = u as f32 - f_b / z;
+            if x > min_x + 1.0 {
+                let i = v * width + u;
+                out.depth[i] = 0;
+                out.labels[i] |= class::NO_DEPTH_FLAG;
+            } else {
+                min_x = min_x.min(x);
             }
         }
     }
