@@ -402,12 +402,15 @@ fn thread_cpu_s() -> Option<f64> {
 #[test]
 #[ignore]
 fn cpu_time_per_frame() {
-    for (w, h) in [(848u32, 480u32), (640, 480)] {
-        let c = SyntheticConfig {
+    for (w, h, objects) in [(848u32, 480u32, true), (640, 480, true), (848, 480, false)] {
+        let mut c = SyntheticConfig {
             width: w,
             height: h,
             ..cfg(1)
         };
+        if !objects {
+            (c.table_count, c.furniture_count, c.small_object_count) = (0, 0, 0);
+        }
         let mut cam = SyntheticCamera::new(&c).expect("camera");
         let (mut frame, mut truth) = (Frame::default(), Truth::default());
         cam.render_into(&mut frame, &mut truth).expect("warm-up");
@@ -418,7 +421,8 @@ fn cpu_time_per_frame() {
         }
         let t1 = thread_cpu_s().unwrap_or(0.0);
         println!(
-            "{w}x{h}: {:.2} ms CPU per frame over {n} frames",
+            "{w}x{h}{}: {:.2} ms CPU per frame over {n} frames",
+            if objects { "" } else { " (empty room)" },
             (t1 - t0) * 1e3 / n as f64
         );
     }
