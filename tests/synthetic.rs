@@ -504,3 +504,23 @@ fn shared_photo_floor_preview() {
     )
     .expect("write preview");
 }
+
+#[test]
+fn paced_stream_delivers_in_order() {
+    let c = SyntheticConfig {
+        paced: true,
+        fps: 200.0,
+        frames: 3,
+        width: 64,
+        height: 48,
+        ..cfg(6)
+    };
+    let mut cam = SyntheticCamera::new(&c).expect("camera");
+    let mut f = Frame::default();
+    let mut stamps = Vec::new();
+    while cam.next_into(&mut f).expect("frame") == Next::Frame {
+        stamps.push(f.capture_ns);
+        assert_eq!(cam.truth().seq, f.seq);
+    }
+    assert_eq!(stamps, vec![1_000_000_000, 1_005_000_000, 1_010_000_000]);
+}

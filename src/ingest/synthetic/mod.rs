@@ -520,7 +520,7 @@ impl SyntheticCamera {
 
         // IMU samples with stamps in (previous capture, this capture].
         frame.imu.clear();
-        let prev_ns = capture_ns - self.frame_period_ns;
+        let prev_ns = capture_ns.saturating_sub(self.frame_period_ns);
         let first = prev_ns / self.imu_period_ns + 1;
         let last = capture_ns / self.imu_period_ns;
         for i in first..=last {

@@ -207,8 +207,9 @@ impl Renderer {
         }
     }
 
-    /// Render `scene` from `pose` with intrinsics `k` (whose size must match the renderer's and the
-    /// targets'); `rng` drives the depth noise and dropout.
+    /// Render `scene` from `pose` with intrinsics `k`; `rng` drives the depth noise and dropout.
+    /// The renderer adapts its working memory to `k`'s size (allocating only when it changes);
+    /// targets shorter than `k.width * k.height` pixels leave the call without rendering.
     pub fn render(
         &mut self,
         scene: &Scene,
@@ -218,6 +219,19 @@ impl Renderer {
         rng: &mut Rng,
         mut out: Targets<'_>,
     ) {
+        let n = k.width as usize * k.height as usize;
+        if out.color.len() < n * 3
+            || out.depth.len() < n
+            || out.labels.len() < n
+            || out.instance.len() < n
+        {
+            return;
+        }
+        if self.row_z.len() != k.width as usize
+            || self.tiles_y != (k.height as usize).div_ceil(TILE)
+        {
+            *self = Self::new(k.width, k.height);
+        }
         self.cull(scene, pose, k);
         let o3 = pose.position;
         self.prims.clear();

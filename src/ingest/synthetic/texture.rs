@@ -376,8 +376,10 @@ impl Texture {
     }
 
     /// A texture from an RGB8 image (`width` x `height`, `data` 3 bytes a pixel) that covers
-    /// `tile_m` metres; it is resampled (nearest) to the next power-of-two square.
+    /// `tile_m` metres; it is resampled (nearest) to the next power-of-two square. Pixels missing
+    /// from a too-short `data` read as black.
     pub fn from_rgb8(width: u32, height: u32, data: &[u8], tile_m: f32) -> Self {
+        let (width, height) = (width.max(1), height.max(1));
         let size = width.max(height).next_power_of_two().clamp(4, 2048);
         let mut texels = Vec::with_capacity((size * size) as usize);
         for y in 0..size {
@@ -385,7 +387,8 @@ impl Texture {
             for x in 0..size {
                 let sx = (x as u64 * width as u64 / size as u64) as usize;
                 let i = (sy * width as usize + sx) * 3;
-                texels.push([data[i], data[i + 1], data[i + 2]]);
+                let px = data.get(i..i + 3).unwrap_or(&[0, 0, 0]);
+                texels.push([px[0], px[1], px[2]]);
             }
         }
         Self::from_level0(size, texels, tile_m / size as f32)
