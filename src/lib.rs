@@ -9,6 +9,8 @@
 //!   RANSAC + PCA, masking, obstacle grid).
 //! * [`kernels`]: numeric kernels with a scalar reference and AVX2 / AVX-512 bodies chosen at run time.
 //! * [`nn`]: the MOSTS network engine (MobileNetV3-Large backbone, MOSTS head, checkpoint loading).
+//! * [`train`]: self-supervised training data (texture datasets, Perlin and Voronoi collages) and
+//!   the DTD-protocol metric.
 //! * [`publish`] / [`client`]: iceoryx2 payload types, the publishing side and the planner-side API.
 //!
 //! Dependencies point downwards: `kernels` knows nothing of ours, `nn` uses `kernels` only, `cloud`
@@ -22,5 +24,6 @@ pub mod ingest;
 pub mod kernels;
 pub mod nn;
 pub mod publish;
+pub mod train;
 pub mod util;
 pub mod viz;

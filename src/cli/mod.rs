@@ -1,5 +1,6 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
+pub mod collage;
 pub mod config_cmd;
 pub mod logging;
 
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the documented default configuration, or check a configuration file.
     Config(config_cmd::Args),
+    /// Write Perlin or Voronoi training collages (query, reference, label PNGs) from a texture folder.
+    Collage(collage::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -27,5 +30,6 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
+        Command::Collage(a) => collage::run(a),
     }
 }

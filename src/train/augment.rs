@@ -1,0 +1,326 @@
+//! Random square views of a texture image: the crop and light augmentation of one collage layer
+//! or reference.
+//!
+//! A [`View`] maps an output pixel `(x, y)` of a `size x size` image to a source position: first the
+//! dihedral transform (optional horizontal / vertical flip, then a rotation by `rot x 90` degrees
+//! about the output centre), then the crop: source = `origin + (u + 0.5) * scale - 0.5` (bilinear,
+//! so `scale = 1` with an integer origin copies pixels exactly), then a brightness gain.
+//!
+//! Native resolution: `scale` is drawn around 1 (source pixels per output pixel, `[scale_min,
+//! scale_max]`), so textures keep their own grain instead of being stretched to the output size.
+//! Images smaller than the crop: with [`SmallImage::MirrorTile`] (the default) the source is
+//! extended by mirror tiling (`abc|cba|abc`), which keeps the texture's scale and has no seams of
+//! colour; with [`SmallImage::Upscale`] the crop is shrunk to fit and stretched (the authors resize
+//! every image to 256 x 256).
+
+use serde::{Deserialize, Serialize};
+
+use super::dataset::RgbImage;
+use crate::util::rng::Rng;
+
+/// What to do when an image is smaller than the crop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmallImage {
+    /// Extend the image by mirror tiling and keep the scale.
+    #[default]
+    MirrorTile,
+    /// Shrink the crop to the image and stretch it to the output size.
+    Upscale,
+}
+
+/// Augmentation ranges.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AugmentConfig {
+    /// Random horizontal and vertical flips.
+    pub flips: bool,
+    /// Random rotations by multiples of 90 degrees.
+    pub rotate90: bool,
+    /// Smallest scale (source pixels per output pixel).
+    pub scale_min: f32,
+    /// Largest scale.
+    pub scale_max: f32,
+    /// Brightness gain drawn uniformly from `[1 - brightness, 1 + brightness]`.
+    pub brightness: f32,
+    /// Images smaller than the crop.
+    pub small_image: SmallImage,
+}
+
+impl Default for AugmentConfig {
+    /// Light augmentation: flips, rotations, scale 0.8-1.25, brightness +-15 %.
+    fn default() -> Self {
+        Self {
+            flips: true,
+            rotate90: true,
+            scale_min: 0.8,
+            scale_max: 1.25,
+            brightness: 0.15,
+            small_image: SmallImage::MirrorTile,
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// No augmentation: a crop at scale 1, no flips, no rotation, gain 1.
+    pub fn none() -> Self {
+        Self {
+            flips: false,
+            rotate90: false,
+            scale_min: 1.0,
+            scale_max: 1.0,
+            brightness: 0.0,
+            small_image: SmallImage::MirrorTile,
+        }
+    }
+
+    /// Check ranges.
+    pub fn validate(&self) -> Result<(), super::TrainDataError> {
+        let bad = |field: &'static str, value: f32, expected: &'static str| {
+            super::TrainDataError::OutOfRange {
+                field,
+                value: value.to_string(),
+                expected,
+            }
+        };
+        if !(self.scale_min > 0.05 && self.scale_min <= 8.0) {
+            return Err(bad("scale_min", self.scale_min, "in (0.05, 8]"));
+        }
+        if !(self.scale_max >= self.scale_min && self.scale_max <= 8.0) {
+            return Err(bad("scale_max", self.scale_max, "in [scale_min, 8]"));
+        }
+        if !(0.0..=0.9).contains(&self.brightness) {
+            return Err(bad("brightness", self.brightness, "in [0, 0.9]"));
+        }
+        Ok(())
+    }
+}
+
+/// One random view (crop + augmentation) of an image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Source x of the crop's top-left corner (may exceed the image: mirror tiling).
+    pub origin_x: f32,
+    /// Source y of the crop's top-left corner.
+    pub origin_y: f32,
+    /// Source pixels per output pixel.
+    pub scale: f32,
+    /// Rotation by `rot * 90` degrees (0..4).
+    pub rot: u8,
+    /// Horizontal flip.
+    pub flip_x: bool,
+    /// Vertical flip.
+    pub flip_y: bool,
+    /// Brightness gain.
+    pub gain: f32,
+}
+
+impl View {
+    /// Draw a view of `img` for a `size x size` output. Always draws the same count of numbers.
+    pub fn random(img: &RgbImage, size: usize, cfg: &AugmentConfig, rng: &mut Rng) -> Self {
+        let s_draw = rng.f32();
+        let ox_draw = rng.f32();
+        let oy_draw = rng.f32();
+        let flips = rng.next_u64();
+        let g_draw = rng.f32();
+        let mut scale = cfg.scale_min + (cfg.scale_max - cfg.scale_min) * s_draw;
+        let side = size as f32 * scale;
+        let (w, h) = (img.width as f32, img.height as f32);
+        if cfg.small_image == SmallImage::Upscale && (side > w || side > h) {
+            scale = scale.min(w / size as f32).min(h / size as f32);
+        }
+        let side = size as f32 * scale;
+        // Integer origins at scale 1 keep pixels exact; otherwise any position.
+        let pick = |extent: f32, draw: f32| {
+            let room = extent - side;
+            let o = if room >= 0.0 {
+                draw * (room + 1.0)
+            } else {
+                draw * 2.0 * extent
+            };
+            o.floor()
+        };
+        let origin_x = pick(w, ox_draw);
+        let origin_y = pick(h, oy_draw);
+        Self {
+            origin_x,
+            origin_y,
+            scale,
+            rot: if cfg.rotate90 { (flips & 3) as u8 } else { 0 },
+            flip_x: cfg.flips && (flips >> 2) & 1 == 1,
+            flip_y: cfg.flips && (flips >> 3) & 1 == 1,
+            gain: 1.0 + cfg.brightness * (2.0 * g_draw - 1.0),
+        }
+    }
+
+    /// The view with no augmentation at the origin.
+    pub fn identity() -> Self {
+        Self {
+            origin_x: 0.0,
+            origin_y: 0.0,
+            scale: 1.0,
+            rot: 0,
+            flip_x: false,
+            flip_y: false,
+            gain: 1.0,
+        }
+    }
+}
+
+/// Mirror-tiled index (`abc|cba|abc`, period `2n`), valid for any `i`.
+#[inline]
+fn mirror(i: i64, n: usize) -> usize {
+    let n = n as i64;
+    let m = i.rem_euclid(2 * n);
+    (if m >= n { 2 * n - 1 - m } else { m }) as usize
+}
+
+/// Precomputed per-view sampler for a `size x size` output.
+#[derive(Debug, Clone, Copy)]
+pub struct ViewSampler<'a> {
+    img: &'a RgbImage,
+    view: View,
+    size: usize,
+    exact: bool,
+}
+
+impl<'a> ViewSampler<'a> {
+    /// A sampler of `view` over `img`.
+    pub fn new(img: &'a RgbImage, view: View, size: usize) -> Self {
+        let exact =
+            view.scale == 1.0 && view.origin_x.fract() == 0.0 && view.origin_y.fract() == 0.0;
+        Self {
+            img,
+            view,
+            size,
+            exact,
+        }
+    }
+
+    /// Crop-frame coordinates of output pixel `(x, y)` after the flips and the rotation.
+    #[inline]
+    fn crop_coords(&self, x: usize, y: usize) -> (usize, usize) {
+        let last = self.size - 1;
+        let (mut u, mut v) = (x, y);
+        if self.view.flip_x {
+            u = last - u;
+        }
+        if self.view.flip_y {
+            v = last - v;
+        }
+        match self.view.rot & 3 {
+            0 => (u, v),
+            1 => (v, last - u),
+            2 => (last - u, last - v),
+            _ => (last - v, u),
+        }
+    }
+
+    /// RGB of output pixel `(x, y)`, brightness applied.
+    #[inline]
+    pub fn pixel(&self, x: usize, y: usize) -> [u8; 3] {
+        let (u, v) = self.crop_coords(x, y);
+        let (w, h) = (self.img.width, self.img.height);
+        let d = &self.img.data;
+        let mut rgb = [0f32; 3];
+        if self.exact {
+            let sx = mirror(self.view.origin_x as i64 + u as i64, w);
+            let sy = mirror(self.view.origin_y as i64 + v as i64, h);
+            let p = (sy * w + sx) * 3;
+            for c in 0..3 {
+                rgb[c] = f32::from(d[p + c]);
+            }
+        } else {
+            let fx = self.view.origin_x + (u as f32 + 0.5) * self.view.scale - 0.5;
+            let fy = self.view.origin_y + (v as f32 + 0.5) * self.view.scale - 0.5;
+            let (x0, y0) = (fx.floor(), fy.floor());
+            let (ax, ay) = (fx - x0, fy - y0);
+            let (x0, y0) = (x0 as i64, y0 as i64);
+            let (xa, xb) = (mirror(x0, w), mirror(x0 + 1, w));
+            let (ya, yb) = (mirror(y0, h), mirror(y0 + 1, h));
+            let (p00, p01) = ((ya * w + xa) * 3, (ya * w + xb) * 3);
+            let (p10, p11) = ((yb * w + xa) * 3, (yb * w + xb) * 3);
+            for c in 0..3 {
+                let top = f32::from(d[p00 + c]) * (1.0 - ax) + f32::from(d[p01 + c]) * ax;
+                let bot = f32::from(d[p10 + c]) * (1.0 - ax) + f32::from(d[p11 + c]) * ax;
+                rgb[c] = top * (1.0 - ay) + bot * ay;
+            }
+        }
+        let g = self.view.gain;
+        [
+            (rgb[0] * g + 0.5).clamp(0.0, 255.0) as u8,
+            (rgb[1] * g + 0.5).clamp(0.0, 255.0) as u8,
+            (rgb[2] * g + 0.5).clamp(0.0, 255.0) as u8,
+        ]
+    }
+
+    /// Fill a whole `size x size x 3` buffer.
+    pub fn fill(&self, out: &mut [u8]) {
+        for y in 0..self.size {
+            for x in 0..self.size {
+                let p = (y * self.size + x) * 3;
+                out[p..p + 3].copy_from_slice(&self.pixel(x, y));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(w: usize, h: usize) -> RgbImage {
+        let mut data = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                data.extend_from_slice(&[x as u8, y as u8, 7]);
+            }
+        }
+        RgbImage {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn identity_view_copies_exactly() {
+        let img = ramp(40, 30);
+        let s = ViewSampler::new(&img, View::identity(), 16);
+        assert_eq!(s.pixel(5, 9), [5, 9, 7]);
+    }
+
+    #[test]
+    fn mirror_tiling_of_small_images() {
+        assert_eq!(mirror(-1, 4), 0);
+        assert_eq!(mirror(4, 4), 3);
+        assert_eq!(mirror(7, 4), 0);
+        assert_eq!(mirror(8, 4), 0);
+        let img = ramp(4, 4);
+        let s = ViewSampler::new(&img, View::identity(), 8);
+        assert_eq!(s.pixel(5, 0), [2, 0, 7]);
+    }
+
+    #[test]
+    fn rotation_by_90_moves_corners() {
+        let img = ramp(8, 8);
+        let v = View {
+            rot: 1,
+            ..View::identity()
+        };
+        let s = ViewSampler::new(&img, v, 8);
+        // Output (0, 0) reads crop (0, 7).
+        assert_eq!(s.pixel(0, 0), [0, 7, 7]);
+    }
+
+    #[test]
+    fn upscale_fits_the_crop() {
+        let img = ramp(64, 64);
+        let cfg = AugmentConfig {
+            small_image: SmallImage::Upscale,
+            ..AugmentConfig::none()
+        };
+        let v = View::random(&img, 128, &cfg, &mut Rng::new(1));
+        assert!((v.scale - 0.5).abs() < 1e-6);
+    }
+}
