@@ -53,6 +53,9 @@ pub struct Args {
     /// Keep blank white margins at image edges (by default they are trimmed on load).
     #[arg(long)]
     pub keep_white_margins: bool,
+    /// Generate the samples but write nothing (for timing); the generation time is printed.
+    #[arg(long)]
+    pub dry_run: bool,
     /// Downscale images on load so their longer side is at most this many pixels.
     #[arg(long)]
     pub max_side: Option<usize>,
@@ -104,6 +107,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..CollageConfig::default()
     };
     let mut gen = CollageGenerator::new(cfg)?;
+    if args.dry_run {
+        let mut c = Collage::default();
+        let t0 = std::time::Instant::now();
+        for i in 0..args.count {
+            let mut rng = mosts::util::rng::Rng::fork(args.seed, i);
+            gen.generate_into(&set, &mut rng, &mut c)?;
+        }
+        let ms = t0.elapsed().as_secs_f64() * 1e3 / args.count.max(1) as f64;
+        println!(
+            "generated {} {} samples of {}x{}: {ms:.3} ms per sample (wall clock)",
+            args.count, args.kind, args.size, args.size
+        );
+        return Ok(());
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let index_path = args.out.join("index.csv");

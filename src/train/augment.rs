@@ -175,91 +175,107 @@ fn mirror(i: i64, n: usize) -> usize {
     (if m >= n { 2 * n - 1 - m } else { m }) as usize
 }
 
-/// Precomputed per-view sampler for a `size x size` output.
-#[derive(Debug, Clone, Copy)]
-pub struct ViewSampler<'a> {
-    img: &'a RgbImage,
-    view: View,
-    size: usize,
-    exact: bool,
+/// A bilinear tap along one source axis: byte offsets of the two samples, weight of the second.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Tap {
+    o0: u32,
+    o1: u32,
+    w: f32,
 }
 
-impl<'a> ViewSampler<'a> {
-    /// A sampler of `view` over `img`.
-    pub fn new(img: &'a RgbImage, view: View, size: usize) -> Self {
-        let exact =
-            view.scale == 1.0 && view.origin_x.fract() == 0.0 && view.origin_y.fract() == 0.0;
+/// Sampling tables of one view for a `size x size` output: because flips and 90-degree rotations
+/// map output rows and columns to source rows or columns, every output pixel's two bilinear taps
+/// come from one per-column and one per-row table (no per-pixel division or branching on the
+/// transform). Reused between samples: [`ViewTables::prepare`] does not allocate.
+#[derive(Debug, Clone)]
+pub struct ViewTables {
+    size: usize,
+    col: Vec<Tap>,
+    row: Vec<Tap>,
+    tu: Vec<Tap>,
+    tv: Vec<Tap>,
+    swap: bool,
+    gain: f32,
+}
+
+impl ViewTables {
+    /// Tables for `size x size` outputs.
+    pub fn new(size: usize) -> Self {
+        let z = vec![Tap::default(); size];
         Self {
-            img,
-            view,
             size,
-            exact,
+            col: z.clone(),
+            row: z.clone(),
+            tu: z.clone(),
+            tv: z,
+            swap: false,
+            gain: 1.0,
         }
     }
 
-    /// Crop-frame coordinates of output pixel `(x, y)` after the flips and the rotation.
-    #[inline]
-    fn crop_coords(&self, x: usize, y: usize) -> (usize, usize) {
-        let last = self.size - 1;
-        let (mut u, mut v) = (x, y);
-        if self.view.flip_x {
-            u = last - u;
-        }
-        if self.view.flip_y {
-            v = last - v;
-        }
-        match self.view.rot & 3 {
-            0 => (u, v),
-            1 => (v, last - u),
-            2 => (last - u, last - v),
-            _ => (last - v, u),
-        }
-    }
-
-    /// RGB of output pixel `(x, y)`, brightness applied.
-    #[inline]
-    pub fn pixel(&self, x: usize, y: usize) -> [u8; 3] {
-        let (u, v) = self.crop_coords(x, y);
-        let (w, h) = (self.img.width, self.img.height);
-        let d = &self.img.data;
-        let mut rgb = [0f32; 3];
-        if self.exact {
-            let sx = mirror(self.view.origin_x as i64 + u as i64, w);
-            let sy = mirror(self.view.origin_y as i64 + v as i64, h);
-            let p = (sy * w + sx) * 3;
-            for c in 0..3 {
-                rgb[c] = f32::from(d[p + c]);
+    /// Fill the tables for `view` over `img`.
+    pub fn prepare(&mut self, img: &RgbImage, view: &View) {
+        let (w, h, n) = (img.width, img.height, self.size);
+        let last = n - 1;
+        let axis = |origin: f32, t: usize, extent: usize, stride: usize| {
+            let f = origin + (t as f32 + 0.5) * view.scale - 0.5;
+            let i0 = f.floor();
+            let a = f - i0;
+            let i0 = i0 as i64;
+            Tap {
+                o0: (mirror(i0, extent) * stride) as u32,
+                o1: (mirror(i0 + 1, extent) * stride) as u32,
+                w: a,
             }
+        };
+        for t in 0..n {
+            self.tu[t] = axis(view.origin_x, t, w, 3);
+            self.tv[t] = axis(view.origin_y, t, h, w * 3);
+        }
+        let fx = |x: usize| if view.flip_x { last - x } else { x };
+        let fy = |y: usize| if view.flip_y { last - y } else { y };
+        let rot = view.rot & 3;
+        self.swap = rot == 1 || rot == 3;
+        for t in 0..n {
+            let (c, r) = match rot {
+                0 => (self.tu[fx(t)], self.tv[fy(t)]),
+                1 => (self.tv[last - fx(t)], self.tu[fy(t)]),
+                2 => (self.tu[last - fx(t)], self.tv[last - fy(t)]),
+                _ => (self.tv[fx(t)], self.tu[last - fy(t)]),
+            };
+            self.col[t] = c;
+            self.row[t] = r;
+        }
+        self.gain = view.gain;
+    }
+
+    /// RGB of output pixel `(x, y)` from `img` (the image the tables were prepared for).
+    #[inline]
+    pub fn pixel(&self, img: &RgbImage, x: usize, y: usize) -> [u8; 3] {
+        let (sx, sy) = if self.swap {
+            (self.row[y], self.col[x])
         } else {
-            let fx = self.view.origin_x + (u as f32 + 0.5) * self.view.scale - 0.5;
-            let fy = self.view.origin_y + (v as f32 + 0.5) * self.view.scale - 0.5;
-            let (x0, y0) = (fx.floor(), fy.floor());
-            let (ax, ay) = (fx - x0, fy - y0);
-            let (x0, y0) = (x0 as i64, y0 as i64);
-            let (xa, xb) = (mirror(x0, w), mirror(x0 + 1, w));
-            let (ya, yb) = (mirror(y0, h), mirror(y0 + 1, h));
-            let (p00, p01) = ((ya * w + xa) * 3, (ya * w + xb) * 3);
-            let (p10, p11) = ((yb * w + xa) * 3, (yb * w + xb) * 3);
-            for c in 0..3 {
-                let top = f32::from(d[p00 + c]) * (1.0 - ax) + f32::from(d[p01 + c]) * ax;
-                let bot = f32::from(d[p10 + c]) * (1.0 - ax) + f32::from(d[p11 + c]) * ax;
-                rgb[c] = top * (1.0 - ay) + bot * ay;
-            }
+            (self.col[x], self.row[y])
+        };
+        let d = &img.data;
+        let (p00, p01) = ((sy.o0 + sx.o0) as usize, (sy.o0 + sx.o1) as usize);
+        let (p10, p11) = ((sy.o1 + sx.o0) as usize, (sy.o1 + sx.o1) as usize);
+        let (ax, ay, g) = (sx.w, sy.w, self.gain);
+        let mut out = [0u8; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            let top = f32::from(d[p00 + c]) * (1.0 - ax) + f32::from(d[p01 + c]) * ax;
+            let bot = f32::from(d[p10 + c]) * (1.0 - ax) + f32::from(d[p11 + c]) * ax;
+            *o = ((top * (1.0 - ay) + bot * ay) * g + 0.5).clamp(0.0, 255.0) as u8;
         }
-        let g = self.view.gain;
-        [
-            (rgb[0] * g + 0.5).clamp(0.0, 255.0) as u8,
-            (rgb[1] * g + 0.5).clamp(0.0, 255.0) as u8,
-            (rgb[2] * g + 0.5).clamp(0.0, 255.0) as u8,
-        ]
+        out
     }
 
     /// Fill a whole `size x size x 3` buffer.
-    pub fn fill(&self, out: &mut [u8]) {
+    pub fn fill(&self, img: &RgbImage, out: &mut [u8]) {
         for y in 0..self.size {
             for x in 0..self.size {
                 let p = (y * self.size + x) * 3;
-                out[p..p + 3].copy_from_slice(&self.pixel(x, y));
+                out[p..p + 3].copy_from_slice(&self.pixel(img, x, y));
             }
         }
     }
@@ -286,8 +302,9 @@ mod tests {
     #[test]
     fn identity_view_copies_exactly() {
         let img = ramp(40, 30);
-        let s = ViewSampler::new(&img, View::identity(), 16);
-        assert_eq!(s.pixel(5, 9), [5, 9, 7]);
+        let mut t = ViewTables::new(16);
+        t.prepare(&img, &View::identity());
+        assert_eq!(t.pixel(&img, 5, 9), [5, 9, 7]);
     }
 
     #[test]
@@ -297,20 +314,37 @@ mod tests {
         assert_eq!(mirror(7, 4), 0);
         assert_eq!(mirror(8, 4), 0);
         let img = ramp(4, 4);
-        let s = ViewSampler::new(&img, View::identity(), 8);
-        assert_eq!(s.pixel(5, 0), [2, 0, 7]);
+        let mut t = ViewTables::new(8);
+        t.prepare(&img, &View::identity());
+        assert_eq!(t.pixel(&img, 5, 0), [2, 0, 7]);
     }
 
     #[test]
     fn rotation_by_90_moves_corners() {
         let img = ramp(8, 8);
-        let v = View {
-            rot: 1,
-            ..View::identity()
-        };
-        let s = ViewSampler::new(&img, v, 8);
-        // Output (0, 0) reads crop (0, 7).
-        assert_eq!(s.pixel(0, 0), [0, 7, 7]);
+        let mut t = ViewTables::new(8);
+        // Output (x, y) reads crop (y, 7 - x) for rot 1; (7 - x, 7 - y) for rot 2;
+        // (7 - y, x) for rot 3; flips mirror the output first.
+        for (rot, flip_x, x, y, want) in [
+            (1u8, false, 0, 0, [0u8, 7, 7]),
+            (1, false, 2, 5, [5, 5, 7]),
+            (2, false, 2, 5, [5, 2, 7]),
+            (3, false, 2, 5, [2, 2, 7]),
+            (0, true, 2, 5, [5, 5, 7]),
+            (1, true, 2, 5, [5, 2, 7]),
+        ] {
+            let v = View {
+                rot,
+                flip_x,
+                ..View::identity()
+            };
+            t.prepare(&img, &v);
+            assert_eq!(
+                t.pixel(&img, x, y),
+                want,
+                "rot {rot} flip {flip_x} at ({x}, {y})"
+            );
+        }
     }
 
     #[test]

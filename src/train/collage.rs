@@ -29,7 +29,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::augment::{AugmentConfig, View, ViewSampler};
+use super::augment::{AugmentConfig, View, ViewTables};
 use super::dataset::TextureSet;
 use super::perlin::{frequency_for, PerlinMasker};
 use super::TrainDataError;
@@ -180,6 +180,8 @@ pub struct CollageGenerator {
     cfg: CollageConfig,
     perlin: PerlinMasker,
     layer_mask: Vec<u8>,
+    /// Sampling tables: one per layer, the last for the reference.
+    tables: Vec<ViewTables>,
 }
 
 impl CollageGenerator {
@@ -189,6 +191,9 @@ impl CollageGenerator {
         Ok(Self {
             perlin: PerlinMasker::new(cfg.size),
             layer_mask: vec![0; cfg.size * cfg.size],
+            tables: (0..=MAX_TEXTURES)
+                .map(|_| ViewTables::new(cfg.size))
+                .collect(),
             cfg,
         })
     }
@@ -338,20 +343,22 @@ impl CollageGenerator {
             CollageKind::Perlin => self.perlin_owner(k, rng, &mut out.owner),
             CollageKind::Voronoi => voronoi_owner(size, k, rng, &mut out.owner),
         }
-        let samplers: Vec<ViewSampler<'_>> = spec.layers[..k]
-            .iter()
-            .map(|l| ViewSampler::new(&set.images[l.image].image, l.view, size))
-            .collect();
+        for (t, l) in self.tables.iter_mut().zip(&spec.layers[..k]) {
+            t.prepare(&set.images[l.image].image, &l.view);
+        }
         for y in 0..size {
             for x in 0..size {
                 let p = y * size + x;
                 let o = out.owner[p] as usize;
-                out.query[p * 3..p * 3 + 3].copy_from_slice(&samplers[o].pixel(x, y));
+                let img = &set.images[spec.layers[o].image].image;
+                out.query[p * 3..p * 3 + 3].copy_from_slice(&self.tables[o].pixel(img, x, y));
                 out.label[p] = u8::from(o == 0);
             }
         }
         let r = spec.reference;
-        ViewSampler::new(&set.images[r.image].image, r.view, size).fill(&mut out.reference);
+        let rt = &mut self.tables[MAX_TEXTURES];
+        rt.prepare(&set.images[r.image].image, &r.view);
+        rt.fill(&set.images[r.image].image, &mut out.reference);
         out.spec = Some(spec);
     }
 

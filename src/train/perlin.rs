@@ -190,50 +190,44 @@ impl PerlinMasker {
                 *o = if v >= 0.5 { 1.0 } else { 0.0 };
             }
         }
-        // Separable 7x7 Gaussian, reflect-101 borders; horizontal pass into `tmp`.
-        let r = (BLUR_TAPS / 2) as isize;
+        // Separable 7x7 Gaussian, reflect-101 borders; horizontal pass into `tmp`, written as one
+        // loop per tap over whole rows so it vectorises.
+        let r = BLUR_TAPS / 2;
         let k = self.taps;
         for y in 0..s {
             let src = &self.up[y * s..(y + 1) * s];
             let dst = &mut self.tmp[y * s..(y + 1) * s];
-            for (x, d) in dst.iter_mut().enumerate() {
-                let xi = x as isize;
-                let mut acc = 0.0;
-                if xi >= r && xi + r < s as isize {
-                    let win = &src[x - r as usize..=x + r as usize];
-                    for (w, v) in k.iter().zip(win) {
-                        acc += w * v;
-                    }
-                } else {
-                    for (t, w) in k.iter().enumerate() {
-                        acc += w * src[reflect101(xi + t as isize - r, s)];
-                    }
-                }
-                *d = acc;
-            }
-        }
-        // Vertical pass, row by row so the inner loop runs along contiguous memory.
-        for y in 0..s {
-            let yi = y as isize;
-            let out = &mut mask[y * s..(y + 1) * s];
-            let mut acc_row = [0.0f32; 1024];
-            let use_stack = s <= acc_row.len();
-            let mut heap_row;
-            let acc: &mut [f32] = if use_stack {
-                &mut acc_row[..s]
-            } else {
-                heap_row = vec![0.0f32; s];
-                &mut heap_row
-            };
-            for (t, w) in k.iter().enumerate() {
-                let sy = reflect101(yi + t as isize - r, s);
-                let src = &self.tmp[sy * s..(sy + 1) * s];
-                for (a, v) in acc.iter_mut().zip(src) {
+            dst.fill(0.0);
+            for (t, &w) in k.iter().enumerate() {
+                // Interior: dst[x] += w * src[x + t - r] for x in r..s-r.
+                let d = &mut dst[r..s - r];
+                let sv = &src[t..t + s - 2 * r];
+                for (a, v) in d.iter_mut().zip(sv) {
                     *a += w * v;
                 }
             }
-            for (o, a) in out.iter_mut().zip(acc.iter()) {
-                *o = u8::from(*a >= 0.5);
+            for x in (0..r).chain(s - r..s) {
+                let mut acc = 0.0;
+                for (t, &w) in k.iter().enumerate() {
+                    acc += w * src[reflect101(x as isize + t as isize - r as isize, s)];
+                }
+                dst[x] = acc;
+            }
+        }
+        // Vertical pass, row by row so the inner loop runs along contiguous memory.
+        let acc = &mut self.up;
+        for y in 0..s {
+            let a = &mut acc[y * s..(y + 1) * s];
+            a.fill(0.0);
+            for (t, &w) in k.iter().enumerate() {
+                let sy = reflect101(y as isize + t as isize - r as isize, s);
+                let src = &self.tmp[sy * s..(sy + 1) * s];
+                for (o, v) in a.iter_mut().zip(src) {
+                    *o += w * v;
+                }
+            }
+            for (o, v) in mask[y * s..(y + 1) * s].iter_mut().zip(a.iter()) {
+                *o = u8::from(*v >= 0.5);
             }
         }
     }
