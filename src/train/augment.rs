@@ -175,12 +175,17 @@ fn mirror(i: i64, n: usize) -> usize {
     (if m >= n { 2 * n - 1 - m } else { m }) as usize
 }
 
-/// A bilinear tap along one source axis: byte offsets of the two samples, weight of the second.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// Fixed-point bits of the bilinear weights (weights are multiples of 1/256).
+const WEIGHT_BITS: u32 = 8;
+const WEIGHT_ONE: u32 = 1 << WEIGHT_BITS;
+
+/// A bilinear tap along one source axis: byte offsets of the two samples and the fixed-point
+/// weight of the second (0..=256).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 struct Tap {
     o0: u32,
     o1: u32,
-    w: f32,
+    w: u32,
 }
 
 /// Sampling tables of one view for a `size x size` output: because flips and 90-degree rotations
@@ -195,7 +200,8 @@ pub struct ViewTables {
     tu: Vec<Tap>,
     tv: Vec<Tap>,
     swap: bool,
-    gain: f32,
+    /// Brightness gain in 1/256 units.
+    gain: u32,
 }
 
 impl ViewTables {
@@ -209,7 +215,7 @@ impl ViewTables {
             tu: z.clone(),
             tv: z,
             swap: false,
-            gain: 1.0,
+            gain: WEIGHT_ONE,
         }
     }
 
@@ -220,12 +226,12 @@ impl ViewTables {
         let axis = |origin: f32, t: usize, extent: usize, stride: usize| {
             let f = origin + (t as f32 + 0.5) * view.scale - 0.5;
             let i0 = f.floor();
-            let a = f - i0;
+            let a = ((f - i0) * WEIGHT_ONE as f32).round() as u32;
             let i0 = i0 as i64;
             Tap {
                 o0: (mirror(i0, extent) * stride) as u32,
                 o1: (mirror(i0 + 1, extent) * stride) as u32,
-                w: a,
+                w: a.min(WEIGHT_ONE),
             }
         };
         for t in 0..n {
@@ -246,7 +252,7 @@ impl ViewTables {
             self.col[t] = c;
             self.row[t] = r;
         }
-        self.gain = view.gain;
+        self.gain = (view.gain.max(0.0) * WEIGHT_ONE as f32).round() as u32;
     }
 
     /// RGB of output pixel `(x, y)` from `img` (the image the tables were prepared for).
@@ -260,12 +266,29 @@ impl ViewTables {
         let d = &img.data;
         let (p00, p01) = ((sy.o0 + sx.o0) as usize, (sy.o0 + sx.o1) as usize);
         let (p10, p11) = ((sy.o1 + sx.o0) as usize, (sy.o1 + sx.o1) as usize);
-        let (ax, ay, g) = (sx.w, sy.w, self.gain);
+        let (a00, a01) = (
+            (WEIGHT_ONE - sx.w) * (WEIGHT_ONE - sy.w),
+            sx.w * (WEIGHT_ONE - sy.w),
+        );
+        let (a10, a11) = ((WEIGHT_ONE - sx.w) * sy.w, sx.w * sy.w);
+        // Integer bilinear (weights sum to 2^16) times the gain (2^8), rounded: at weight 0 and
+        // gain 1 the source byte comes back exactly.
+        let (Some(q00), Some(q01), Some(q10), Some(q11)) = (
+            d.get(p00..p00 + 3),
+            d.get(p01..p01 + 3),
+            d.get(p10..p10 + 3),
+            d.get(p11..p11 + 3),
+        ) else {
+            return [0; 3];
+        };
         let mut out = [0u8; 3];
-        for (c, o) in out.iter_mut().enumerate() {
-            let top = f32::from(d[p00 + c]) * (1.0 - ax) + f32::from(d[p01 + c]) * ax;
-            let bot = f32::from(d[p10 + c]) * (1.0 - ax) + f32::from(d[p11 + c]) * ax;
-            *o = ((top * (1.0 - ay) + bot * ay) * g + 0.5).clamp(0.0, 255.0) as u8;
+        for c in 0..3 {
+            let v = u32::from(q00[c]) * a00
+                + u32::from(q01[c]) * a01
+                + u32::from(q10[c]) * a10
+                + u32::from(q11[c]) * a11;
+            let v = (u64::from(v) * u64::from(self.gain) + (1 << 23)) >> 24;
+            out[c] = v.min(255) as u8;
         }
         out
     }
