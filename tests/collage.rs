@@ -563,3 +563,54 @@ fn ambientcg_tiles_make_collages() {
         );
     }
 }
+
+/// Our Perlin masks against the statistics of the authors' own code (perlin_noise + OpenCV), from
+/// `fixtures/collage/authors_perlin_stats.json` (made by the script beside it).
+#[test]
+fn perlin_statistics_match_the_authors_generator() {
+    let text = include_str!("../fixtures/collage/authors_perlin_stats.json");
+    let v: serde_json::Value = serde_json::from_str(text).unwrap();
+    let set = synthetic_set(LabelMode::Class);
+    for k in 2..=5usize {
+        let want = &v[k.to_string()];
+        let cfg = CollageConfig {
+            min_textures: k,
+            max_textures: k,
+            ..collage_cfg(CollageKind::Perlin)
+        };
+        let mut gen = CollageGenerator::new(cfg).unwrap();
+        let trials = 150;
+        let (mut frac, mut regions) = (0.0, 0.0);
+        for s in 0..trials {
+            let c = gen.sample(&set, 77, s).unwrap();
+            frac += c.target_fraction() as f64 / trials as f64;
+            regions += components(&c.owner, c.size, k)[0] as f64 / trials as f64;
+        }
+        let mut masker = mosts::train::perlin::PerlinMasker::new(256);
+        let mut mask = vec![0u8; 256 * 256];
+        let mut rng = Rng::new(k as u64);
+        let mut cover = 0.0;
+        for _ in 0..trials {
+            masker.mask(&mut rng, mosts::train::perlin::frequency_for(k), &mut mask);
+            cover += mask.iter().map(|&m| m as f64).sum::<f64>() / (256.0 * 256.0 * trials as f64);
+        }
+        let (wf, wc, wr) = (
+            want["target_fraction_mean"].as_f64().unwrap(),
+            want["layer_coverage_mean"].as_f64().unwrap(),
+            want["target_regions_mean"].as_f64().unwrap(),
+        );
+        println!(
+            "k={k}: target fraction {frac:.3} (authors {wf:.3}), layer coverage {cover:.3} ({wc:.3}), \
+             target regions {regions:.2} ({wr:.2})"
+        );
+        assert!(
+            (frac - wf).abs() < 0.06,
+            "k={k} target fraction {frac} vs {wf}"
+        );
+        assert!((cover - wc).abs() < 0.04, "k={k} coverage {cover} vs {wc}");
+        assert!(
+            (regions - wr).abs() < 0.35 * wr,
+            "k={k} regions {regions} vs {wr}"
+        );
+    }
+}
