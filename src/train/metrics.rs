@@ -14,7 +14,13 @@
 //! others themselves all come from the held-out classes; everything from a fixed seed. The
 //! authors draw Voronoi collages here (`perlin_p = 0`) and resize whole images to 256 x 256 without
 //! augmentation; our sampler takes the collage kind and augmentation from its [`CollageConfig`]
-//! (use [`AugmentConfig::none`] for the protocol).
+//! (use [`AugmentConfig::none`] for the protocol, as [`EvalSampler::protocol_config`] does).
+//! Two deliberate differences from the authors' loader: the reference is always a *different*
+//! image of the target class (theirs draws the two indices independently, so about 1 in 120 DTD
+//! samples uses the query's own image), and the other textures are distinct classes when there
+//! are enough (theirs draws them with replacement); images are cropped at native resolution
+//! instead of being stretched to 256 x 256 (pass a [`TextureSet`] loaded with `max_side` to shrink
+//! large images first).
 
 use super::augment::AugmentConfig;
 use super::collage::{Collage, CollageConfig, CollageGenerator, CollageSpec};
