@@ -614,3 +614,69 @@ fn perlin_statistics_match_the_authors_generator() {
         );
     }
 }
+
+#[test]
+fn collage_command_writes_triples_and_an_index() {
+    let dir = tempfile::tempdir().unwrap();
+    let tex = dir.path().join("tex");
+    for (c, rgb) in [
+        ("wood", [120u8, 80, 40]),
+        ("tiles", [200, 200, 210]),
+        ("carpet", [40, 40, 120]),
+    ] {
+        std::fs::create_dir_all(tex.join(c)).unwrap();
+        for j in 0..2 {
+            write_png(
+                &tex.join(c).join(format!("{j}.png")),
+                &noisy(80, 70, rgb, j),
+            );
+        }
+    }
+    let out = dir.path().join("out");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["collage", "--textures"])
+        .arg(&tex)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--count",
+            "3",
+            "--seed",
+            "5",
+            "--kind",
+            "voronoi",
+            "--size",
+            "64",
+            "--holdout",
+            "carpet",
+        ])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for i in 0..3 {
+        for s in ["query", "reference", "label"] {
+            let p = out.join(format!("{i:06}_{s}.png"));
+            let img = image::open(&p).unwrap();
+            assert_eq!((img.width(), img.height()), (64, 64), "{}", p.display());
+        }
+        let label = image::open(out.join(format!("{i:06}_label.png")))
+            .unwrap()
+            .to_luma8();
+        assert!(label.pixels().all(|p| p.0[0] == 0 || p.0[0] == 255));
+    }
+    let index = std::fs::read_to_string(out.join("index.csv")).unwrap();
+    let lines: Vec<&str> = index.lines().collect();
+    assert_eq!(lines.len(), 4);
+    assert!(lines[0].starts_with("index,kind,textures,target_class"));
+    assert!(lines[1..]
+        .iter()
+        .all(|l| l.contains(",voronoi,") && !l.contains("carpet")));
+    // A missing folder is an error that names it.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["collage", "--textures", "/nonexistent/textures", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/textures"));
+}
