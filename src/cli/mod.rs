@@ -1,5 +1,6 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
+pub mod collage;
 pub mod config_cmd;
 pub mod convert;
 pub mod logging;
@@ -26,6 +27,8 @@ pub enum Command {
     Convert(convert::Args),
     /// Record frames (today: the synthetic camera, with ground truth) in the replay format.
     Record(record::Args),
+    /// Write Perlin or Voronoi training collages (query, reference, label PNGs) from a texture folder.
+    Collage(collage::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -35,5 +38,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Config(a) => config_cmd::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Record(a) => record::run(a),
+        Command::Collage(a) => collage::run(a),
     }
 }

@@ -1,0 +1,383 @@
+//! Random square views of a texture image: the crop and light augmentation of one collage layer
+//! or reference.
+//!
+//! A [`View`] maps an output pixel `(x, y)` of a `size x size` image to a source position: first the
+//! dihedral transform (optional horizontal / vertical flip, then a rotation by `rot x 90` degrees
+//! about the output centre), then the crop: source = `origin + (u + 0.5) * scale - 0.5` (bilinear,
+//! so `scale = 1` with an integer origin copies pixels exactly), then a brightness gain.
+//!
+//! Native resolution: `scale` is drawn around 1 (source pixels per output pixel, `[scale_min,
+//! scale_max]`), so textures keep their own grain instead of being stretched to the output size.
+//! Images smaller than the crop: with [`SmallImage::MirrorTile`] (the default) the source is
+//! extended by mirror tiling (`abc|cba|abc`), which keeps the texture's scale and has no seams of
+//! colour; with [`SmallImage::Upscale`] the crop is shrunk to fit and stretched (the authors resize
+//! every image to 256 x 256).
+
+use serde::{Deserialize, Serialize};
+
+use super::dataset::RgbImage;
+use crate::util::rng::Rng;
+
+/// What to do when an image is smaller than the crop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmallImage {
+    /// Extend the image by mirror tiling and keep the scale.
+    #[default]
+    MirrorTile,
+    /// Shrink the crop to the image and stretch it to the output size.
+    Upscale,
+}
+
+/// Augmentation ranges.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AugmentConfig {
+    /// Random horizontal and vertical flips.
+    pub flips: bool,
+    /// Random rotations by multiples of 90 degrees.
+    pub rotate90: bool,
+    /// Smallest scale (source pixels per output pixel).
+    pub scale_min: f32,
+    /// Largest scale.
+    pub scale_max: f32,
+    /// Brightness gain drawn uniformly from `[1 - brightness, 1 + brightness]`.
+    pub brightness: f32,
+    /// Images smaller than the crop.
+    pub small_image: SmallImage,
+}
+
+impl Default for AugmentConfig {
+    /// Light augmentation: flips, rotations, scale 0.8-1.25, brightness +-15 %.
+    fn default() -> Self {
+        Self {
+            flips: true,
+            rotate90: true,
+            scale_min: 0.8,
+            scale_max: 1.25,
+            brightness: 0.15,
+            small_image: SmallImage::MirrorTile,
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// No augmentation: a crop at scale 1, no flips, no rotation, gain 1.
+    pub fn none() -> Self {
+        Self {
+            flips: false,
+            rotate90: false,
+            scale_min: 1.0,
+            scale_max: 1.0,
+            brightness: 0.0,
+            small_image: SmallImage::MirrorTile,
+        }
+    }
+
+    /// Check ranges.
+    pub fn validate(&self) -> Result<(), super::TrainDataError> {
+        let bad = |field: &'static str, value: f32, expected: &'static str| {
+            super::TrainDataError::OutOfRange {
+                field,
+                value: value.to_string(),
+                expected,
+            }
+        };
+        if !(self.scale_min > 0.05 && self.scale_min <= 8.0) {
+            return Err(bad("scale_min", self.scale_min, "in (0.05, 8]"));
+        }
+        if !(self.scale_max >= self.scale_min && self.scale_max <= 8.0) {
+            return Err(bad("scale_max", self.scale_max, "in [scale_min, 8]"));
+        }
+        if !(0.0..=0.9).contains(&self.brightness) {
+            return Err(bad("brightness", self.brightness, "in [0, 0.9]"));
+        }
+        Ok(())
+    }
+}
+
+/// One random view (crop + augmentation) of an image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Source x of the crop's top-left corner (may exceed the image: mirror tiling).
+    pub origin_x: f32,
+    /// Source y of the crop's top-left corner.
+    pub origin_y: f32,
+    /// Source pixels per output pixel.
+    pub scale: f32,
+    /// Rotation by `rot * 90` degrees (0..4).
+    pub rot: u8,
+    /// Horizontal flip.
+    pub flip_x: bool,
+    /// Vertical flip.
+    pub flip_y: bool,
+    /// Brightness gain.
+    pub gain: f32,
+}
+
+impl View {
+    /// Draw a view of `img` for a `size x size` output. Always draws the same count of numbers.
+    pub fn random(img: &RgbImage, size: usize, cfg: &AugmentConfig, rng: &mut Rng) -> Self {
+        let s_draw = rng.f32();
+        let ox_draw = rng.f32();
+        let oy_draw = rng.f32();
+        let flips = rng.next_u64();
+        let g_draw = rng.f32();
+        let mut scale = cfg.scale_min + (cfg.scale_max - cfg.scale_min) * s_draw;
+        let side = size as f32 * scale;
+        let (w, h) = (img.width as f32, img.height as f32);
+        if cfg.small_image == SmallImage::Upscale && (side > w || side > h) {
+            scale = scale.min(w / size as f32).min(h / size as f32);
+        }
+        let side = size as f32 * scale;
+        // Integer origins at scale 1 keep pixels exact; otherwise any position.
+        let pick = |extent: f32, draw: f32| {
+            let room = extent - side;
+            let o = if room >= 0.0 {
+                draw * (room + 1.0)
+            } else {
+                draw * 2.0 * extent
+            };
+            o.floor()
+        };
+        let origin_x = pick(w, ox_draw);
+        let origin_y = pick(h, oy_draw);
+        Self {
+            origin_x,
+            origin_y,
+            scale,
+            rot: if cfg.rotate90 { (flips & 3) as u8 } else { 0 },
+            flip_x: cfg.flips && (flips >> 2) & 1 == 1,
+            flip_y: cfg.flips && (flips >> 3) & 1 == 1,
+            gain: 1.0 + cfg.brightness * (2.0 * g_draw - 1.0),
+        }
+    }
+
+    /// The view with no augmentation at the origin.
+    pub fn identity() -> Self {
+        Self {
+            origin_x: 0.0,
+            origin_y: 0.0,
+            scale: 1.0,
+            rot: 0,
+            flip_x: false,
+            flip_y: false,
+            gain: 1.0,
+        }
+    }
+}
+
+/// Mirror-tiled index (`abc|cba|abc`, period `2n`), valid for any `i`.
+#[inline]
+fn mirror(i: i64, n: usize) -> usize {
+    let n = n as i64;
+    let m = i.rem_euclid(2 * n);
+    (if m >= n { 2 * n - 1 - m } else { m }) as usize
+}
+
+/// Fixed-point bits of the bilinear weights (weights are multiples of 1/256).
+const WEIGHT_BITS: u32 = 8;
+const WEIGHT_ONE: u32 = 1 << WEIGHT_BITS;
+
+/// A bilinear tap along one source axis: byte offsets of the two samples and the fixed-point
+/// weight of the second (0..=256).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Tap {
+    o0: u32,
+    o1: u32,
+    w: u32,
+}
+
+/// Sampling tables of one view for a `size x size` output: because flips and 90-degree rotations
+/// map output rows and columns to source rows or columns, every output pixel's two bilinear taps
+/// come from one per-column and one per-row table (no per-pixel division or branching on the
+/// transform). Reused between samples: [`ViewTables::prepare`] does not allocate.
+#[derive(Debug, Clone)]
+pub struct ViewTables {
+    size: usize,
+    col: Vec<Tap>,
+    row: Vec<Tap>,
+    tu: Vec<Tap>,
+    tv: Vec<Tap>,
+    swap: bool,
+    /// Brightness gain in 1/256 units.
+    gain: u32,
+}
+
+impl ViewTables {
+    /// Tables for `size x size` outputs.
+    pub fn new(size: usize) -> Self {
+        let z = vec![Tap::default(); size];
+        Self {
+            size,
+            col: z.clone(),
+            row: z.clone(),
+            tu: z.clone(),
+            tv: z,
+            swap: false,
+            gain: WEIGHT_ONE,
+        }
+    }
+
+    /// Fill the tables for `view` over `img`.
+    pub fn prepare(&mut self, img: &RgbImage, view: &View) {
+        let (w, h, n) = (img.width, img.height, self.size);
+        let last = n - 1;
+        let axis = |origin: f32, t: usize, extent: usize, stride: usize| {
+            let f = origin + (t as f32 + 0.5) * view.scale - 0.5;
+            let i0 = f.floor();
+            let a = ((f - i0) * WEIGHT_ONE as f32).round() as u32;
+            let i0 = i0 as i64;
+            Tap {
+                o0: (mirror(i0, extent) * stride) as u32,
+                o1: (mirror(i0 + 1, extent) * stride) as u32,
+                w: a.min(WEIGHT_ONE),
+            }
+        };
+        for t in 0..n {
+            self.tu[t] = axis(view.origin_x, t, w, 3);
+            self.tv[t] = axis(view.origin_y, t, h, w * 3);
+        }
+        let fx = |x: usize| if view.flip_x { last - x } else { x };
+        let fy = |y: usize| if view.flip_y { last - y } else { y };
+        let rot = view.rot & 3;
+        self.swap = rot == 1 || rot == 3;
+        for t in 0..n {
+            let (c, r) = match rot {
+                0 => (self.tu[fx(t)], self.tv[fy(t)]),
+                1 => (self.tv[last - fx(t)], self.tu[fy(t)]),
+                2 => (self.tu[last - fx(t)], self.tv[last - fy(t)]),
+                _ => (self.tv[fx(t)], self.tu[last - fy(t)]),
+            };
+            self.col[t] = c;
+            self.row[t] = r;
+        }
+        self.gain = (view.gain.max(0.0) * WEIGHT_ONE as f32).round() as u32;
+    }
+
+    /// RGB of output pixel `(x, y)` from `img` (the image the tables were prepared for).
+    #[inline]
+    pub fn pixel(&self, img: &RgbImage, x: usize, y: usize) -> [u8; 3] {
+        let (sx, sy) = if self.swap {
+            (self.row[y], self.col[x])
+        } else {
+            (self.col[x], self.row[y])
+        };
+        let d = &img.data;
+        let (p00, p01) = ((sy.o0 + sx.o0) as usize, (sy.o0 + sx.o1) as usize);
+        let (p10, p11) = ((sy.o1 + sx.o0) as usize, (sy.o1 + sx.o1) as usize);
+        let (a00, a01) = (
+            (WEIGHT_ONE - sx.w) * (WEIGHT_ONE - sy.w),
+            sx.w * (WEIGHT_ONE - sy.w),
+        );
+        let (a10, a11) = ((WEIGHT_ONE - sx.w) * sy.w, sx.w * sy.w);
+        // Integer bilinear (weights sum to 2^16) times the gain (2^8), rounded: at weight 0 and
+        // gain 1 the source byte comes back exactly.
+        let (Some(q00), Some(q01), Some(q10), Some(q11)) = (
+            d.get(p00..p00 + 3),
+            d.get(p01..p01 + 3),
+            d.get(p10..p10 + 3),
+            d.get(p11..p11 + 3),
+        ) else {
+            return [0; 3];
+        };
+        let mut out = [0u8; 3];
+        for c in 0..3 {
+            let v = u32::from(q00[c]) * a00
+                + u32::from(q01[c]) * a01
+                + u32::from(q10[c]) * a10
+                + u32::from(q11[c]) * a11;
+            let v = (u64::from(v) * u64::from(self.gain) + (1 << 23)) >> 24;
+            out[c] = v.min(255) as u8;
+        }
+        out
+    }
+
+    /// Fill a whole `size x size x 3` buffer.
+    pub fn fill(&self, img: &RgbImage, out: &mut [u8]) {
+        for y in 0..self.size {
+            for x in 0..self.size {
+                let p = (y * self.size + x) * 3;
+                out[p..p + 3].copy_from_slice(&self.pixel(img, x, y));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(w: usize, h: usize) -> RgbImage {
+        let mut data = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                data.extend_from_slice(&[x as u8, y as u8, 7]);
+            }
+        }
+        RgbImage {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn identity_view_copies_exactly() {
+        let img = ramp(40, 30);
+        let mut t = ViewTables::new(16);
+        t.prepare(&img, &View::identity());
+        assert_eq!(t.pixel(&img, 5, 9), [5, 9, 7]);
+    }
+
+    #[test]
+    fn mirror_tiling_of_small_images() {
+        assert_eq!(mirror(-1, 4), 0);
+        assert_eq!(mirror(4, 4), 3);
+        assert_eq!(mirror(7, 4), 0);
+        assert_eq!(mirror(8, 4), 0);
+        let img = ramp(4, 4);
+        let mut t = ViewTables::new(8);
+        t.prepare(&img, &View::identity());
+        assert_eq!(t.pixel(&img, 5, 0), [2, 0, 7]);
+    }
+
+    #[test]
+    fn rotation_by_90_moves_corners() {
+        let img = ramp(8, 8);
+        let mut t = ViewTables::new(8);
+        // Output (x, y) reads crop (y, 7 - x) for rot 1; (7 - x, 7 - y) for rot 2;
+        // (7 - y, x) for rot 3; flips mirror the output first.
+        for (rot, flip_x, x, y, want) in [
+            (1u8, false, 0, 0, [0u8, 7, 7]),
+            (1, false, 2, 5, [5, 5, 7]),
+            (2, false, 2, 5, [5, 2, 7]),
+            (3, false, 2, 5, [2, 2, 7]),
+            (0, true, 2, 5, [5, 5, 7]),
+            (1, true, 2, 5, [5, 2, 7]),
+        ] {
+            let v = View {
+                rot,
+                flip_x,
+                ..View::identity()
+            };
+            t.prepare(&img, &v);
+            assert_eq!(
+                t.pixel(&img, x, y),
+                want,
+                "rot {rot} flip {flip_x} at ({x}, {y})"
+            );
+        }
+    }
+
+    #[test]
+    fn upscale_fits_the_crop() {
+        let img = ramp(64, 64);
+        let cfg = AugmentConfig {
+            small_image: SmallImage::Upscale,
+            ..AugmentConfig::none()
+        };
+        let v = View::random(&img, 128, &cfg, &mut Rng::new(1));
+        assert!((v.scale - 0.5).abs() < 1e-6);
+    }
+}
