@@ -73,6 +73,8 @@ pub struct Config {
     pub ground: crate::cloud::GroundConfig,
     /// The network engine.
     pub network: crate::nn::NetworkConfig,
+    /// iceoryx2 services: prefix, root path, queue sizes.
+    pub publish: crate::publish::PublishConfig,
 }
 
 impl Config {
@@ -101,6 +103,7 @@ impl Config {
         self.attitude.validate()?;
         self.ground.validate()?;
         self.network.validate()?;
+        self.publish.validate()?;
         Ok(())
     }
 }

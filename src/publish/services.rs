@@ -1,0 +1,253 @@
+//! What every process sharing the mosts services must agree on: the explicit iceoryx2 `Config`
+//! (root path out of `/tmp` when deployed, dead-node cleanup on), full service names under the
+//! prefix, the QoS of each service and the clock of the stamps.
+//!
+//! Both the [`super::Publisher`] and `mosts::client` open services only through the functions here,
+//! so their settings cannot diverge. Publish-subscribe services use safe overflow (a full subscriber
+//! queue loses its oldest sample; the publisher never blocks) and static preallocation sized for the
+//! largest map, so a stalled or dead subscriber that holds all its samples can never starve the
+//! publisher of memory.
+
+use core::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::config::Config as IoxConfig;
+use iceoryx2::node::Node;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::service::Service;
+
+use super::{layout, PublishConfig, PublishError, ServiceQos};
+
+/// The iceoryx2 service type used everywhere (inter-process, ports not `Send`).
+pub type Ipc = ipc::Service;
+
+/// A publish-subscribe service of `[T]` slices with user header `H`.
+pub type SliceService<T, H, S = Ipc> = publish_subscribe::PortFactory<S, [T], H>;
+/// A publish-subscribe service of one fixed struct.
+pub type FixedService<T, S = Ipc> = publish_subscribe::PortFactory<S, T, ()>;
+/// An event service.
+pub type EventService<S = Ipc> = event::PortFactory<S>;
+
+/// Alignment of every slice payload, bytes (lets the camera input carry `u16` depth in place).
+pub const SLICE_PAYLOAD_ALIGNMENT: usize = 8;
+
+/// Current CLOCK_MONOTONIC time in nanoseconds: the clock of every `*_ns` stamp in the payloads,
+/// comparable across processes on one machine. Returns 0 if the clock cannot be read (it always can
+/// on Linux).
+pub fn monotonic_ns() -> u64 {
+    use iceoryx2_bb_posix::clock::{ClockType, Time};
+    match Time::now_with_clock(ClockType::Monotonic) {
+        Ok(t) => t.seconds() * 1_000_000_000 + u64::from(t.nanoseconds()),
+        Err(_) => 0,
+    }
+}
+
+/// Full service name: prefix + suffix (`mosts/` + `obstacles/grid`).
+pub fn service_name(cfg: &PublishConfig, suffix: &str) -> String {
+    format!("{}{}", cfg.prefix, suffix)
+}
+
+/// The explicit iceoryx2 configuration: given root path, dead-node cleanup on node creation and on
+/// service open. Passing it to `NodeBuilder` skips iceoryx2's config-file search and user lookup.
+pub fn iceoryx_config(cfg: &PublishConfig) -> Result<IoxConfig, PublishError> {
+    let mut root = cfg.root_path.clone();
+    if !root.ends_with('/') {
+        root.push('/');
+    }
+    let path = Path::new(root.as_bytes()).map_err(|e| PublishError::InvalidName {
+        what: "root path",
+        value: root.clone(),
+        reason: format!("{e:?}"),
+    })?;
+    let mut c = IoxConfig::default();
+    c.global.set_root_path(&path);
+    c.global.node.cleanup_dead_nodes_on_creation = true;
+    c.global.node.cleanup_dead_nodes_on_destruction = true;
+    c.global.service.cleanup_dead_nodes_on_open = true;
+    c.global.creation_timeout = Duration::from_millis(500);
+    Ok(c)
+}
+
+/// Create a node named `name` with the explicit config. iceoryx2 removes the resources of dead
+/// nodes (a previous run killed with SIGKILL) here. Signal handling stays with the application.
+pub fn create_node<S: Service>(cfg: &PublishConfig, name: &str) -> Result<Node<S>, PublishError> {
+    let iox = iceoryx_config(cfg)?;
+    std::fs::create_dir_all(&cfg.root_path).map_err(|e| PublishError::InvalidName {
+        what: "root path",
+        value: cfg.root_path.clone(),
+        reason: format!("cannot create directory: {e}"),
+    })?;
+    let node_name = NodeName::new(name).map_err(|e| PublishError::InvalidName {
+        what: "node name",
+        value: name.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    let node = NodeBuilder::new()
+        .config(&iox)
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<S>()
+        .map_err(|source| PublishError::Node {
+            root: cfg.root_path.clone(),
+            source,
+        })?;
+    // Also collect dead nodes whose services this node will not open (best effort).
+    let _ = node.try_cleanup_dead_nodes();
+    Ok(node)
+}
+
+fn iox_service_name(full: &str) -> Result<ServiceName, PublishError> {
+    ServiceName::new(full).map_err(|e| PublishError::InvalidName {
+        what: "service name",
+        value: full.to_string(),
+        reason: format!("{e:?}"),
+    })
+}
+
+/// Who opens a service; fixes the publisher / subscriber limits of the services.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Publishers the service accepts.
+    pub max_publishers: usize,
+    /// Subscribers the service accepts.
+    pub max_subscribers: usize,
+}
+
+/// Limits of the output services (one mosts publisher, a restarted one overlapping briefly).
+pub fn output_limits(cfg: &PublishConfig) -> Limits {
+    Limits {
+        max_publishers: 2,
+        max_subscribers: cfg.max_subscribers,
+    }
+}
+
+/// Limits of the reference input (planners publish, the service subscribes).
+pub fn reference_limits(cfg: &PublishConfig) -> Limits {
+    Limits {
+        max_publishers: cfg.max_reference_senders,
+        max_subscribers: 2,
+    }
+}
+
+/// Limits of the camera input (one driver, the service and maybe a recorder subscribe).
+pub fn camera_limits(_cfg: &PublishConfig) -> Limits {
+    Limits {
+        max_publishers: 2,
+        max_subscribers: 2,
+    }
+}
+
+/// Open or create a slice service with the agreed settings.
+pub fn open_slice_service<T, H, S: Service>(
+    node: &Node<S>,
+    cfg: &PublishConfig,
+    suffix: &str,
+    qos: &ServiceQos,
+    limits: Limits,
+) -> Result<(String, SliceService<T, H, S>), PublishError>
+where
+    T: Debug + ZeroCopySend + Copy + 'static,
+    H: Debug + ZeroCopySend + 'static,
+{
+    let full = service_name(cfg, suffix);
+    let svc = node
+        .service_builder(&iox_service_name(&full)?)
+        .publish_subscribe::<[T]>()
+        .user_header::<H>()
+        .payload_alignment(slice_alignment())
+        .enable_safe_overflow(true)
+        .history_size(qos.history_size)
+        .subscriber_max_buffer_size(qos.buffer_size)
+        .subscriber_max_borrowed_samples(qos.max_borrowed)
+        .max_subscribers(limits.max_subscribers)
+        .max_publishers(limits.max_publishers)
+        .max_nodes(cfg.max_nodes)
+        .open_or_create()
+        .map_err(PublishError::ipc(&full, "open_or_create"))?;
+    Ok((full, svc))
+}
+
+/// Open or create a fixed-struct service with the agreed settings.
+pub fn open_fixed_service<T, S: Service>(
+    node: &Node<S>,
+    cfg: &PublishConfig,
+    suffix: &str,
+    qos: &ServiceQos,
+    limits: Limits,
+) -> Result<(String, FixedService<T, S>), PublishError>
+where
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    let full = service_name(cfg, suffix);
+    let svc = node
+        .service_builder(&iox_service_name(&full)?)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(qos.history_size)
+        .subscriber_max_buffer_size(qos.buffer_size)
+        .subscriber_max_borrowed_samples(qos.max_borrowed)
+        .max_subscribers(limits.max_subscribers)
+        .max_publishers(limits.max_publishers)
+        .max_nodes(cfg.max_nodes)
+        .open_or_create()
+        .map_err(PublishError::ipc(&full, "open_or_create"))?;
+    Ok((full, svc))
+}
+
+/// Open or create an event service with the agreed settings.
+pub fn open_event_service<S: Service>(
+    node: &Node<S>,
+    cfg: &PublishConfig,
+    suffix: &str,
+) -> Result<(String, EventService<S>), PublishError> {
+    let full = service_name(cfg, suffix);
+    let svc = node
+        .service_builder(&iox_service_name(&full)?)
+        .event()
+        .max_nodes(cfg.max_nodes)
+        .max_listeners(cfg.max_subscribers + 2)
+        .max_notifiers(cfg.max_reference_senders.max(2) + 2)
+        .event_id_max_value(layout::EVENT_ID_MAX as usize)
+        .open_or_create()
+        .map_err(PublishError::ipc(&full, "open_or_create"))?;
+    Ok((full, svc))
+}
+
+fn slice_alignment() -> Alignment {
+    const _: () = assert!(SLICE_PAYLOAD_ALIGNMENT == 8);
+    Alignment::ALIGN_8
+}
+
+/// The event id of a `layout::EVENT_*` constant.
+pub fn event_id(id: u32) -> EventId {
+    EventId::new(id as usize)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_use_the_prefix() {
+        let cfg = PublishConfig::with_prefix_and_root("robot7/mosts/", "/tmp/x");
+        assert_eq!(
+            service_name(&cfg, layout::SERVICE_OBSTACLE_GRID),
+            "robot7/mosts/obstacles/grid"
+        );
+    }
+
+    #[test]
+    fn root_path_lands_in_the_config() {
+        let cfg = PublishConfig::with_prefix_and_root("p/", "/run/mosts");
+        let c = iceoryx_config(&cfg).expect("valid");
+        assert_eq!(c.global.root_path().to_string(), "/run/mosts/");
+    }
+
+    #[test]
+    fn clock_is_monotonic() {
+        let a = monotonic_ns();
+        let b = monotonic_ns();
+        assert!(a > 0 && b >= a);
+    }
+}
