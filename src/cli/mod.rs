@@ -1,6 +1,8 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
+pub mod c_header;
 pub mod config_cmd;
+pub mod fake_publisher;
 pub mod logging;
 
 use clap::{Parser, Subcommand};
@@ -20,6 +22,11 @@ pub struct Cli {
 pub enum Command {
     /// Print the documented default configuration, or check a configuration file.
     Config(config_cmd::Args),
+    /// Print the generated C header of the shared-memory payloads, or write it to a file.
+    CHeader(c_header::Args),
+    /// Publish synthetic maps with known content on every service (for planners and tests).
+    #[command(hide = true)]
+    FakePublisher(fake_publisher::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -27,5 +34,7 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
+        Command::CHeader(a) => c_header::run(a),
+        Command::FakePublisher(a) => fake_publisher::run(a),
     }
 }

@@ -14,6 +14,7 @@
 //! iceoryx2 ports are not `Send` (they hold `Rc`): create a [`Publisher`] on the thread that uses it.
 
 pub mod camera;
+pub mod fake;
 pub mod layout;
 pub mod payload;
 pub mod publisher;
@@ -23,7 +24,7 @@ pub use payload::{
     CameraFrameHeader, FrameHeader, GridHeader, GroundPlane, ReferenceHeader, ShmImuSample, Status,
     TraversabilityImageHeader,
 };
-pub use publisher::{GridKind, MapLoan, Publisher, ReceivedReference};
+pub use publisher::{GridGeometry, GridKind, MapLoan, Publisher, ReceivedReference};
 
 use serde::{Deserialize, Serialize};
 

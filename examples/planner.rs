@@ -1,0 +1,155 @@
+//! A minimal planner: subscribes to the mosts grids and prints one line per received
+//! traversability grid:
+//!
+//! ```text
+//! seq 17 frame 17 nearest_obstacle_m 0.825 corridor blocked at_m 0.825 unknown_pct 30
+//! ```
+//!
+//! `nearest_obstacle_m`: Euclidean distance to the nearest occupied cell centre ahead (x > 0) in the
+//! traversability grid or the latest obstacle grid (`none` when there is none). `corridor`: whether
+//! the 60 cm wide corridor over the next metre straight ahead is `free` (no occupied cell and at
+//! least `--min-observed` of it observed), `blocked` (at the nearest occupied cell) or `unknown`.
+//!
+//! Run: `cargo run --release --example planner -- --frames 10` next to a running `mosts run` (or
+//! `mosts fake-publisher`). Exits 0 after `--frames` frames, or on Ctrl-C.
+
+use std::time::Duration;
+
+use mosts::client::{grid::Corridor, Client, Wait};
+use mosts::publish::PublishConfig;
+
+const CORRIDOR_LENGTH_M: f32 = 1.0;
+const CORRIDOR_WIDTH_M: f32 = 0.6;
+
+struct Args {
+    frames: u64,
+    prefix: String,
+    root: String,
+    min_observed: f32,
+    timeout_s: f64,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args {
+        frames: 0,
+        prefix: "mosts/".into(),
+        root: "/tmp/mosts-iceoryx2".into(),
+        min_observed: 0.5,
+        timeout_s: 0.0,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--frames" => a.frames = value()?.parse().map_err(|e| format!("--frames: {e}"))?,
+            "--prefix" => a.prefix = value()?,
+            "--root" => a.root = value()?,
+            "--min-observed" => {
+                a.min_observed = value()?
+                    .parse()
+                    .map_err(|e| format!("--min-observed: {e}"))?
+            }
+            "--timeout-s" => {
+                a.timeout_s = value()?.parse().map_err(|e| format!("--timeout-s: {e}"))?
+            }
+            "-h" | "--help" => {
+                println!(
+                    "planner [--frames N] [--prefix P] [--root DIR] [--min-observed F] [--timeout-s S]\n\
+                     --timeout-s: exit 1 when no frame arrives for S seconds (0: wait forever)"
+                );
+                std::process::exit(0);
+            }
+            other => return Err(format!("unknown argument {other}")),
+        }
+    }
+    Ok(a)
+}
+
+fn merge(a: Corridor, b: Option<Corridor>) -> Corridor {
+    let Some(b) = b else { return a };
+    Corridor {
+        cells: a.cells,
+        occupied: a.occupied + b.occupied,
+        unknown: a.unknown,
+        blocked_at_m: match (a.blocked_at_m, b.blocked_at_m) {
+            (Some(x), Some(y)) => Some(x.min(y)),
+            (x, y) => x.or(y),
+        },
+    }
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let args = parse_args()?;
+    let cfg = PublishConfig::with_prefix_and_root(&args.prefix, &args.root);
+    cfg.validate()?;
+    let client = Client::open(&cfg)?;
+    let mut obstacles = None;
+    let mut seen = 0u64;
+    let mut idle = Duration::ZERO;
+    let step = Duration::from_millis(200);
+    while args.frames == 0 || seen < args.frames {
+        match client.wait(step)? {
+            Wait::Interrupted => break,
+            Wait::Timeout => {
+                idle += step;
+                if args.timeout_s > 0.0 && idle.as_secs_f64() >= args.timeout_s {
+                    eprintln!("no frame for {} s", args.timeout_s);
+                    std::process::exit(1);
+                }
+                continue;
+            }
+            Wait::Ready => idle = Duration::ZERO,
+        }
+        // Keep the newest obstacle grid; it usually arrives before the matching traversability grid.
+        // Release the held one first: a subscriber may borrow only `max_borrowed` samples at once.
+        if client.obstacle_grid.has_samples()? {
+            drop(obstacles.take());
+            obstacles = client.obstacle_grid.latest()?;
+        }
+        // Samples this planner does not use: release them so their queues never hold it up.
+        while client.traversability_image.receive()?.is_some() {}
+        while client.ground_plane.receive()?.is_some() {}
+        while client.status.receive()?.is_some() {}
+        while let Some(trav) = client.traversability_grid.receive()? {
+            let h = trav.header().header;
+            let map = trav.map();
+            let obstacle_map = obstacles.as_ref().map(|o| o.map());
+            let nearest = [
+                map.nearest_occupied_ahead(),
+                obstacle_map.and_then(|m| m.nearest_occupied_ahead()),
+            ]
+            .into_iter()
+            .flatten()
+            .reduce(f32::min);
+            let corridor = merge(
+                map.corridor(CORRIDOR_LENGTH_M, CORRIDOR_WIDTH_M),
+                obstacle_map.map(|m| m.corridor(CORRIDOR_LENGTH_M, CORRIDOR_WIDTH_M)),
+            );
+            let state = match corridor.blocked_at_m {
+                Some(at) => format!("blocked at_m {at:.3}"),
+                None if corridor.is_free(args.min_observed) => "free".to_string(),
+                None => "unknown".to_string(),
+            };
+            let nearest = nearest.map_or("none".to_string(), |d| format!("{d:.3}"));
+            println!(
+                "seq {} frame {} nearest_obstacle_m {nearest} corridor {state} unknown_pct {:.0} reference {}",
+                h.sequence,
+                h.source_frame_id,
+                corridor.unknown_fraction() * 100.0,
+                h.reference_id
+            );
+            seen += 1;
+            if args.frames != 0 && seen >= args.frames {
+                break;
+            }
+        }
+    }
+    Ok(())
+}
