@@ -9,13 +9,18 @@
 #[path = "src/publish/layout.rs"]
 mod layout;
 
+#[allow(dead_code)]
+#[path = "src/publish/cgen.rs"]
+mod cgen;
+
 use std::path::PathBuf;
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=src/publish/layout.rs");
+    println!("cargo:rerun-if-changed=src/publish/cgen.rs");
     println!("cargo:rerun-if-env-changed=MOSTS_HEADER_DIR");
-    let header = layout::c_header();
+    let header = cgen::c_header();
     let out_dir = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     std::fs::write(out_dir.join("mosts_payloads.h"), &header).expect("write header to OUT_DIR");
 

@@ -1,7 +1,7 @@
 //! iceoryx2 payload types and the publishing side.
 //!
 //! * [`layout`]: the single description of every shared-memory layout and constant; `build.rs`
-//!   renders it into the C header `mosts_payloads.h` ([`C_HEADER`]).
+//!   renders it with [`cgen`] into the C header `mosts_payloads.h` ([`C_HEADER`]).
 //! * [`payload`]: the `#[repr(C)]` Rust types (`ZeroCopySend`, versioned type names).
 //! * [`services`]: service names under the configured prefix, the explicit iceoryx2 `Config`, the
 //!   QoS every process must agree on, the monotonic clock of the stamps.
@@ -14,6 +14,7 @@
 //! iceoryx2 ports are not `Send` (they hold `Rc`): create a [`Publisher`] on the thread that uses it.
 
 pub mod camera;
+pub mod cgen;
 pub mod fake;
 pub mod layout;
 pub mod payload;
@@ -308,6 +309,6 @@ mod tests {
 
     #[test]
     fn header_is_generated_from_the_table() {
-        assert_eq!(C_HEADER, layout::c_header());
+        assert_eq!(C_HEADER, cgen::c_header());
     }
 }

@@ -461,7 +461,7 @@ mod tests {
         );
         for ((name, fields, size, align), desc) in rust.iter().zip(layout::STRUCTS) {
             assert_eq!(*name, desc.name, "order of STRUCTS");
-            let c = layout::struct_layout(desc);
+            let c = crate::publish::cgen::struct_layout(desc);
             assert_eq!(c.padding, 0, "{name} has implicit padding");
             assert_eq!(&c.fields, fields, "{name} fields (name, offset, size)");
             assert_eq!((c.size, c.align), (*size, *align), "{name} size/align");
@@ -481,9 +481,12 @@ mod tests {
 
     #[test]
     fn header_renders_every_struct_and_constant() {
-        let h = layout::c_header();
+        let h = crate::publish::cgen::c_header();
         for s in layout::STRUCTS {
-            assert!(h.contains(&format!("}} {};", layout::c_struct_name(s.name))));
+            assert!(h.contains(&format!(
+                "}} {};",
+                crate::publish::cgen::c_struct_name(s.name)
+            )));
         }
         assert!(h.contains("#define MOSTS_CELL_UNKNOWN (-1)"));
         assert!(h.contains("#define MOSTS_LAYOUT_VERSION 1u"));
