@@ -19,6 +19,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
@@ -449,6 +450,20 @@ impl Publisher {
             origin_y_m: geometry.origin_y_m,
             origin_yaw_rad: geometry.origin_yaw_rad,
         };
+        let side = self.cfg.max_grid_side;
+        for (what, got) in [
+            ("grid width", geometry.width),
+            ("grid height", geometry.height),
+        ] {
+            if got > side {
+                return Err(PublishError::TooLarge {
+                    service: out.name.clone(),
+                    what,
+                    got: got as usize,
+                    max: side as usize,
+                });
+            }
+        }
         let cells = geometry.width as usize * geometry.height as usize;
         self.loan(out, cells, header)
     }
@@ -526,6 +541,27 @@ impl Publisher {
             }
         }
         Ok(newest)
+    }
+
+    /// Connect subscribers that joined since the last send and hand them the history (the last
+    /// sample of each service). Sending does this too; call it when no frame has been sent for a
+    /// while (the source is idle) so late joiners are served promptly.
+    pub fn update_connections(&self) -> Result<(), PublishError> {
+        let ports: [(&str, &dyn UpdateConnections); 5] = [
+            (&self.image.name, &self.image.port),
+            (
+                &self.traversability_grid.name,
+                &self.traversability_grid.port,
+            ),
+            (&self.obstacle_grid.name, &self.obstacle_grid.port),
+            (&self.ground.name, &self.ground.port),
+            (&self.status.name, &self.status.port),
+        ];
+        for (name, port) in ports {
+            port.update_connections()
+                .map_err(PublishError::ipc(name, "update_connections"))?;
+        }
+        Ok(())
     }
 
     /// Malformed reference images rejected since start.
