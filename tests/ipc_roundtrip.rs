@@ -57,8 +57,10 @@ fn publish_frame(p: &Publisher, seq: u64) {
     };
     plane.header.source_frame_id = seq;
     p.publish_ground_plane(&plane).expect("send");
-    let mut status = Status::default();
-    status.frames_in = seq;
+    let status = Status {
+        frames_in: seq,
+        ..Status::default()
+    };
     p.publish_status(&status).expect("send");
 }
 
