@@ -1,7 +1,8 @@
 //! `mosts fake-publisher` (hidden): publishes the synthetic maps of `mosts::publish::fake` on every
 //! service, paced at `--rate-hz`, so planners (`examples/planner.rs`) and tests can run before the
 //! real pipeline exists. Reference images sent by planners are picked up between frames and show
-//! up in the headers (`reference_id`, `reference_hash`, `FLAG_REFERENCE_CHANGED`).
+//! up in the headers (`reference_id`, `reference_hash`, `FLAG_REFERENCE_CHANGED`). SIGINT or
+//! SIGTERM stop it cleanly.
 
 use std::time::{Duration, Instant};
 
@@ -42,7 +43,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut frame = args.first_frame;
     let mut sent = 0u64;
     println!("fake-publisher ready prefix {}", cfg.prefix);
-    while args.frames == 0 || sent < args.frames {
+    // SIGINT / SIGTERM end the loop so the node is removed cleanly (iceoryx2's handler only sets
+    // a flag; it is installed by the first query).
+    let stop = iceoryx2_bb_posix::signal::SignalHandler::termination_requested;
+    while (args.frames == 0 || sent < args.frames) && !stop() {
         let mut flags = 0;
         if let Some(r) = publisher.try_receive_reference()? {
             reference_id = r.header().header.reference_id;
@@ -114,5 +118,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             next = now;
         }
     }
+    println!("fake-publisher done after {sent} frames");
     Ok(())
 }

@@ -3,7 +3,8 @@
 //!
 //! Payload: [`CameraFrameHeader`] as iceoryx2 user header, then one `u8` slice holding the RGB8
 //! color image at offset 0 and the native-endian `u16` depth image at `depth_offset` (a multiple of
-//! 8; slice payloads are 8-byte aligned, so the depth plane can be viewed as `&[u16]` in place).
+//! 8; slice payloads start 8-byte aligned, see `services::SLICE_PAYLOAD_ALIGNMENT`, so the depth
+//! plane can be viewed as `&[u16]` in place; readers fall back to a byte-wise copy otherwise).
 //!
 //! Copies: the driver writes each frame once, in place ([`CameraWriter::loan`]). [`ShmSource`]
 //! then copies it once into the caller-owned [`Frame`], because `ingest::Frame` owns its buffers
@@ -181,7 +182,15 @@ impl CameraWriter {
         };
         // SAFETY: `u8` elements in an mmap'ed shared-memory segment are always initialised (see
         // `Publisher::loan`); contents are stale and the caller overwrites them.
-        let sample = unsafe { uninit.assume_init() };
+        let mut sample = unsafe { uninit.assume_init() };
+        let off = depth_offset(color.0, color.1);
+        if bytes_as_u16_mut(&mut sample.payload_mut()[off..]).is_none() {
+            return Err(PublishError::Ipc {
+                service: self.name.clone(),
+                op: "loan",
+                source: "payload is not 2-byte aligned (iceoryx2 chunk layout changed?)".into(),
+            });
+        }
         Ok(CameraLoan {
             sample,
             writer: self,
@@ -325,13 +334,24 @@ impl ShmSource {
         if h.imu_count as usize > h.imu.len() {
             return Err(format!("imu_count {}", h.imu_count));
         }
-        let depth = bytes_as_u16(&payload[off..]).ok_or("depth plane not 2-byte aligned")?;
         frame.seq = h.header.source_frame_id;
         frame.capture_ns = h.header.capture_ns;
         frame.color.reshape(cw, ch);
         frame.color.data.copy_from_slice(&payload[..color_len]);
         frame.depth.reshape(dw, dh);
-        frame.depth.data.copy_from_slice(depth);
+        match bytes_as_u16(&payload[off..]) {
+            Some(depth) => frame.depth.data.copy_from_slice(depth),
+            None => {
+                for (d, b) in frame
+                    .depth
+                    .data
+                    .iter_mut()
+                    .zip(payload[off..].chunks_exact(2))
+                {
+                    *d = u16::from_ne_bytes([b[0], b[1]]);
+                }
+            }
+        }
         frame.depth.scale_m = h.depth_scale_m;
         let k = |v: [f32; 4], w, hh| Intrinsics {
             fx: v[0],

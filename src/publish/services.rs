@@ -29,7 +29,11 @@ pub type FixedService<T, S = Ipc> = publish_subscribe::PortFactory<S, T, ()>;
 /// An event service.
 pub type EventService<S = Ipc> = event::PortFactory<S>;
 
-/// Alignment of every slice payload, bytes (lets the camera input carry `u16` depth in place).
+/// Alignment of every slice payload, bytes. Not an iceoryx2 setting (overriding the payload
+/// alignment of a `[u8]` service makes iceoryx2 reserve `alignment` bytes per element): it follows
+/// from the chunk layout, where the payload starts right after the user header, and every user
+/// header here is 8-aligned with a size that is a multiple of 8 (checked by the layout tests and
+/// at every camera loan).
 pub const SLICE_PAYLOAD_ALIGNMENT: usize = 8;
 
 /// Current CLOCK_MONOTONIC time in nanoseconds: the clock of every `*_ns` stamp in the payloads,
@@ -92,9 +96,34 @@ pub fn create_node<S: Service>(cfg: &PublishConfig, name: &str) -> Result<Node<S
             root: cfg.root_path.clone(),
             source,
         })?;
-    // Also collect dead nodes whose services this node will not open (best effort).
-    let _ = node.try_cleanup_dead_nodes();
+    // Creation already removed dead nodes; this catches any that raced with it.
+    let state = node.try_cleanup_dead_nodes();
+    if state.cleanups > 0 || state.failed_cleanups > 0 {
+        log::info!(
+            "iceoryx2 root {}: removed {} dead node(s), {} could not be removed",
+            cfg.root_path,
+            state.cleanups,
+            state.failed_cleanups
+        );
+    }
     Ok(node)
+}
+
+/// Nodes registered under the configured root: `(alive, dead)`. Dead ones are processes that were
+/// killed without cleaning up; the next node creation removes them.
+pub fn count_nodes(cfg: &PublishConfig) -> Result<(usize, usize), PublishError> {
+    let iox = iceoryx_config(cfg)?;
+    let (mut alive, mut dead) = (0, 0);
+    Node::<Ipc>::list(&iox, |state| {
+        match state {
+            NodeState::Alive(_) => alive += 1,
+            NodeState::Dead(_) => dead += 1,
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(PublishError::ipc(&cfg.root_path, "list nodes"))?;
+    Ok((alive, dead))
 }
 
 fn iox_service_name(full: &str) -> Result<ServiceName, PublishError> {
@@ -155,7 +184,6 @@ where
         .service_builder(&iox_service_name(&full)?)
         .publish_subscribe::<[T]>()
         .user_header::<H>()
-        .payload_alignment(slice_alignment())
         .enable_safe_overflow(true)
         .history_size(qos.history_size)
         .subscriber_max_buffer_size(qos.buffer_size)
@@ -212,11 +240,6 @@ pub fn open_event_service<S: Service>(
         .open_or_create()
         .map_err(PublishError::ipc(&full, "open_or_create"))?;
     Ok((full, svc))
-}
-
-fn slice_alignment() -> Alignment {
-    const _: () = assert!(SLICE_PAYLOAD_ALIGNMENT == 8);
-    Alignment::ALIGN_8
 }
 
 /// The event id of a `layout::EVENT_*` constant.
