@@ -201,7 +201,7 @@ fn dead_subscriber_never_blocks_the_publisher() {
         }
     });
     let mut seq = 0u64;
-    let mut send = |seq: u64| {
+    let send = |seq: u64| {
         let mut g = publisher
             .loan_grid(GridKind::Obstacles, &fake::GRID)
             .expect("loan");
