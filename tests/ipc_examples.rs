@@ -1,0 +1,168 @@
+//! The planner examples end to end against `mosts fake-publisher` (synthetic maps with known
+//! content): `examples/planner.rs` must print, for each frame, the distance to the box the fake
+//! scene puts ahead and whether the 60 cm x 1 m corridor is free; `examples/set_reference.rs` must
+//! swap the reference and see it reported in the published headers.
+//!
+//! `cargo test` builds the examples next to the test binaries (`target/<profile>/examples/`); a
+//! filtered run that did not build them skips, saying so.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+
+use mosts::publish::{fake, PublishConfig};
+
+struct Root(PublishConfig);
+
+impl Root {
+    fn new(test: &str) -> Self {
+        let pid = std::process::id();
+        Root(PublishConfig::with_prefix_and_root(
+            &format!("e{pid}-{test}/"),
+            &format!("/tmp/mosts-test-{pid}-{test}"),
+        ))
+    }
+}
+
+impl Drop for Root {
+    fn drop(&mut self) {
+        drop(mosts::publish::services::create_node::<
+            mosts::publish::services::Ipc,
+        >(&self.0, "cleanup"));
+        let _ = std::fs::remove_dir_all(&self.0.root_path);
+    }
+}
+
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn example(name: &str) -> Option<PathBuf> {
+    // target/<profile>/deps/<this test> -> target/<profile>/examples/<name>
+    let exe = std::env::current_exe().ok()?;
+    let path = exe.parent()?.parent()?.join("examples").join(name);
+    if path.exists() {
+        Some(path)
+    } else {
+        eprintln!(
+            "skipping: {} not built (run the whole `cargo test`, or `cargo build --release --examples`)",
+            path.display()
+        );
+        None
+    }
+}
+
+fn fake_publisher(cfg: &PublishConfig) -> Guard {
+    Guard(
+        Command::new(env!("CARGO_BIN_EXE_mosts"))
+            .args([
+                "fake-publisher",
+                "--prefix",
+                &cfg.prefix,
+                "--root",
+                &cfg.root_path,
+            ])
+            .args(["--rate-hz", "60"])
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("spawn fake-publisher"),
+    )
+}
+
+fn field<'a>(line: &'a str, key: &str) -> &'a str {
+    let mut it = line.split_whitespace();
+    while let Some(k) = it.next() {
+        if k == key {
+            return it.next().unwrap_or("");
+        }
+    }
+    panic!("no {key} in {line:?}")
+}
+
+#[test]
+fn planner_reports_distance_and_corridor() {
+    let Some(planner) = example("planner") else {
+        return;
+    };
+    let root = Root::new("planner");
+    let cfg = &root.0;
+    let _publisher = fake_publisher(cfg);
+    let out = Command::new(planner)
+        .args(["--prefix", &cfg.prefix, "--root", &cfg.root_path])
+        .args(["--frames", "25", "--timeout-s", "20"])
+        .output()
+        .expect("run planner");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "planner failed: {}\n{text}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 25, "{text}");
+    let mut last_seq = 0;
+    let (mut blocked, mut free) = (0, 0);
+    for line in lines {
+        assert!(line.starts_with("seq "), "{line}");
+        let seq: u64 = field(line, "seq").parse().expect("seq");
+        assert!(seq > last_seq, "in order: {line}");
+        last_seq = seq;
+        let frame: u64 = field(line, "frame").parse().expect("frame");
+        // The box's nearest cell centre: 2.5 cm behind its near edge, 2.5 cm off the centre line.
+        let x = fake::box_near_x_m(frame) + 0.025;
+        let want = (x * x + 0.025f32 * 0.025).sqrt();
+        let got: f32 = field(line, "nearest_obstacle_m").parse().expect("distance");
+        assert!((got - want).abs() < 0.002, "{line}: want {want}");
+        if x <= 1.0 {
+            blocked += 1;
+            assert_eq!(field(line, "corridor"), "blocked", "{line}");
+            let at: f32 = field(line, "at_m").parse().expect("at_m");
+            assert!((at - x).abs() < 0.002, "{line}");
+        } else {
+            free += 1;
+            assert_eq!(field(line, "corridor"), "free", "{line}");
+        }
+        // Cells with x < 0.3 m are unknown in the fake scene: 6 of the 20 corridor columns.
+        assert_eq!(field(line, "unknown_pct"), "30", "{line}");
+    }
+    assert!(blocked > 0 && free > 0, "both cases seen");
+}
+
+#[test]
+fn set_reference_swaps_the_reference() {
+    let Some(set_reference) = example("set_reference") else {
+        return;
+    };
+    let root = Root::new("setref");
+    let cfg = &root.0;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let png = dir.path().join("carpet.png");
+    let img = image::RgbImage::from_fn(32, 24, |x, y| image::Rgb([x as u8 * 8, y as u8 * 10, 99]));
+    img.save(&png).expect("write png");
+    let _publisher = fake_publisher(cfg);
+    let out = Command::new(set_reference)
+        .arg(&png)
+        .args([
+            "--id",
+            "42",
+            "--prefix",
+            &cfg.prefix,
+            "--root",
+            &cfg.root_path,
+        ])
+        .args(["--wait-s", "20"])
+        .output()
+        .expect("run set_reference");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "set_reference failed: {}\n{text}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("reference 42 sent to 1 service(s)"), "{text}");
+    assert!(text.contains("reference 42 active from seq"), "{text}");
+}
