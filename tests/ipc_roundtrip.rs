@@ -299,3 +299,30 @@ fn shm_source_is_send() {
     fn assert_send<T: Send>() {}
     assert_send::<ShmSource>();
 }
+
+#[test]
+fn client_with_default_queues_opens_a_differently_configured_service() {
+    let root = Root::new("qos");
+    let mut service_cfg = root.0.clone();
+    service_cfg.max_subscribers = 12;
+    service_cfg.max_nodes = 40;
+    service_cfg.obstacle_grid.buffer_size = 1;
+    service_cfg.obstacle_grid.history_size = 0;
+    service_cfg.traversability_image.buffer_size = 6;
+    let publisher = Publisher::create(&service_cfg).expect("publisher");
+    // The planner only knows prefix and root.
+    let client = Client::open(&root.0).expect("client opens whatever limits exist");
+    publish_frame(&publisher, 1);
+    publish_frame(&publisher, 2);
+    let grids: Vec<u64> = std::iter::from_fn(|| {
+        client
+            .obstacle_grid
+            .receive()
+            .expect("rx")
+            .map(|g| g.header().header.sequence)
+    })
+    .collect();
+    assert_eq!(grids, vec![2], "buffer of one: the newest only");
+    let images = std::iter::from_fn(|| client.traversability_image.receive().expect("rx")).count();
+    assert_eq!(images, 2);
+}

@@ -232,17 +232,20 @@ where
         suffix: &str,
         qos: &ServiceQos,
     ) -> Result<Self, ClientError> {
-        let (name, service) = services::open_slice_service::<T, H, Ipc>(
+        let (name, service) = services::open_existing_or_create_slice::<T, H, Ipc>(
             node,
             cfg,
             suffix,
             qos,
             services::output_limits(cfg),
         )?;
+        // The service may have been created with other limits: stay within them.
+        let sc = service.static_config();
+        let buffer = qos.buffer_size.min(sc.subscriber_max_buffer_size());
         let port = service
             .subscriber_builder()
-            .buffer_size(qos.buffer_size)
-            .history_request(qos.history_size)
+            .buffer_size(buffer)
+            .history_request(qos.history_size.min(sc.history_size()).min(buffer))
             .create()
             .map_err(PublishError::ipc(&name, "create subscriber"))?;
         Ok(Self {
@@ -321,17 +324,20 @@ where
         suffix: &str,
         qos: &ServiceQos,
     ) -> Result<Self, ClientError> {
-        let (name, service) = services::open_fixed_service::<T, Ipc>(
+        let (name, service) = services::open_existing_or_create_fixed::<T, Ipc>(
             node,
             cfg,
             suffix,
             qos,
             services::output_limits(cfg),
         )?;
+        // The service may have been created with other limits: stay within them.
+        let sc = service.static_config();
+        let buffer = qos.buffer_size.min(sc.subscriber_max_buffer_size());
         let port = service
             .subscriber_builder()
-            .buffer_size(qos.buffer_size)
-            .history_request(qos.history_size)
+            .buffer_size(buffer)
+            .history_request(qos.history_size.min(sc.history_size()).min(buffer))
             .create()
             .map_err(PublishError::ipc(&name, "create subscriber"))?;
         Ok(Self {
@@ -420,8 +426,9 @@ pub struct Client {
 }
 
 impl Client {
-    /// Open (or create, when the service is not running yet) every output service under the
-    /// configured prefix and root. Use the same `[publish]` settings as the service.
+    /// Open every output service under the configured prefix and root as it exists (whatever
+    /// queue limits the service was configured with), or create it with this `cfg`'s settings when
+    /// the service is not running yet; then the service must use settings no larger than these.
     pub fn open(cfg: &PublishConfig) -> Result<Self, ClientError> {
         let node =
             services::create_node::<Ipc>(cfg, &format!("mosts-client-{}", std::process::id()))?;
@@ -447,7 +454,7 @@ impl Client {
             FixedSubscriber::open(&node, cfg, layout::SERVICE_GROUND_PLANE, &cfg.ground_plane)?;
         let status = FixedSubscriber::open(&node, cfg, layout::SERVICE_STATUS, &cfg.status)?;
         let (events_name, events) =
-            services::open_event_service(&node, cfg, layout::SERVICE_EVENTS)?;
+            services::open_existing_or_create_event(&node, cfg, layout::SERVICE_EVENTS)?;
         let listener = events
             .listener_builder()
             .create()
@@ -533,7 +540,7 @@ impl Client {
         }
         // Created on first use: the port preallocates room for full-size images.
         let cfg = &self.cfg;
-        let (name, service) = services::open_slice_service::<u8, ReferenceHeader, Ipc>(
+        let (name, service) = services::open_existing_or_create_slice::<u8, ReferenceHeader, Ipc>(
             &self.node,
             cfg,
             layout::SERVICE_REFERENCE_IMAGE,
@@ -548,8 +555,11 @@ impl Client {
             .max_loaned_samples(1)
             .create()
             .map_err(PublishError::ipc(&name, "create publisher"))?;
-        let (events_name, events) =
-            services::open_event_service(&self.node, cfg, layout::SERVICE_REFERENCE_EVENTS)?;
+        let (events_name, events) = services::open_existing_or_create_event(
+            &self.node,
+            cfg,
+            layout::SERVICE_REFERENCE_EVENTS,
+        )?;
         let notifier = events
             .notifier_builder()
             .create()

@@ -112,7 +112,8 @@ pub fn c_header() -> String {
          * default \"mosts/\". Slice services use the dynamic type variant with the element type\n\
          * below and a user header; fixed services carry one struct. Wake-ups: the event service\n\
          * <prefix>events is notified with MOSTS_EVENT_* ids after each send. All stamps are\n\
-         * CLOCK_MONOTONIC nanoseconds.\n\
+         * CLOCK_MONOTONIC nanoseconds. Open the services without QoS requirements (iceoryx2 checks\n\
+         * only what the opener sets); use the root path the service runs with, as the same user.\n\
          */\n\
          #ifndef MOSTS_PAYLOADS_H\n#define MOSTS_PAYLOADS_H\n\n#include <stdint.h>\n\n\
          #ifdef __cplusplus\n#define MOSTS_STATIC_ASSERT(c, m) static_assert(c, m)\n#define MOSTS_ALIGNOF(t) alignof(t)\n\

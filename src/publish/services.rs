@@ -14,6 +14,8 @@ use std::time::Duration;
 use iceoryx2::config::Config as IoxConfig;
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::Service;
 
@@ -240,6 +242,78 @@ pub fn open_event_service<S: Service>(
         .open_or_create()
         .map_err(PublishError::ipc(&full, "open_or_create"))?;
     Ok((full, svc))
+}
+
+/// Open a slice service as it exists, whatever limits its creator chose (only the types must
+/// match); create it with the agreed settings when it does not exist yet. For subscribers, which
+/// then work with a service configured differently from their own `[publish]` section.
+pub fn open_existing_or_create_slice<T, H, S: Service>(
+    node: &Node<S>,
+    cfg: &PublishConfig,
+    suffix: &str,
+    qos: &ServiceQos,
+    limits: Limits,
+) -> Result<(String, SliceService<T, H, S>), PublishError>
+where
+    T: Debug + ZeroCopySend + Copy + 'static,
+    H: Debug + ZeroCopySend + 'static,
+{
+    let full = service_name(cfg, suffix);
+    match node
+        .service_builder(&iox_service_name(&full)?)
+        .publish_subscribe::<[T]>()
+        .user_header::<H>()
+        .open()
+    {
+        Ok(svc) => Ok((full, svc)),
+        Err(PublishSubscribeOpenError::DoesNotExist) => {
+            open_slice_service(node, cfg, suffix, qos, limits)
+        }
+        Err(e) => Err(PublishError::ipc(&full, "open")(e)),
+    }
+}
+
+/// Fixed-struct variant of [`open_existing_or_create_slice`].
+pub fn open_existing_or_create_fixed<T, S: Service>(
+    node: &Node<S>,
+    cfg: &PublishConfig,
+    suffix: &str,
+    qos: &ServiceQos,
+    limits: Limits,
+) -> Result<(String, FixedService<T, S>), PublishError>
+where
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    let full = service_name(cfg, suffix);
+    match node
+        .service_builder(&iox_service_name(&full)?)
+        .publish_subscribe::<T>()
+        .open()
+    {
+        Ok(svc) => Ok((full, svc)),
+        Err(PublishSubscribeOpenError::DoesNotExist) => {
+            open_fixed_service(node, cfg, suffix, qos, limits)
+        }
+        Err(e) => Err(PublishError::ipc(&full, "open")(e)),
+    }
+}
+
+/// Event variant of [`open_existing_or_create_slice`].
+pub fn open_existing_or_create_event<S: Service>(
+    node: &Node<S>,
+    cfg: &PublishConfig,
+    suffix: &str,
+) -> Result<(String, EventService<S>), PublishError> {
+    let full = service_name(cfg, suffix);
+    match node
+        .service_builder(&iox_service_name(&full)?)
+        .event()
+        .open()
+    {
+        Ok(svc) => Ok((full, svc)),
+        Err(EventOpenError::DoesNotExist) => open_event_service(node, cfg, suffix),
+        Err(e) => Err(PublishError::ipc(&full, "open")(e)),
+    }
 }
 
 /// The event id of a `layout::EVENT_*` constant.
