@@ -182,6 +182,49 @@ fn bench_ipc(c: &mut Criterion) {
         })
     });
     g.finish();
+
+    // One way, across threads, with the subscriber asleep in `Client::wait` (WaitSet on the event
+    // service): from the publish stamp to the subscriber holding the sample.
+    let mut g = c.benchmark_group("ipc/wake_one_way");
+    g.throughput(Throughput::Elements(1));
+    let (lat_tx, lat_rx) = std::sync::mpsc::channel::<u64>();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let reader = {
+        let (cfg, stop) = (cfg.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let client = Client::open(&cfg).expect("client");
+            let _ = lat_tx.send(0); // ready
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if client
+                    .wait(std::time::Duration::from_millis(50))
+                    .expect("wait")
+                    != mosts::client::Wait::Ready
+                {
+                    continue;
+                }
+                while let Some(p) = client.ground_plane.receive().expect("rx") {
+                    let now = mosts::publish::services::monotonic_ns();
+                    let _ = lat_tx.send(now.saturating_sub(p.header.publish_ns));
+                }
+                while client.status.receive().expect("rx").is_some() {}
+            }
+        })
+    };
+    lat_rx.recv().expect("reader ready");
+    g.bench_function("ground_plane", |b| {
+        let plane = GroundPlane::default();
+        b.iter_custom(|iters| {
+            let mut total = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                publisher.publish_ground_plane(&plane).expect("send");
+                total += std::time::Duration::from_nanos(lat_rx.recv().expect("latency"));
+            }
+            total
+        })
+    });
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = reader.join();
+    g.finish();
     drop((sub, svc, node, writer, client, publisher));
     let _ = std::fs::remove_dir_all(&cfg.root_path);
 }
