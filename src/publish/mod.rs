@@ -172,8 +172,8 @@ pub struct PublishConfig {
     pub max_nodes: usize,
     /// Planners that may send reference images.
     pub max_reference_senders: usize,
-    /// Largest image side accepted on the reference and camera inputs is fixed by the layout
-    /// (1280x720); this is the largest traversability image width the publisher preallocates.
+    /// Largest traversability image width the publisher preallocates shared memory for, pixels
+    /// (at most the layout's 1280; the reference and camera inputs always accept 1280x720).
     pub max_image_width: u32,
     /// Largest traversability image height the publisher preallocates.
     pub max_image_height: u32,
