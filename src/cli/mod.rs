@@ -3,6 +3,9 @@
 pub mod collage;
 pub mod config_cmd;
 pub mod convert;
+pub mod c_header;
+pub mod config_cmd;
+pub mod fake_publisher;
 pub mod logging;
 pub mod record;
 
@@ -29,6 +32,11 @@ pub enum Command {
     Record(record::Args),
     /// Write Perlin or Voronoi training collages (query, reference, label PNGs) from a texture folder.
     Collage(collage::Args),
+    /// Print the generated C header of the shared-memory payloads, or write it to a file.
+    CHeader(c_header::Args),
+    /// Publish synthetic maps with known content on every service (for planners and tests).
+    #[command(hide = true)]
+    FakePublisher(fake_publisher::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -39,5 +47,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Convert(a) => convert::run(a),
         Command::Record(a) => record::run(a),
         Command::Collage(a) => collage::run(a),
+        Command::CHeader(a) => c_header::run(a),
+        Command::FakePublisher(a) => fake_publisher::run(a),
     }
 }
