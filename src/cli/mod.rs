@@ -1,10 +1,9 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
+pub mod c_header;
 pub mod collage;
 pub mod config_cmd;
 pub mod convert;
-pub mod c_header;
-pub mod config_cmd;
 pub mod fake_publisher;
 pub mod logging;
 pub mod record;
