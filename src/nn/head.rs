@@ -1,0 +1,416 @@
+//! The MOSTS head (authors' names): texture embeddings (`encode_texture` for the query,
+//! `encode_texture1` for the reference, separate weights), cosine similarity with the pooled
+//! reference embedding, local grouping (4 groups of 256 through ONE shared block `embedding.*` and
+//! ONE shared channel attention `ca.*`, summed), and the decoder `decode2..4`.
+//!
+//! Decoder identity used for speed: a 1x1 conv over `concat[up(x), skip]` equals
+//! `up(W_a x) + W_b skip + b` (bilinear resampling is linear, per channel, with weights summing to
+//! 1), so the wide part of each decoder conv runs at the coarse resolution (a quarter of the
+//! pixels). Exact up to float rounding order.
+//!
+//! Several references: the similarity map is the per-pixel maximum over the references' cosine
+//! maps, then the head runs once. With one reference this is the paper's network.
+
+use super::features::Shape;
+use super::layers::{transpose, Act, Conv2d, ConvKind, ConvSpec, Padding};
+use super::ops;
+use super::weights::{fold_bn, WeightStore};
+
+/// Width of the texture embedding.
+pub const EMBED_DIM: usize = 1024;
+/// Width of one local group.
+const GROUP: usize = 256;
+/// Number of local groups.
+const GROUPS: usize = EMBED_DIM / GROUP;
+/// Eps of PyTorch's CosineSimilarity.
+const COS_EPS: f32 = 1e-8;
+
+/// Texture embedding: 1x1 -> 256, 3x3 -> 256, 1x1 -> 1024, each BN + ReLU, no conv bias.
+#[derive(Debug, Clone)]
+pub struct TextureEmbedding {
+    te1: Conv2d,
+    te2: Conv2d,
+    te3: Conv2d,
+}
+
+fn conv(
+    ws: &mut WeightStore,
+    w: &str,
+    bn: &str,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    depthwise: bool,
+) -> Conv2d {
+    Conv2d::load(
+        ws,
+        ConvSpec {
+            weight: w,
+            bn: Some(bn),
+            bias: None,
+            cin,
+            cout,
+            k,
+            stride: 1,
+            depthwise,
+            padding: Padding::Symmetric,
+            act: Act::Relu,
+        },
+    )
+}
+
+impl TextureEmbedding {
+    fn load(ws: &mut WeightStore, p: &str, cin: usize) -> Self {
+        Self {
+            te1: conv(
+                ws,
+                &format!("{p}.TE1.0.weight"),
+                &format!("{p}.TE1.1"),
+                cin,
+                256,
+                1,
+                false,
+            ),
+            te2: conv(
+                ws,
+                &format!("{p}.TE2.0.weight"),
+                &format!("{p}.TE2.1"),
+                256,
+                256,
+                3,
+                false,
+            ),
+            te3: conv(
+                ws,
+                &format!("{p}.TE3.0.weight"),
+                &format!("{p}.TE3.1"),
+                256,
+                EMBED_DIM,
+                1,
+                false,
+            ),
+        }
+    }
+
+    fn forward(&self, x: &[f32], s: Shape, bufs: &mut EmbedBufs) {
+        let (h, w) = (s.h, s.w);
+        self.te1
+            .forward(x, h, w, s.c, &mut bufs.a, 256, &mut bufs.cols);
+        self.te2
+            .forward(&bufs.a, h, w, 256, &mut bufs.b, 256, &mut bufs.cols);
+        self.te3
+            .forward(&bufs.b, h, w, 256, &mut bufs.emb, EMBED_DIM, &mut bufs.cols);
+    }
+}
+
+#[derive(Debug, Clone)]
+struct EmbedBufs {
+    a: Vec<f32>,
+    b: Vec<f32>,
+    cols: Vec<f32>,
+    emb: Vec<f32>,
+}
+
+/// One decoder step: `relu(up(W_a x) + W_b skip + b)`.
+#[derive(Debug, Clone)]
+struct DecoderStep {
+    wide: Conv2d,
+    skip: Conv2d,
+}
+
+impl DecoderStep {
+    fn load(ws: &mut WeightStore, p: &str, c_up: usize, c_skip: usize, cout: usize) -> Self {
+        let cin = c_up + c_skip;
+        let mut w = ws.take(&format!("{p}.0.weight"), &[cout, cin, 1, 1]);
+        let mut b = vec![0.0; cout];
+        let bn = ws.take_bn(&format!("{p}.1"), cout);
+        fold_bn(&mut w, &mut b, &bn);
+        let split = |lo: usize, hi: usize| -> Vec<f32> {
+            (0..cout)
+                .flat_map(|o| w[o * cin + lo..o * cin + hi].to_vec())
+                .collect()
+        };
+        let pw = |c: usize, wt: Vec<f32>, bias: Vec<f32>, act: Act| {
+            Conv2d::from_torch(
+                ConvKind::Pointwise,
+                c,
+                cout,
+                1,
+                1,
+                Padding::Symmetric,
+                act,
+                &wt,
+                bias,
+            )
+        };
+        Self {
+            wide: pw(c_up, split(0, c_up), vec![0.0; cout], Act::Identity),
+            skip: pw(c_skip, split(c_up, cin), b, Act::Relu),
+        }
+    }
+
+    /// `x` at `xs`, `skip` at twice the size; `low` scratch at `xs` with `cout` channels.
+    fn forward(
+        &self,
+        x: &[f32],
+        xs: Shape,
+        skip: &[f32],
+        ss: Shape,
+        low: &mut [f32],
+        out: &mut [f32],
+    ) {
+        let cout = self.wide.cout;
+        ops::gemm(
+            xs.npix(),
+            xs.c,
+            cout,
+            x,
+            xs.c,
+            &self.wide.weight,
+            low,
+            cout,
+            false,
+        );
+        ops::resize_bilinear(low, cout, xs.h, xs.w, cout, out, cout, ss.h, ss.w, false);
+        ops::gemm(
+            ss.npix(),
+            ss.c,
+            cout,
+            skip,
+            ss.c,
+            &self.skip.weight,
+            out,
+            cout,
+            true,
+        );
+        ops::bias_act(out, ss.npix(), cout, &self.skip.bias, Act::Relu);
+    }
+}
+
+/// The MOSTS head with its buffers for one input size.
+#[derive(Debug, Clone)]
+pub struct Head {
+    te_query: TextureEmbedding,
+    te_ref: TextureEmbedding,
+    group_dw: Conv2d,
+    group_pw: Conv2d,
+    ca_fc1: Vec<f32>,
+    ca_fc2: Vec<f32>,
+    dec2: DecoderStep,
+    dec3: DecoderStep,
+    dec4: DecoderStep,
+    out_w: Vec<f32>,
+    out_b: f32,
+    shapes: [Shape; 4],
+    input_size: usize,
+    // Buffers.
+    embed: EmbedBufs,
+    sim: Vec<f32>,
+    sim_one: Vec<f32>,
+    grp_in: Vec<f32>,
+    grp_dw: Vec<f32>,
+    grp_pw: Vec<f32>,
+    ca: Vec<f32>,
+    grouped: Vec<f32>,
+    low: Vec<f32>,
+    d16: Vec<f32>,
+    d32: Vec<f32>,
+    d64: Vec<f32>,
+    logits: Vec<f32>,
+}
+
+impl Head {
+    /// Read the head's tensors for backbone features of `shapes` (stride 4, 8, 16, 32).
+    pub fn load(ws: &mut WeightStore, shapes: [Shape; 4], input_size: usize) -> Self {
+        ws.bn_eps = super::weights::BN_EPS;
+        let [c1, c2, c3, c4] = shapes.map(|s| s.c);
+        let te_query = TextureEmbedding::load(ws, "encode_texture", c4);
+        let te_ref = TextureEmbedding::load(ws, "encode_texture1", c4);
+        let group_dw = conv(
+            ws,
+            "embedding.0.weight",
+            "embedding.1",
+            2 * GROUP,
+            2 * GROUP,
+            3,
+            true,
+        );
+        let group_pw = conv(
+            ws,
+            "embedding.3.weight",
+            "embedding.4",
+            2 * GROUP,
+            EMBED_DIM,
+            1,
+            false,
+        );
+        let ca_fc1 = transpose(
+            &ws.take("ca.fc1.weight", &[64, EMBED_DIM, 1, 1]),
+            64,
+            EMBED_DIM,
+        );
+        let ca_fc2 = transpose(
+            &ws.take("ca.fc2.weight", &[EMBED_DIM, 64, 1, 1]),
+            EMBED_DIM,
+            64,
+        );
+        let dec2 = DecoderStep::load(ws, "decode2", EMBED_DIM, c3, 512);
+        let dec3 = DecoderStep::load(ws, "decode3", 512, c2, 256);
+        let dec4 = DecoderStep::load(ws, "decode4", 256, c1, 128);
+        let out_w = ws.take("decode4.3.weight", &[1, 128, 1, 1]);
+        let out_b = ws.take("decode4.3.bias", &[1])[0];
+        let n4 = shapes[3].npix();
+        let embed = EmbedBufs {
+            a: vec![0.0; n4 * 256],
+            b: vec![0.0; n4 * 256],
+            cols: vec![0.0; n4 * 9 * 256],
+            emb: vec![0.0; n4 * EMBED_DIM],
+        };
+        Self {
+            te_query,
+            te_ref,
+            group_dw,
+            group_pw,
+            ca_fc1,
+            ca_fc2,
+            dec2,
+            dec3,
+            dec4,
+            out_w,
+            out_b,
+            shapes,
+            input_size,
+            embed,
+            sim: vec![0.0; n4],
+            sim_one: vec![0.0; n4],
+            grp_in: vec![0.0; GROUPS * n4 * 2 * GROUP],
+            grp_dw: vec![0.0; GROUPS * n4 * 2 * GROUP],
+            grp_pw: vec![0.0; GROUPS * n4 * EMBED_DIM],
+            ca: vec![0.0; 4 * EMBED_DIM + 2 * 64],
+            grouped: vec![0.0; n4 * EMBED_DIM],
+            low: vec![0.0; shapes[2].npix() * 512],
+            d16: vec![0.0; shapes[2].npix() * 512],
+            d32: vec![0.0; shapes[1].npix() * 256],
+            d64: vec![0.0; shapes[0].npix() * 128],
+            logits: vec![0.0; shapes[0].npix()],
+        }
+    }
+
+    /// The average-pooled reference texture embedding of stride-32 reference features, into `r`.
+    pub fn reference_embedding(&mut self, feat4: &[f32], r: &mut [f32]) {
+        let s = self.shapes[3];
+        self.te_ref.forward(feat4, s, &mut self.embed);
+        ops::global_avg(&self.embed.emb, s.npix(), EMBED_DIM, EMBED_DIM, r);
+    }
+
+    /// Run the query branch's head on the query's four features with pooled reference embeddings
+    /// `refs` (each `EMBED_DIM` long, at least one); writes `input_size^2` probabilities.
+    pub fn forward(&mut self, feats: [&[f32]; 4], refs: &[&[f32]], prob: &mut [f32]) {
+        let [s1, s2, s3, s4] = self.shapes;
+        let n4 = s4.npix();
+        self.te_query.forward(feats[3], s4, &mut self.embed);
+        let emb = &self.embed.emb;
+        // Similarity: max over references.
+        self.sim.fill(f32::NEG_INFINITY);
+        for r in refs {
+            ops::cosine_map(emb, n4, EMBED_DIM, r, COS_EPS, &mut self.sim_one);
+            self.sim
+                .iter_mut()
+                .zip(&self.sim_one)
+                .for_each(|(m, v)| *m = m.max(*v));
+        }
+        // Local grouping input: group g rows [g*n4, (g+1)*n4) = [emb_g * sim, emb_g].
+        let w2 = 2 * GROUP;
+        for g in 0..GROUPS {
+            for p in 0..n4 {
+                let src = &emb[p * EMBED_DIM + g * GROUP..p * EMBED_DIM + (g + 1) * GROUP];
+                let dst = &mut self.grp_in[(g * n4 + p) * w2..(g * n4 + p + 1) * w2];
+                let (masked, plain) = dst.split_at_mut(GROUP);
+                let sv = self.sim[p];
+                masked.iter_mut().zip(src).for_each(|(d, x)| *d = x * sv);
+                plain.copy_from_slice(src);
+            }
+        }
+        for g in 0..GROUPS {
+            let span = g * n4 * w2..(g + 1) * n4 * w2;
+            self.group_dw.forward(
+                &self.grp_in[span.clone()],
+                s4.h,
+                s4.w,
+                w2,
+                &mut self.grp_dw[span],
+                w2,
+                &mut [],
+            );
+        }
+        // One GEMM for the 4 groups (shared weights).
+        self.group_pw.forward(
+            &self.grp_dw,
+            GROUPS * s4.h,
+            s4.w,
+            w2,
+            &mut self.grp_pw,
+            EMBED_DIM,
+            &mut [],
+        );
+        // Shared channel attention per group, summed.
+        self.grouped.fill(0.0);
+        let (pools, hidden) = self.ca.split_at_mut(4 * EMBED_DIM);
+        let (avg, rest) = pools.split_at_mut(EMBED_DIM);
+        let (mx, rest) = rest.split_at_mut(EMBED_DIM);
+        let (att, att2) = rest.split_at_mut(EMBED_DIM);
+        let (h_avg, h_max) = hidden.split_at_mut(64);
+        for g in 0..GROUPS {
+            let x = &self.grp_pw[g * n4 * EMBED_DIM..(g + 1) * n4 * EMBED_DIM];
+            ops::global_avg(x, n4, EMBED_DIM, EMBED_DIM, avg);
+            ops::global_max(x, n4, EMBED_DIM, EMBED_DIM, mx);
+            ops::fc(avg, &self.ca_fc1, None, 64, Act::Relu, h_avg);
+            ops::fc(mx, &self.ca_fc1, None, 64, Act::Relu, h_max);
+            ops::fc(h_avg, &self.ca_fc2, None, EMBED_DIM, Act::Identity, att);
+            ops::fc(h_max, &self.ca_fc2, None, EMBED_DIM, Act::Identity, att2);
+            att.iter_mut()
+                .zip(att2.iter())
+                .for_each(|(a, b)| *a = Act::Sigmoid.apply(*a + b));
+            for p in 0..n4 {
+                let xs = &x[p * EMBED_DIM..(p + 1) * EMBED_DIM];
+                let o = &mut self.grouped[p * EMBED_DIM..(p + 1) * EMBED_DIM];
+                for ((ov, xv), av) in o.iter_mut().zip(xs).zip(att.iter()) {
+                    *ov += xv * av;
+                }
+            }
+        }
+        // Decoder.
+        let g4 = Shape { c: EMBED_DIM, ..s4 };
+        self.dec2.forward(
+            &self.grouped,
+            g4,
+            feats[2],
+            s3,
+            &mut self.low,
+            &mut self.d16,
+        );
+        let d16s = Shape { c: 512, ..s3 };
+        self.dec3
+            .forward(&self.d16, d16s, feats[1], s2, &mut self.low, &mut self.d32);
+        let d32s = Shape { c: 256, ..s2 };
+        self.dec4
+            .forward(&self.d32, d32s, feats[0], s1, &mut self.low, &mut self.d64);
+        ops::gemm(
+            s1.npix(),
+            128,
+            1,
+            &self.d64,
+            128,
+            &self.out_w,
+            &mut self.logits,
+            1,
+            false,
+        );
+        self.logits.iter_mut().for_each(|v| *v += self.out_b);
+        let n = self.input_size;
+        ops::resize_bilinear(&self.logits, 1, s1.h, s1.w, 1, prob, 1, n, n, false);
+        prob[..n * n]
+            .iter_mut()
+            .for_each(|v| *v = Act::Sigmoid.apply(*v));
+    }
+}

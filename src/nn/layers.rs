@@ -1,0 +1,356 @@
+//! Network layers with BatchNorm already folded in and weights repacked for the NHWC loops of
+//! [`super::ops`]: convolutions (pointwise, depthwise, dense via im2col) with fused bias and
+//! activation, and squeeze-excite. Each layer is built once from PyTorch-layout tensors
+//! (`[cout, cin/groups, k, k]`) and then only reads its inputs and writes caller-owned buffers.
+
+use super::ops::{self, Geom};
+use super::weights::{fold_bn, WeightStore};
+
+/// Activation functions of the supported networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    /// None.
+    Identity,
+    /// max(x, 0).
+    Relu,
+    /// min(max(x, 0), 6).
+    Relu6,
+    /// x * relu6(x + 3) / 6.
+    HSwish,
+    /// relu6(x + 3) / 6.
+    HSigmoid,
+    /// 1 / (1 + exp(-x)).
+    Sigmoid,
+}
+
+impl Act {
+    /// Apply to one value.
+    #[inline]
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Act::Identity => x,
+            Act::Relu => x.max(0.0),
+            Act::Relu6 => x.clamp(0.0, 6.0),
+            Act::HSwish => x * ((x + 3.0).clamp(0.0, 6.0) / 6.0),
+            Act::HSigmoid => (x + 3.0).clamp(0.0, 6.0) / 6.0,
+            Act::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+        }
+    }
+}
+
+/// Spatial padding rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Padding {
+    /// PyTorch's symmetric zero padding of `(k - 1) / 2` on every side.
+    Symmetric,
+    /// TensorFlow "SAME": output ceil(n / s), padding split with the extra pixel after.
+    Same,
+}
+
+/// The three convolution shapes of the supported networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConvKind {
+    /// 1x1, stride 1: a GEMM over pixels. Weights `[cin][cout]`.
+    Pointwise,
+    /// One filter per channel (`groups = channels`). Weights `[k*k][c]`.
+    Depthwise,
+    /// Full k x k convolution via im2col + GEMM. Weights `[k*k*cin][cout]` in (ky, kx, ci) order.
+    Dense,
+}
+
+/// A convolution with folded BatchNorm, bias and a fused activation.
+#[derive(Debug, Clone)]
+pub struct Conv2d {
+    /// Shape class.
+    pub kind: ConvKind,
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Kernel side.
+    pub k: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Padding rule.
+    pub padding: Padding,
+    /// Activation after bias.
+    pub act: Act,
+    /// Repacked weights (layout depends on `kind`).
+    pub weight: Vec<f32>,
+    /// Bias (BatchNorm shift folded in).
+    pub bias: Vec<f32>,
+}
+
+/// How to read a convolution from a weight file.
+#[derive(Debug, Clone, Copy)]
+pub struct ConvSpec<'a> {
+    /// The conv weight name.
+    pub weight: &'a str,
+    /// The BatchNorm prefix that follows it, if any.
+    pub bn: Option<&'a str>,
+    /// The conv's own bias name, if it has one.
+    pub bias: Option<&'a str>,
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Kernel side.
+    pub k: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Depthwise (`groups = cin = cout`).
+    pub depthwise: bool,
+    /// Padding rule.
+    pub padding: Padding,
+    /// Activation.
+    pub act: Act,
+}
+
+impl Conv2d {
+    /// Read, fold and repack a convolution.
+    pub fn load(ws: &mut WeightStore, s: ConvSpec<'_>) -> Self {
+        let per_group_in = if s.depthwise { 1 } else { s.cin };
+        let mut w = ws.take(s.weight, &[s.cout, per_group_in, s.k, s.k]);
+        let mut b = match s.bias {
+            Some(name) => ws.take(name, &[s.cout]),
+            None => vec![0.0; s.cout],
+        };
+        if let Some(prefix) = s.bn {
+            let bn = ws.take_bn(prefix, s.cout);
+            fold_bn(&mut w, &mut b, &bn);
+        }
+        let kind = if s.depthwise {
+            ConvKind::Depthwise
+        } else if s.k == 1 && s.stride == 1 {
+            ConvKind::Pointwise
+        } else {
+            ConvKind::Dense
+        };
+        Self::from_torch(kind, s.cin, s.cout, s.k, s.stride, s.padding, s.act, &w, b)
+    }
+
+    /// Build from a folded PyTorch-layout weight `[cout, cin/groups, k, k]` and bias.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_torch(
+        kind: ConvKind,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        padding: Padding,
+        act: Act,
+        w: &[f32],
+        bias: Vec<f32>,
+    ) -> Self {
+        let kk = k * k;
+        let mut weight = vec![0.0; w.len()];
+        match kind {
+            ConvKind::Pointwise => {
+                for o in 0..cout {
+                    for i in 0..cin {
+                        weight[i * cout + o] = w[o * cin + i];
+                    }
+                }
+            }
+            ConvKind::Depthwise => {
+                for ch in 0..cout {
+                    for t in 0..kk {
+                        weight[t * cout + ch] = w[ch * kk + t];
+                    }
+                }
+            }
+            ConvKind::Dense => {
+                for o in 0..cout {
+                    for ci in 0..cin {
+                        for t in 0..kk {
+                            weight[(t * cin + ci) * cout + o] = w[(o * cin + ci) * kk + t];
+                        }
+                    }
+                }
+            }
+        }
+        Self {
+            kind,
+            cin,
+            cout,
+            k,
+            stride,
+            padding,
+            act,
+            weight,
+            bias,
+        }
+    }
+
+    /// Output side and padding before for an input side `n`.
+    pub fn out_side(&self, n: usize) -> (usize, usize) {
+        match self.padding {
+            Padding::Symmetric => {
+                let p = (self.k - 1) / 2;
+                ((n + 2 * p - self.k) / self.stride + 1, p)
+            }
+            Padding::Same => {
+                let out = n.div_ceil(self.stride);
+                let total = ((out - 1) * self.stride + self.k).saturating_sub(n);
+                (out, total / 2)
+            }
+        }
+    }
+
+    /// The geometry for an `h x w` input.
+    pub fn geom(&self, h: usize, w: usize) -> Geom {
+        let (oh, pad_t) = self.out_side(h);
+        let (ow, pad_l) = self.out_side(w);
+        Geom {
+            h,
+            w,
+            oh,
+            ow,
+            k: self.k,
+            s: self.stride,
+            pad_t,
+            pad_l,
+        }
+    }
+
+    /// im2col scratch length needed for an `h x w` input (0 unless dense).
+    pub fn scratch_len(&self, h: usize, w: usize) -> usize {
+        match self.kind {
+            ConvKind::Dense => {
+                let g = self.geom(h, w);
+                g.oh * g.ow * self.k * self.k * self.cin
+            }
+            _ => 0,
+        }
+    }
+
+    /// Run on an `h x w` NHWC input with pixel stride `ld_in`; writes `oh x ow x cout` with pixel
+    /// stride `ld_out`. Returns (oh, ow).
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        out: &mut [f32],
+        ld_out: usize,
+        scratch: &mut [f32],
+    ) -> (usize, usize) {
+        let g = self.geom(h, w);
+        let npix = g.oh * g.ow;
+        match self.kind {
+            ConvKind::Pointwise => {
+                ops::gemm(
+                    npix,
+                    self.cin,
+                    self.cout,
+                    input,
+                    ld_in,
+                    &self.weight,
+                    out,
+                    ld_out,
+                    false,
+                );
+                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
+            }
+            ConvKind::Depthwise => {
+                ops::depthwise(
+                    input,
+                    ld_in,
+                    g,
+                    self.cout,
+                    &self.weight,
+                    &self.bias,
+                    self.act,
+                    out,
+                    ld_out,
+                );
+            }
+            ConvKind::Dense => {
+                let kk = self.k * self.k * self.cin;
+                ops::im2col(input, ld_in, g, self.cin, scratch);
+                ops::gemm(
+                    npix,
+                    kk,
+                    self.cout,
+                    scratch,
+                    kk,
+                    &self.weight,
+                    out,
+                    ld_out,
+                    false,
+                );
+                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
+            }
+        }
+        (g.oh, g.ow)
+    }
+}
+
+/// Squeeze-excite of MobileNetV3: x * h_sigmoid(fc2(relu(fc1(avgpool(x))))) with Linear layers
+/// (`fc.0`, `fc.2`, with bias).
+#[derive(Debug, Clone)]
+pub struct SqueezeExcite {
+    /// Channels.
+    pub c: usize,
+    /// Reduced width.
+    pub r: usize,
+    w1: Vec<f32>,
+    b1: Vec<f32>,
+    w2: Vec<f32>,
+    b2: Vec<f32>,
+    gate: Act,
+}
+
+impl SqueezeExcite {
+    /// Read `prefix.fc.0.{weight,bias}` and `prefix.fc.2.{weight,bias}`.
+    pub fn load(ws: &mut WeightStore, prefix: &str, c: usize, r: usize) -> Self {
+        let w1 = ws.take(&format!("{prefix}.fc.0.weight"), &[r, c]);
+        let b1 = ws.take(&format!("{prefix}.fc.0.bias"), &[r]);
+        let w2 = ws.take(&format!("{prefix}.fc.2.weight"), &[c, r]);
+        let b2 = ws.take(&format!("{prefix}.fc.2.bias"), &[c]);
+        Self {
+            c,
+            r,
+            w1: transpose(&w1, r, c),
+            b1,
+            w2: transpose(&w2, c, r),
+            b2,
+            gate: Act::HSigmoid,
+        }
+    }
+
+    /// Scratch floats needed (pooled vector, hidden, gate).
+    pub fn scratch_len(&self) -> usize {
+        2 * self.c + self.r
+    }
+
+    /// Rescale `npix` pixels of `data` (stride `ld`) in place.
+    pub fn forward(&self, data: &mut [f32], npix: usize, ld: usize, scratch: &mut [f32]) {
+        let (pooled, rest) = scratch.split_at_mut(self.c);
+        let (hidden, gate) = rest.split_at_mut(self.r);
+        ops::global_avg(data, npix, ld, self.c, pooled);
+        ops::fc(pooled, &self.w1, Some(&self.b1), self.r, Act::Relu, hidden);
+        ops::fc(
+            hidden,
+            &self.w2,
+            Some(&self.b2),
+            self.c,
+            self.gate,
+            &mut gate[..self.c],
+        );
+        ops::scale_channels(data, npix, ld, &gate[..self.c]);
+    }
+}
+
+/// Transpose a row-major `rows x cols` matrix (PyTorch `[out, in]` Linear -> `[in][out]`).
+pub fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0; w.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = w[r * cols + c];
+        }
+    }
+    t
+}

@@ -1,0 +1,246 @@
+//! The MOSTS engine: a backbone and the head with every buffer planned at load.
+//!
+//! Two modes:
+//! * Siamese, as in the paper: [`Engine::forward`] runs the backbone and reference embedding on the
+//!   reference, then the query branch.
+//! * Cached: [`Engine::set_reference`] (or [`Engine::set_references`] for several) computes the
+//!   pooled 1024-vector once; [`Engine::forward_query`] runs only the query branch.
+//!
+//! Inputs are NHWC (interleaved RGB) float32 images of `input_size^2 * 3` values already in the
+//! model's normalisation ([`Engine::prepare_rgb8`] makes one from 8-bit RGB of any size). The
+//! output is `input_size^2` probabilities, row-major.
+
+use std::path::Path;
+
+use super::backbone::BackboneDesc;
+use super::features::{Features, Shape};
+use super::head::{Head, EMBED_DIM};
+use super::ops;
+use super::weights::{FileKind, ModelMeta, WeightStore};
+use super::NnError;
+
+/// The network with its buffers.
+#[derive(Debug, Clone)]
+pub struct Engine {
+    meta: ModelMeta,
+    features: Features,
+    head: Head,
+    refs: Vec<f32>,
+    n_refs: usize,
+    max_refs: usize,
+    prob: Vec<f32>,
+}
+
+impl Engine {
+    /// Load a MOSTS model file; `max_references` sizes the cached-reference store.
+    pub fn load(path: &Path, max_references: usize) -> Result<Self, NnError> {
+        Self::from_store(WeightStore::load(path)?, max_references)
+    }
+
+    /// Build from tensors already read.
+    pub fn from_store(mut ws: WeightStore, max_references: usize) -> Result<Self, NnError> {
+        let meta = ws.meta.clone();
+        if meta.kind != FileKind::Model {
+            return Err(NnError::Metadata {
+                path: ws.path().to_path_buf(),
+                key: "mosts.kind".into(),
+                value: "backbone".into(),
+                expected: "a whole MOSTS model (model)".into(),
+            });
+        }
+        let desc = BackboneDesc::load(&mut ws, meta.backbone, "encode.");
+        let features = Features::new(desc, meta.input_size);
+        let head = Head::load(&mut ws, features.feature_shapes(), meta.input_size);
+        ws.finish()?;
+        let max_refs = max_references.max(1);
+        Ok(Self {
+            prob: vec![0.0; meta.input_size * meta.input_size],
+            meta,
+            features,
+            head,
+            refs: vec![0.0; max_refs * EMBED_DIM],
+            n_refs: 0,
+            max_refs,
+        })
+    }
+
+    /// The model facts (backbone, input size, normalisation).
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// Input side in pixels.
+    pub fn input_size(&self) -> usize {
+        self.meta.input_size
+    }
+
+    fn check_input(&self, what: &str, x: &[f32]) -> Result<(), NnError> {
+        let n = self.meta.input_size;
+        if x.len() != n * n * 3 {
+            return Err(NnError::InputShape {
+                what: what.into(),
+                found: vec![x.len()],
+                expected: vec![n, n, 3],
+            });
+        }
+        Ok(())
+    }
+
+    /// Run the backbone alone on an input (features readable with [`feature`](Self::feature)).
+    pub fn forward_backbone(&mut self, x: &[f32]) -> Result<(), NnError> {
+        self.check_input("image", x)?;
+        self.features.forward(x);
+        Ok(())
+    }
+
+    /// The pooled reference embedding of `reference` into `out` (`EMBED_DIM` floats).
+    pub fn reference_embedding(
+        &mut self,
+        reference: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), NnError> {
+        self.check_input("reference", reference)?;
+        self.features.forward(reference);
+        let (f4, _) = self.features.feature(3);
+        self.head.reference_embedding(f4, out);
+        Ok(())
+    }
+
+    /// Cache one reference (replaces any others).
+    pub fn set_reference(&mut self, reference: &[f32]) -> Result<(), NnError> {
+        self.set_references(&[reference])
+    }
+
+    /// Cache several references (at most `max_references` from load); the query is then compared
+    /// with each and the per-pixel maximum similarity is used.
+    pub fn set_references(&mut self, references: &[&[f32]]) -> Result<(), NnError> {
+        if references.is_empty() || references.len() > self.max_refs {
+            return Err(NnError::InputShape {
+                what: "references".into(),
+                found: vec![references.len()],
+                expected: vec![self.max_refs],
+            });
+        }
+        let mut r = std::mem::take(&mut self.refs);
+        let result = references.iter().enumerate().try_for_each(|(i, x)| {
+            self.reference_embedding(x, &mut r[i * EMBED_DIM..(i + 1) * EMBED_DIM])
+        });
+        self.refs = r;
+        self.n_refs = if result.is_ok() { references.len() } else { 0 };
+        result
+    }
+
+    /// Cache pooled reference embeddings computed elsewhere (each `EMBED_DIM` floats).
+    pub fn set_reference_embeddings(&mut self, embeddings: &[&[f32]]) -> Result<(), NnError> {
+        if embeddings.is_empty() || embeddings.len() > self.max_refs {
+            return Err(NnError::InputShape {
+                what: "reference embeddings".into(),
+                found: vec![embeddings.len()],
+                expected: vec![self.max_refs],
+            });
+        }
+        for (i, e) in embeddings.iter().enumerate() {
+            if e.len() != EMBED_DIM {
+                return Err(NnError::InputShape {
+                    what: "reference embedding".into(),
+                    found: vec![e.len()],
+                    expected: vec![EMBED_DIM],
+                });
+            }
+            self.refs[i * EMBED_DIM..(i + 1) * EMBED_DIM].copy_from_slice(e);
+        }
+        self.n_refs = embeddings.len();
+        Ok(())
+    }
+
+    /// The cached pooled reference embeddings.
+    pub fn reference_embeddings(&self) -> impl Iterator<Item = &[f32]> {
+        self.refs[..self.n_refs * EMBED_DIM].chunks_exact(EMBED_DIM)
+    }
+
+    /// Query-only forward against the cached references; returns the probability map.
+    pub fn forward_query(&mut self, query: &[f32]) -> Result<&[f32], NnError> {
+        self.check_input("query", query)?;
+        if self.n_refs == 0 {
+            return Err(NnError::NoReference);
+        }
+        self.features.forward(query);
+        let feats = [0, 1, 2, 3].map(|i| self.features.feature(i).0);
+        let mut refs: [&[f32]; 8] = [&[]; 8];
+        let n = self.n_refs.min(8);
+        let chunks = self.refs[..self.n_refs * EMBED_DIM].chunks_exact(EMBED_DIM);
+        if self.n_refs <= 8 {
+            for (slot, c) in refs.iter_mut().zip(chunks) {
+                *slot = c;
+            }
+            self.head.forward(feats, &refs[..n], &mut self.prob);
+        } else {
+            let all: Vec<&[f32]> = chunks.collect();
+            self.head.forward(feats, &all, &mut self.prob);
+        }
+        Ok(&self.prob)
+    }
+
+    /// The paper's Siamese forward: reference and query each call. Replaces cached references.
+    pub fn forward(&mut self, query: &[f32], reference: &[f32]) -> Result<&[f32], NnError> {
+        self.check_input("query", query)?;
+        self.set_reference(reference)?;
+        self.forward_query(query)
+    }
+
+    /// The last probability map.
+    pub fn probabilities(&self) -> &[f32] {
+        &self.prob
+    }
+
+    /// Backbone feature `i` (stride 4, 8, 16, 32) of the last image run, NHWC, with its shape.
+    pub fn feature(&self, i: usize) -> (&[f32], Shape) {
+        self.features.feature(i)
+    }
+
+    /// Convert 8-bit interleaved RGB of any size (`width x height`) to a network input: bilinear
+    /// resize (align_corners = false, no antialiasing) to `input_size`, /255, then the model's mean
+    /// and std. `out` must hold `input_size^2 * 3` floats.
+    pub fn prepare_rgb8(
+        &self,
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+        out: &mut [f32],
+    ) -> Result<(), NnError> {
+        if rgb.len() != width * height * 3 || width == 0 || height == 0 {
+            return Err(NnError::InputShape {
+                what: "rgb8 image".into(),
+                found: vec![rgb.len()],
+                expected: vec![height, width, 3],
+            });
+        }
+        self.check_input("prepared image", out)?;
+        let n = self.meta.input_size;
+        let (mean, std) = (self.meta.mean, self.meta.std);
+        for oy in 0..n {
+            let (y0, y1, wy0, wy1) = ops::bilinear_taps(height, n, oy);
+            for ox in 0..n {
+                let (x0, x1, wx0, wx1) = ops::bilinear_taps(width, n, ox);
+                for c in 0..3 {
+                    let px = |y: usize, x: usize| rgb[(y * width + x) * 3 + c] as f32 / 255.0;
+                    let v = wy0 * (wx0 * px(y0, x0) + wx1 * px(y0, x1))
+                        + wy1 * (wx0 * px(y1, x0) + wx1 * px(y1, x1));
+                    out[(oy * n + ox) * 3 + c] = (v - mean[c]) / std[c];
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Convert a planar CHW image (`3 x n x n`, as in the PyTorch fixtures) to NHWC.
+pub fn chw_to_hwc(chw: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![0.0; chw.len()];
+    for ch in 0..c {
+        for p in 0..h * w {
+            out[p * c + ch] = chw[ch * h * w + p];
+        }
+    }
+    out
+}
