@@ -1,2 +1,389 @@
-//! Numeric kernels: a scalar reference for each, AVX2+FMA and AVX-512 bodies, chosen once at run
-//! time. Imports nothing of ours.
+//! Numeric kernels for the network engine: a scalar reference for each op, AVX2+FMA and AVX-512
+//! bodies, one table of function pointers per instruction set, chosen once at run time.
+//! Imports nothing else of the crate.
+//!
+//! # Choosing a kernel set
+//! * [`best()`] probes the CPU once (cached), honours `MOSTS_KERNELS=scalar|avx2|avx512|auto`
+//!   and logs the chosen set once with `log::info!`. An unknown or unavailable value in the
+//!   variable is logged as an error and `auto` is used; call [`from_env()`] to get it as an error.
+//! * [`select(name)`](select) maps `scalar|avx2|avx512|auto` to a table, or returns
+//!   [`KernelError::UnknownIsa`] / [`KernelError::Unavailable`] (for `--kernels` / config).
+//! * [`for_isa(isa)`](for_isa) returns `None` when the CPU lacks the ISA (tests, benches).
+//!
+//! AVX2 requires `avx2` + `fma`; AVX-512 requires `avx512f` (plus `avx2` + `fma`).
+//!
+//! # Tensor layout
+//! All tensors are `f32`, batch 1, NHWC (pixel-major): element `(y, x, ch)` of an image `h x w`
+//! with pixel stride `ld` lives at index `(y * w + x) * ld + ch`. `ld >= channels` lets a kernel
+//! read or write a channel slice of a wider buffer (channel concat without copies: pass
+//! `&mut buf[offset..]` and the wide buffer's `ld`). A "pixels x c with stride ld" buffer needs
+//! at least `(pixels - 1) * ld + c` floats. Every entry point checks lengths and strides and
+//! returns [`KernelError`] instead of panicking; none allocates.
+//!
+//! # Threads
+//! Kernels are single-threaded and callable on sub-ranges so a caller can split work:
+//! * GEMM and the elementwise/pointwise ops work on `m` / `pixels` rows starting at the slices
+//!   given: pass `&a[p0 * lda..]`, `&mut c[p0 * ldc..]` (split with `split_at_mut`).
+//! * Spatial ops ([`Kernels::depthwise_f32`], [`Kernels::conv3x3_f32`],
+//!   [`Kernels::resize_bilinear_f32`]) read the whole input and compute the output rows
+//!   `rows`; their `out` slice starts at output pixel `(rows.start, 0)`.
+//!
+//! # Ops
+//! | op | method |
+//! |---|---|
+//! | GEMM / 1x1 conv / FC, bias + activation fused | [`Kernels::gemm_f32`], [`Kernels::fc_f32`], weights [`PackedWeights`] |
+//! | dense 3x3 conv, pad 1, stride 1/2 | [`Kernels::conv3x3_f32`], weights [`Conv3x3Weights`] |
+//! | depthwise kxk conv (3, 5), pad k/2, stride 1/2 | [`Kernels::depthwise_f32`], weights [`DepthwiseWeights`] |
+//! | activations, out of place / in place | [`Kernels::act_f32`], [`Kernels::act_inplace_f32`] |
+//! | global average / max pool | [`Kernels::global_avg_pool_f32`], [`Kernels::global_max_pool_f32`], [`Kernels::global_avg_max_pool_f32`] |
+//! | per-channel scale (SE), scale-accumulate | [`Kernels::scale_channels_f32`], [`Kernels::scale_channels_add_f32`] |
+//! | residual add | [`Kernels::add_f32`] |
+//! | per-pixel scalar map multiply | [`Kernels::mul_pixel_map_f32`] |
+//! | bilinear resize, `align_corners=False` | [`Kernels::resize_bilinear_f32`] |
+//! | cosine similarity with a vector | [`Kernels::cosine_similarity_f32`] |
+//!
+//! Output spatial size of the strided ops: [`conv_out_size`].
+
+#![allow(clippy::too_many_arguments)]
+
+mod api;
+mod scalar;
+mod weights;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod simd;
+
+#[cfg(test)]
+mod tests;
+
+use std::fmt;
+use std::ops::Range;
+use std::sync::OnceLock;
+
+pub use weights::{Conv3x3Weights, DepthwiseWeights, PackedWeights};
+
+/// Instruction set of a kernel table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Isa {
+    /// Portable Rust, the reference for every op.
+    Scalar,
+    /// AVX2 + FMA, 256-bit (the target board).
+    Avx2,
+    /// AVX-512F, 512-bit with masked tails.
+    Avx512,
+}
+
+impl Isa {
+    /// All ISAs, slowest first.
+    pub const ALL: [Isa; 3] = [Isa::Scalar, Isa::Avx2, Isa::Avx512];
+
+    /// Lower-case name as accepted by [`select`]: `scalar`, `avx2`, `avx512`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Scalar => "scalar",
+            Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
+        }
+    }
+
+    /// Whether this CPU can run the ISA's kernels.
+    pub fn is_available(self) -> bool {
+        match self {
+            Isa::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                Isa::Avx2.is_available() && std::arch::is_x86_feature_detected!("avx512f")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The fastest ISA this CPU supports.
+    pub fn detect() -> Isa {
+        *Isa::ALL
+            .iter()
+            .rev()
+            .find(|i| i.is_available())
+            .unwrap_or(&Isa::Scalar)
+    }
+}
+
+impl fmt::Display for Isa {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Activation fused into a kernel's epilogue (applied after the bias).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Act {
+    /// Identity.
+    #[default]
+    None,
+    /// `max(x, 0)`.
+    Relu,
+    /// `min(max(x, 0), 6)`.
+    Relu6,
+    /// h-swish: `x * relu6(x + 3) / 6` (PyTorch `Hardswish`).
+    HardSwish,
+    /// h-sigmoid: `relu6(x + 3) / 6` (MobileNetV3's `h_sigmoid`; equals PyTorch `Hardsigmoid`).
+    HardSigmoid,
+    /// `1 / (1 + exp(-x))`.
+    Sigmoid,
+}
+
+impl Act {
+    /// Scalar reference of the activation.
+    #[inline]
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Act::None => x,
+            Act::Relu => x.max(0.0),
+            Act::Relu6 => x.clamp(0.0, 6.0),
+            Act::HardSwish => x * (x + 3.0).clamp(0.0, 6.0) / 6.0,
+            Act::HardSigmoid => (x + 3.0).clamp(0.0, 6.0) / 6.0,
+            Act::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+        }
+    }
+}
+
+/// Errors of the kernel layer: bad selection, or arguments that do not fit together.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KernelError {
+    /// The name is not one of `scalar`, `avx2`, `avx512`, `auto`.
+    #[error("unknown kernel set {name:?}: expected scalar, avx2, avx512 or auto")]
+    UnknownIsa {
+        /// The name given.
+        name: String,
+    },
+    /// The CPU lacks the instructions of the requested set.
+    #[error("kernel set {isa} is not supported by this CPU")]
+    Unavailable {
+        /// The set asked for.
+        isa: Isa,
+    },
+    /// A buffer is shorter than the shape and stride require.
+    #[error("{what}: buffer holds {len} floats, needs at least {needed}")]
+    BufferTooSmall {
+        /// Which argument.
+        what: &'static str,
+        /// Its length.
+        len: usize,
+        /// Required length.
+        needed: usize,
+    },
+    /// A pixel / row stride is smaller than the number of channels / columns it must hold.
+    #[error("{what}: stride {ld} is smaller than the row width {width}")]
+    StrideTooSmall {
+        /// Which argument.
+        what: &'static str,
+        /// The stride given.
+        ld: usize,
+        /// Channels or columns per row.
+        width: usize,
+    },
+    /// Dimensions that do not agree (weights vs tensor, unsupported stride or kernel size...).
+    #[error("{what}: got {got}, expected {expected}")]
+    ShapeMismatch {
+        /// Which quantity.
+        what: &'static str,
+        /// The value given.
+        got: usize,
+        /// The value required.
+        expected: usize,
+    },
+    /// An output row range outside the output image.
+    #[error("output rows {start}..{end} outside 0..{h_out}")]
+    BadRows {
+        /// Range start.
+        start: usize,
+        /// Range end.
+        end: usize,
+        /// Output height.
+        h_out: usize,
+    },
+}
+
+/// Output size of a convolution with kernel `ksize`, zero padding `ksize / 2` and `stride`,
+/// PyTorch's `floor((size + 2 * pad - ksize) / stride) + 1` (for odd `ksize`: `ceil(size / stride)`).
+pub fn conv_out_size(size: usize, ksize: usize, stride: usize) -> usize {
+    let pad = ksize / 2;
+    if size + 2 * pad < ksize || stride == 0 {
+        return 0;
+    }
+    (size + 2 * pad - ksize) / stride + 1
+}
+
+// Internal entry-point signatures, identical in scalar.rs, avx2.rs, avx512.rs. Arguments are
+// validated by the `Kernels` methods (api.rs) before the call; the SIMD bodies rely on it.
+type GemmFn = unsafe fn(usize, &[f32], usize, &PackedWeights, Act, &mut [f32], usize);
+type DepthwiseFn = unsafe fn(
+    &[f32],
+    usize,
+    usize,
+    usize,
+    &DepthwiseWeights,
+    usize,
+    Act,
+    &mut [f32],
+    usize,
+    Range<usize>,
+);
+type Conv3x3Fn = unsafe fn(
+    &[f32],
+    usize,
+    usize,
+    usize,
+    &Conv3x3Weights,
+    usize,
+    Act,
+    &mut [f32],
+    usize,
+    Range<usize>,
+    &mut [f32],
+);
+/// (src, ld_src, dst, ld_dst, pixels, c, act); src == None means in place on dst.
+type ActFn = unsafe fn(Option<&[f32]>, usize, &mut [f32], usize, usize, usize, Act);
+/// (x, pixels, c, ld, avg_out, max_out)
+type PoolFn = unsafe fn(&[f32], usize, usize, usize, Option<&mut [f32]>, Option<&mut [f32]>);
+/// (x, pixels, c, ld, s, act): x = act(x * s[ch])
+type ScaleFn = unsafe fn(&mut [f32], usize, usize, usize, &[f32], Act);
+/// (x, ld_x, s, acc, ld_acc, pixels, c, accumulate)
+type ScaleAddFn = unsafe fn(&[f32], usize, &[f32], &mut [f32], usize, usize, usize, bool);
+/// (x, ld_x, y, ld_y, pixels, c, act): x = act(x + y)
+type AddFn = unsafe fn(&mut [f32], usize, &[f32], usize, usize, usize, Act);
+/// (x, pixels, c, ld, s): x[p, ch] *= s[p]
+type MulMapFn = unsafe fn(&mut [f32], usize, usize, usize, &[f32]);
+/// (input, h_in, w_in, c, ld_in, out, h_out, w_out, ld_out, rows)
+type ResizeFn =
+    unsafe fn(&[f32], usize, usize, usize, usize, &mut [f32], usize, usize, usize, Range<usize>);
+/// (x, pixels, c, ld, r, out)
+type CosineFn = unsafe fn(&[f32], usize, usize, usize, &[f32], &mut [f32]);
+
+/// A table of kernels for one instruction set. Obtain one with [`best`], [`select`] or
+/// [`for_isa`]; the methods (see the module docs) check their arguments and dispatch.
+pub struct Kernels {
+    isa: Isa,
+    gemm: GemmFn,
+    depthwise: DepthwiseFn,
+    conv3x3: Conv3x3Fn,
+    act: ActFn,
+    pool: PoolFn,
+    scale: ScaleFn,
+    scale_add: ScaleAddFn,
+    add: AddFn,
+    mul_map: MulMapFn,
+    resize: ResizeFn,
+    cosine: CosineFn,
+}
+
+impl fmt::Debug for Kernels {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Kernels").field("isa", &self.isa).finish()
+    }
+}
+
+macro_rules! kernel_table {
+    ($isa:expr, $m:ident) => {
+        Kernels {
+            isa: $isa,
+            gemm: $m::gemm,
+            depthwise: $m::depthwise,
+            conv3x3: $m::conv3x3,
+            act: $m::act,
+            pool: $m::pool,
+            scale: $m::scale,
+            scale_add: $m::scale_add,
+            add: $m::add,
+            mul_map: $m::mul_map,
+            resize: $m::resize,
+            cosine: $m::cosine,
+        }
+    };
+}
+
+static SCALAR: Kernels = kernel_table!(Isa::Scalar, scalar);
+#[cfg(target_arch = "x86_64")]
+static AVX2: Kernels = kernel_table!(Isa::Avx2, avx2);
+#[cfg(target_arch = "x86_64")]
+static AVX512: Kernels = kernel_table!(Isa::Avx512, avx512);
+
+/// The kernel table of `isa`, or `None` if this CPU cannot run it.
+pub fn for_isa(isa: Isa) -> Option<&'static Kernels> {
+    if !isa.is_available() {
+        return None;
+    }
+    match isa {
+        Isa::Scalar => Some(&SCALAR),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => Some(&AVX2),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => Some(&AVX512),
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => None,
+    }
+}
+
+/// Kernel table by name: `scalar`, `avx2`, `avx512`, or `auto` (the fastest available);
+/// case-insensitive, surrounding blanks ignored.
+pub fn select(name: &str) -> Result<&'static Kernels, KernelError> {
+    let isa = match name.trim().to_ascii_lowercase().as_str() {
+        "auto" | "" => Isa::detect(),
+        "scalar" => Isa::Scalar,
+        "avx2" => Isa::Avx2,
+        "avx512" => Isa::Avx512,
+        _ => {
+            return Err(KernelError::UnknownIsa {
+                name: name.to_string(),
+            })
+        }
+    };
+    for_isa(isa).ok_or(KernelError::Unavailable { isa })
+}
+
+/// Name of the environment variable that forces a kernel set.
+pub const ENV_VAR: &str = "MOSTS_KERNELS";
+
+/// Kernel table named by `MOSTS_KERNELS` (unset: `auto`), as [`select`] does; not cached.
+pub fn from_env() -> Result<&'static Kernels, KernelError> {
+    match std::env::var(ENV_VAR) {
+        Ok(v) => select(&v),
+        Err(_) => select("auto"),
+    }
+}
+
+/// The process-wide kernel table: `MOSTS_KERNELS` if set and valid, else the fastest available.
+/// Probed once and logged once.
+pub fn best() -> &'static Kernels {
+    static BEST: OnceLock<&'static Kernels> = OnceLock::new();
+    BEST.get_or_init(|| {
+        let k = match from_env() {
+            Ok(k) => k,
+            Err(e) => {
+                log::error!("{ENV_VAR}: {e}; using auto");
+                for_isa(Isa::detect()).unwrap_or(&SCALAR)
+            }
+        };
+        log::info!(
+            "kernels: using {} (cpu supports: {})",
+            k.isa,
+            Isa::ALL
+                .iter()
+                .filter(|i| i.is_available())
+                .map(|i| i.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        k
+    })
+}

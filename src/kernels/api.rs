@@ -1,0 +1,434 @@
+//! The public methods of [`Kernels`]: argument checks, then one call through the table.
+//!
+//! Every method checks slice lengths against the shapes and strides it is given (so the SIMD
+//! bodies may use unchecked pointer arithmetic), returns [`KernelError`] on a mismatch, and
+//! allocates nothing.
+
+use std::ops::Range;
+
+use super::{
+    conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, Isa, KernelError, Kernels, PackedWeights,
+};
+
+/// Floats needed by `rows` rows of `width` values with stride `ld`.
+fn need(rows: usize, width: usize, ld: usize) -> usize {
+    if rows == 0 || width == 0 {
+        0
+    } else {
+        (rows - 1) * ld + width
+    }
+}
+
+fn check_buf(
+    what: &'static str,
+    len: usize,
+    rows: usize,
+    width: usize,
+    ld: usize,
+) -> Result<(), KernelError> {
+    if ld < width {
+        return Err(KernelError::StrideTooSmall { what, ld, width });
+    }
+    let needed = need(rows, width, ld);
+    if len < needed {
+        return Err(KernelError::BufferTooSmall { what, len, needed });
+    }
+    Ok(())
+}
+
+fn check_rows(rows: &Range<usize>, h_out: usize) -> Result<(), KernelError> {
+    if rows.start > rows.end || rows.end > h_out {
+        return Err(KernelError::BadRows {
+            start: rows.start,
+            end: rows.end,
+            h_out,
+        });
+    }
+    Ok(())
+}
+
+fn check_stride(stride: usize) -> Result<(), KernelError> {
+    if stride != 1 && stride != 2 {
+        return Err(KernelError::ShapeMismatch {
+            what: "convolution stride (1 or 2)",
+            got: stride,
+            expected: 1,
+        });
+    }
+    Ok(())
+}
+
+impl Kernels {
+    /// The instruction set of this table.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// GEMM / 1x1 convolution with fused bias and activation:
+    /// `c[p * ldc + j] = act(sum_kk a[p * lda + kk] * W[kk, j] + bias[j])` for `p in 0..m`,
+    /// `j in 0..w.n()`, `kk in 0..w.k()`.
+    ///
+    /// `a`: `m` rows of `w.k()` floats with stride `lda >= k` (an NHWC tensor of `m` pixels,
+    /// `k` channels, pixel stride `lda`). `c`: `m` rows of `n` with stride `ldc >= n`; only those
+    /// `n` floats per row are written. For a row range `p0..p1` pass `&a[p0 * lda..]`,
+    /// `&mut c[p0 * ldc..]`, `m = p1 - p0`.
+    pub fn gemm_f32(
+        &self,
+        m: usize,
+        a: &[f32],
+        lda: usize,
+        w: &PackedWeights,
+        act: Act,
+        c: &mut [f32],
+        ldc: usize,
+    ) -> Result<(), KernelError> {
+        check_buf("gemm a", a.len(), m, w.k, lda)?;
+        check_buf("gemm c", c.len(), m, w.n, ldc)?;
+        if m == 0 {
+            return Ok(());
+        }
+        // SAFETY: lengths and strides checked above.
+        unsafe { (self.gemm)(m, a, lda, w, act, c, ldc) };
+        Ok(())
+    }
+
+    /// Fully connected layer on one vector: `out[j] = act(sum_kk x[kk] * W[kk, j] + bias[j])`.
+    /// `x.len() >= w.k()`, `out.len() >= w.n()` (a GEMM with `m = 1`).
+    pub fn fc_f32(
+        &self,
+        x: &[f32],
+        w: &PackedWeights,
+        act: Act,
+        out: &mut [f32],
+    ) -> Result<(), KernelError> {
+        self.gemm_f32(1, x, w.k, w, act, out, w.n)
+    }
+
+    /// Depthwise `ksize x ksize` convolution, zero padding `ksize / 2`, stride 1 or 2, per-channel
+    /// bias, fused activation: `out(oy, ox, ch) = act(bias[ch] + sum_{ky,kx} in(oy * s + ky - p,
+    /// ox * s + kx - p, ch) * w[ch, ky, kx])`.
+    ///
+    /// `input`: `h x w` pixels of `c = weights.channels()` channels, pixel stride `ld_in >= c`.
+    /// Output is `h_out x w_out` with `h_out = conv_out_size(h, ksize, stride)` (same for w).
+    /// Computes output rows `rows` (`rows.end <= h_out`); `out` starts at output pixel
+    /// `(rows.start, 0)` and holds `rows.len() * w_out` pixels of stride `ld_out >= c`.
+    pub fn depthwise_f32(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        weights: &DepthwiseWeights,
+        stride: usize,
+        act: Act,
+        out: &mut [f32],
+        ld_out: usize,
+        rows: Range<usize>,
+    ) -> Result<(), KernelError> {
+        check_stride(stride)?;
+        let c = weights.c;
+        check_buf("depthwise input", input.len(), h * w, c, ld_in)?;
+        let (h_out, w_out) = (
+            conv_out_size(h, weights.ksize, stride),
+            conv_out_size(w, weights.ksize, stride),
+        );
+        check_rows(&rows, h_out)?;
+        check_buf("depthwise out", out.len(), rows.len() * w_out, c, ld_out)?;
+        if rows.is_empty() || w_out == 0 {
+            return Ok(());
+        }
+        // SAFETY: lengths, strides and rows checked above.
+        unsafe { (self.depthwise)(input, h, w, ld_in, weights, stride, act, out, ld_out, rows) };
+        Ok(())
+    }
+
+    /// Dense 3x3 convolution, zero padding 1, stride 1 or 2, bias and activation fused:
+    /// `out(oy, ox, co) = act(bias[co] + sum_{ky,kx,ci} in(oy * s + ky - 1, ox * s + kx - 1, ci) *
+    /// w[co, ci, ky, kx])`.
+    ///
+    /// `input`: `h x w` pixels of `weights.cin()` channels, stride `ld_in`. Output `h_out x w_out`
+    /// (`conv_out_size(h, 3, stride)`); computes rows `rows`, `out` starts at output pixel
+    /// `(rows.start, 0)`, pixel stride `ld_out >= cout`. `scratch`: at least
+    /// [`Conv3x3Weights::scratch_len`] floats (im2col block; contents are overwritten).
+    pub fn conv3x3_f32(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        weights: &Conv3x3Weights,
+        stride: usize,
+        act: Act,
+        out: &mut [f32],
+        ld_out: usize,
+        rows: Range<usize>,
+        scratch: &mut [f32],
+    ) -> Result<(), KernelError> {
+        check_stride(stride)?;
+        check_buf("conv3x3 input", input.len(), h * w, weights.cin, ld_in)?;
+        let (h_out, w_out) = (conv_out_size(h, 3, stride), conv_out_size(w, 3, stride));
+        check_rows(&rows, h_out)?;
+        check_buf(
+            "conv3x3 out",
+            out.len(),
+            rows.len() * w_out,
+            weights.cout,
+            ld_out,
+        )?;
+        if scratch.len() < weights.scratch_len() {
+            return Err(KernelError::BufferTooSmall {
+                what: "conv3x3 scratch",
+                len: scratch.len(),
+                needed: weights.scratch_len(),
+            });
+        }
+        if rows.is_empty() || w_out == 0 {
+            return Ok(());
+        }
+        // SAFETY: lengths, strides, rows and scratch size checked above.
+        unsafe {
+            (self.conv3x3)(
+                input, h, w, ld_in, weights, stride, act, out, ld_out, rows, scratch,
+            )
+        };
+        Ok(())
+    }
+
+    /// Activation out of place: `dst[p * ld_dst + ch] = act(src[p * ld_src + ch])` for
+    /// `p in 0..pixels`, `ch in 0..c`.
+    pub fn act_f32(
+        &self,
+        src: &[f32],
+        ld_src: usize,
+        dst: &mut [f32],
+        ld_dst: usize,
+        pixels: usize,
+        c: usize,
+        act: Act,
+    ) -> Result<(), KernelError> {
+        check_buf("act src", src.len(), pixels, c, ld_src)?;
+        check_buf("act dst", dst.len(), pixels, c, ld_dst)?;
+        // SAFETY: checked above.
+        unsafe { (self.act)(Some(src), ld_src, dst, ld_dst, pixels, c, act) };
+        Ok(())
+    }
+
+    /// Activation in place on `pixels x c` values with pixel stride `ld`.
+    pub fn act_inplace_f32(
+        &self,
+        x: &mut [f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        act: Act,
+    ) -> Result<(), KernelError> {
+        check_buf("act x", x.len(), pixels, c, ld)?;
+        if act == Act::None {
+            return Ok(());
+        }
+        // SAFETY: checked above.
+        unsafe { (self.act)(None, 0, x, ld, pixels, c, act) };
+        Ok(())
+    }
+
+    fn pool(
+        &self,
+        x: &[f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        avg: Option<&mut [f32]>,
+        max: Option<&mut [f32]>,
+    ) -> Result<(), KernelError> {
+        check_buf("pool x", x.len(), pixels, c, ld)?;
+        if pixels == 0 {
+            return Err(KernelError::ShapeMismatch {
+                what: "global pool pixels",
+                got: 0,
+                expected: 1,
+            });
+        }
+        for o in [&avg, &max].into_iter().flatten() {
+            check_buf("pool out", o.len(), 1, c, c)?;
+        }
+        // SAFETY: checked above.
+        unsafe { (self.pool)(x, pixels, c, ld, avg, max) };
+        Ok(())
+    }
+
+    /// Global average pool: `out[ch] = (sum_p x[p * ld + ch]) / pixels` (`pixels >= 1`,
+    /// `out.len() >= c`).
+    pub fn global_avg_pool_f32(
+        &self,
+        x: &[f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        out: &mut [f32],
+    ) -> Result<(), KernelError> {
+        self.pool(x, pixels, c, ld, Some(out), None)
+    }
+
+    /// Global max pool: `out[ch] = max_p x[p * ld + ch]`.
+    pub fn global_max_pool_f32(
+        &self,
+        x: &[f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        out: &mut [f32],
+    ) -> Result<(), KernelError> {
+        self.pool(x, pixels, c, ld, None, Some(out))
+    }
+
+    /// Average and max pool in one pass (channel attention).
+    pub fn global_avg_max_pool_f32(
+        &self,
+        x: &[f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        avg: &mut [f32],
+        max: &mut [f32],
+    ) -> Result<(), KernelError> {
+        self.pool(x, pixels, c, ld, Some(avg), Some(max))
+    }
+
+    /// Per-channel scale in place with fused activation (squeeze-excite):
+    /// `x[p * ld + ch] = act(x[p * ld + ch] * s[ch])` (`s.len() >= c`).
+    pub fn scale_channels_f32(
+        &self,
+        x: &mut [f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        s: &[f32],
+        act: Act,
+    ) -> Result<(), KernelError> {
+        check_buf("scale x", x.len(), pixels, c, ld)?;
+        check_buf("scale s", s.len(), 1, c, c)?;
+        // SAFETY: checked above.
+        unsafe { (self.scale)(x, pixels, c, ld, s, act) };
+        Ok(())
+    }
+
+    /// Per-channel scale accumulated into another tensor:
+    /// `acc[p * ld_acc + ch] (+)= x[p * ld_x + ch] * s[ch]`; `accumulate = false` overwrites
+    /// `acc` (first term of a sum), `true` adds to it.
+    pub fn scale_channels_add_f32(
+        &self,
+        x: &[f32],
+        ld_x: usize,
+        s: &[f32],
+        acc: &mut [f32],
+        ld_acc: usize,
+        pixels: usize,
+        c: usize,
+        accumulate: bool,
+    ) -> Result<(), KernelError> {
+        check_buf("scale_add x", x.len(), pixels, c, ld_x)?;
+        check_buf("scale_add acc", acc.len(), pixels, c, ld_acc)?;
+        check_buf("scale_add s", s.len(), 1, c, c)?;
+        // SAFETY: checked above.
+        unsafe { (self.scale_add)(x, ld_x, s, acc, ld_acc, pixels, c, accumulate) };
+        Ok(())
+    }
+
+    /// Residual add in place with fused activation: `x[p * ld_x + ch] = act(x[p * ld_x + ch] +
+    /// y[p * ld_y + ch])`.
+    pub fn add_f32(
+        &self,
+        x: &mut [f32],
+        ld_x: usize,
+        y: &[f32],
+        ld_y: usize,
+        pixels: usize,
+        c: usize,
+        act: Act,
+    ) -> Result<(), KernelError> {
+        check_buf("add x", x.len(), pixels, c, ld_x)?;
+        check_buf("add y", y.len(), pixels, c, ld_y)?;
+        // SAFETY: checked above.
+        unsafe { (self.add)(x, ld_x, y, ld_y, pixels, c, act) };
+        Ok(())
+    }
+
+    /// Multiply every pixel by its own scalar: `x[p * ld + ch] *= s[p]` (`s.len() >= pixels`),
+    /// e.g. the query embedding times its cosine-similarity map.
+    pub fn mul_pixel_map_f32(
+        &self,
+        x: &mut [f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        s: &[f32],
+    ) -> Result<(), KernelError> {
+        check_buf("mul_map x", x.len(), pixels, c, ld)?;
+        check_buf("mul_map s", s.len(), 1, pixels, pixels)?;
+        // SAFETY: checked above.
+        unsafe { (self.mul_map)(x, pixels, c, ld, s) };
+        Ok(())
+    }
+
+    /// Bilinear resize with PyTorch `F.interpolate(mode="bilinear", align_corners=False)`
+    /// semantics for a given output size (scale `in / out` per axis, as with `size=` or with
+    /// `scale_factor=` for integer factors): source coordinate `(dst + 0.5) * in / out - 0.5`
+    /// clamped to `>= 0`, `i0 = min(floor(src), in - 1)`, `i1 = min(i0 + 1, in - 1)`,
+    /// `l1 = clamp(src - i0, 0, 1)`, `l0 = 1 - l1`; an axis with `in == out` is copied;
+    /// `out = l0y * (l0x * x00 + l1x * x01) + l1y * (l0x * x10 + l1x * x11)` (PyTorch's NCHW
+    /// kernel order, no FMA: every ISA gives the same bits).
+    ///
+    /// `input`: `h_in x w_in` pixels of `c` channels, stride `ld_in`; output `h_out x w_out`,
+    /// rows `rows` computed, `out` starts at output pixel `(rows.start, 0)`, stride `ld_out`.
+    pub fn resize_bilinear_f32(
+        &self,
+        input: &[f32],
+        h_in: usize,
+        w_in: usize,
+        c: usize,
+        ld_in: usize,
+        out: &mut [f32],
+        h_out: usize,
+        w_out: usize,
+        ld_out: usize,
+        rows: Range<usize>,
+    ) -> Result<(), KernelError> {
+        if h_in == 0 || w_in == 0 {
+            return Err(KernelError::ShapeMismatch {
+                what: "resize input size",
+                got: 0,
+                expected: 1,
+            });
+        }
+        check_buf("resize input", input.len(), h_in * w_in, c, ld_in)?;
+        check_rows(&rows, h_out)?;
+        check_buf("resize out", out.len(), rows.len() * w_out, c, ld_out)?;
+        if rows.is_empty() || w_out == 0 || c == 0 {
+            return Ok(());
+        }
+        // SAFETY: checked above.
+        unsafe { (self.resize)(input, h_in, w_in, c, ld_in, out, h_out, w_out, ld_out, rows) };
+        Ok(())
+    }
+
+    /// Cosine similarity of `r[0..c]` with every pixel, PyTorch 2.x `CosineSimilarity(dim=1,
+    /// eps)` semantics with `eps = 1e-8`: each norm is clamped separately,
+    /// `out[p] = sum_ch (x[p, ch] / max(||x_p||, eps)) * (r[ch] / max(||r||, eps))`.
+    /// `out.len() >= pixels`.
+    pub fn cosine_similarity_f32(
+        &self,
+        x: &[f32],
+        pixels: usize,
+        c: usize,
+        ld: usize,
+        r: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), KernelError> {
+        check_buf("cosine x", x.len(), pixels, c, ld)?;
+        check_buf("cosine r", r.len(), 1, c, c)?;
+        check_buf("cosine out", out.len(), 1, pixels, pixels)?;
+        // SAFETY: checked above.
+        unsafe { (self.cosine)(x, pixels, c, ld, r, out) };
+        Ok(())
+    }
+}

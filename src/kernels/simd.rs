@@ -1,0 +1,1 @@
+//! Generic SIMD bodies (pending).

@@ -1,0 +1,431 @@
+//! Tests of the kernel layer: the scalar reference against textbook loops on PyTorch-layout
+//! weights and against PyTorch fixtures, then every SIMD set against the scalar reference
+//! (proptest over shapes that hit the vector bodies and tails, fixed seeds).
+
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
+
+use super::*;
+
+/// Deterministic test data (splitmix64), values in `[-1, 1)`.
+pub(super) fn data(seed: u64, n: usize) -> Vec<f32> {
+    let mut s = seed ^ 0x9E37_79B9_7F4A_7C15;
+    (0..n)
+        .map(|_| {
+            s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            ((z >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// Proptest config: fixed seed, no persistence files.
+pub(super) fn config(cases: u32) -> Config {
+    Config {
+        cases,
+        rng_seed: RngSeed::Fixed(0x6d6f_7374),
+        failure_persistence: None,
+        ..Config::default()
+    }
+}
+
+/// Max of `|a - b| / max(1, |b|)`.
+pub(super) fn max_rel_err(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            if x.is_nan() || y.is_nan() {
+                f32::INFINITY
+            } else {
+                (x - y).abs() / y.abs().max(1.0)
+            }
+        })
+        .fold(0.0, f32::max)
+}
+
+pub(super) const TOL: f32 = 1e-4;
+
+pub(super) const ACTS: [Act; 6] = [
+    Act::None,
+    Act::Relu,
+    Act::Relu6,
+    Act::HardSwish,
+    Act::HardSigmoid,
+    Act::Sigmoid,
+];
+
+/// The SIMD kernel sets this CPU can run (the shared loop of the ISA tests).
+pub(super) fn simd_sets() -> Vec<&'static Kernels> {
+    [Isa::Avx2, Isa::Avx512]
+        .into_iter()
+        .filter_map(for_isa)
+        .collect()
+}
+
+fn scalar() -> &'static Kernels {
+    for_isa(Isa::Scalar).unwrap()
+}
+
+/// Compare every SIMD set with the scalar reference: `run(k)` returns the op's output.
+macro_rules! against_scalar {
+    ($run:expr) => {{
+        let reference = ($run)(scalar());
+        for k in simd_sets() {
+            let got = ($run)(k);
+            let err = max_rel_err(&got, &reference);
+            prop_assert!(err <= TOL, "{}: max rel err {}", k.isa(), err);
+        }
+    }};
+}
+
+#[test]
+fn selection() {
+    assert_eq!(select("scalar").unwrap().isa(), Isa::Scalar);
+    assert_eq!(select(" AUTO ").unwrap().isa(), Isa::detect());
+    assert!(matches!(
+        select("neon"),
+        Err(KernelError::UnknownIsa { .. })
+    ));
+    for isa in Isa::ALL {
+        match select(isa.name()) {
+            Ok(k) => assert!(isa.is_available() && k.isa() == isa),
+            Err(e) => assert_eq!(e, KernelError::Unavailable { isa }),
+        }
+    }
+    assert!(for_isa(Isa::Scalar).is_some());
+    let _ = best();
+}
+
+#[test]
+fn activations_reference_values() {
+    let xs = [-4.0f32, -3.0, -1.0, 0.0, 1.0, 3.0, 7.0];
+    let hs: Vec<f32> = xs.iter().map(|&x| Act::HardSwish.apply(x)).collect();
+    assert_eq!(hs, [-0.0, -0.0, -1.0 / 3.0, 0.0, 4.0 / 6.0, 3.0, 7.0]);
+    assert_eq!(Act::HardSigmoid.apply(0.0), 0.5);
+    assert_eq!(Act::Relu6.apply(7.0), 6.0);
+    assert_eq!(Act::Relu.apply(-1.0), 0.0);
+    assert!((Act::Sigmoid.apply(1.0) - 0.731_058_6).abs() < 1e-6);
+}
+
+#[test]
+fn errors_not_panics() {
+    let k = best();
+    let w = PackedWeights::from_kn(&[1.0; 6], 2, 3, None).unwrap();
+    let mut c = vec![0.0; 5];
+    assert!(matches!(
+        k.gemm_f32(2, &[0.0; 4], 2, &w, Act::None, &mut c, 3),
+        Err(KernelError::BufferTooSmall { what: "gemm c", .. })
+    ));
+    assert!(matches!(
+        k.gemm_f32(2, &[0.0; 4], 1, &w, Act::None, &mut c, 3),
+        Err(KernelError::StrideTooSmall { .. })
+    ));
+    assert!(PackedWeights::from_kn(&[1.0; 5], 2, 3, None).is_err());
+    let dw = DepthwiseWeights::from_pytorch(&[0.0; 9], 1, 3, None).unwrap();
+    let mut out = vec![0.0; 4];
+    assert!(matches!(
+        k.depthwise_f32(&[0.0; 4], 2, 2, 1, &dw, 3, Act::None, &mut out, 1, 0..2),
+        Err(KernelError::ShapeMismatch { .. })
+    ));
+    assert!(matches!(
+        k.depthwise_f32(&[0.0; 4], 2, 2, 1, &dw, 1, Act::None, &mut out, 1, 0..3),
+        Err(KernelError::BadRows { .. })
+    ));
+}
+
+#[test]
+fn out_sizes() {
+    assert_eq!(conv_out_size(256, 3, 2), 128);
+    assert_eq!(conv_out_size(7, 3, 2), 4);
+    assert_eq!(conv_out_size(7, 5, 2), 4);
+    assert_eq!(conv_out_size(8, 3, 1), 8);
+    assert_eq!(conv_out_size(1, 5, 2), 1);
+}
+
+/// Textbook GEMM on PyTorch `[out, in]` weights.
+fn naive_gemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    w_oi: &[f32],
+    b: &[f32],
+    act: Act,
+) -> Vec<f32> {
+    let mut c = vec![0.0; m * n];
+    for p in 0..m {
+        for j in 0..n {
+            let s: f64 = (0..k)
+                .map(|kk| a[p * k + kk] as f64 * w_oi[j * k + kk] as f64)
+                .sum();
+            c[p * n + j] = act.apply(s as f32 + b[j]);
+        }
+    }
+    c
+}
+
+proptest! {
+    #![proptest_config(config(48))]
+
+    #[test]
+    fn gemm_matches_naive(m in 1usize..20, k in 1usize..70, n in 1usize..50, seed: u64, ai in 0usize..6) {
+        let a = data(seed, m * k);
+        let w = data(seed ^ 1, n * k);
+        let b = data(seed ^ 2, n);
+        let act = ACTS[ai];
+        let pw = PackedWeights::from_out_in(&w, n, k, Some(&b)).unwrap();
+        prop_assert_eq!(pw.get(k - 1, n - 1), w[(n - 1) * k + k - 1]);
+        let expect = naive_gemm(m, k, n, &a, &w, &b, act);
+        let mut c = vec![0.0; m * n];
+        scalar().gemm_f32(m, &a, k, &pw, act, &mut c, n).unwrap();
+        prop_assert!(max_rel_err(&c, &expect) <= TOL);
+    }
+
+    #[test]
+    fn conv3x3_matches_naive(h in 1usize..9, w in 1usize..9, cin in 1usize..6, cout in 1usize..20, stride in 1usize..3, seed: u64) {
+        let x = data(seed, h * w * cin);
+        let wt = data(seed ^ 1, cout * cin * 9);
+        let b = data(seed ^ 2, cout);
+        let cw = Conv3x3Weights::from_pytorch(&wt, cout, cin, Some(&b)).unwrap();
+        let (ho, wo) = (conv_out_size(h, 3, stride), conv_out_size(w, 3, stride));
+        let mut expect = vec![0.0; ho * wo * cout];
+        for oy in 0..ho { for ox in 0..wo { for co in 0..cout {
+            let mut s = 0.0f64;
+            for ci in 0..cin { for ky in 0..3 { for kx in 0..3 {
+                let (iy, ix) = ((oy * stride + ky) as isize - 1, (ox * stride + kx) as isize - 1);
+                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                    s += x[((iy as usize) * w + ix as usize) * cin + ci] as f64
+                        * wt[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
+                }
+            }}}
+            expect[(oy * wo + ox) * cout + co] = s as f32 + b[co];
+        }}}
+        let mut out = vec![0.0; ho * wo * cout];
+        let mut scratch = vec![0.0; cw.scratch_len()];
+        scalar().conv3x3_f32(&x, h, w, cin, &cw, stride, Act::None, &mut out, cout, 0..ho, &mut scratch).unwrap();
+        prop_assert!(max_rel_err(&out, &expect) <= TOL);
+    }
+
+    #[test]
+    fn depthwise_matches_naive(h in 1usize..10, w in 1usize..10, c in 1usize..5, k5: bool, stride in 1usize..3, seed: u64) {
+        let ks = if k5 { 5 } else { 3 };
+        let x = data(seed, h * w * c);
+        let wt = data(seed ^ 1, c * ks * ks);
+        let dw = DepthwiseWeights::from_pytorch(&wt, c, ks, None).unwrap();
+        let (ho, wo) = (conv_out_size(h, ks, stride), conv_out_size(w, ks, stride));
+        let mut expect = vec![0.0; ho * wo * c];
+        for oy in 0..ho { for ox in 0..wo { for ch in 0..c {
+            let mut s = 0.0f64;
+            for ky in 0..ks { for kx in 0..ks {
+                let (iy, ix) = ((oy * stride + ky) as isize - (ks / 2) as isize, (ox * stride + kx) as isize - (ks / 2) as isize);
+                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                    s += x[((iy as usize) * w + ix as usize) * c + ch] as f64 * wt[(ch * ks + ky) * ks + kx] as f64;
+                }
+            }}
+            expect[(oy * wo + ox) * c + ch] = s as f32;
+        }}}
+        let mut out = vec![0.0; ho * wo * c];
+        scalar().depthwise_f32(&x, h, w, c, &dw, stride, Act::None, &mut out, c, 0..ho).unwrap();
+        prop_assert!(max_rel_err(&out, &expect) <= TOL);
+    }
+}
+
+// ---- every SIMD set against the scalar reference ----
+
+proptest! {
+    #![proptest_config(config(40))]
+
+    #[test]
+    fn simd_gemm(m in 1usize..40, k in 1usize..300, n in 1usize..100, pad_a in 0usize..3, pad_c in 0usize..20, seed: u64, ai in 0usize..6) {
+        let (lda, ldc) = (k + pad_a, n + pad_c);
+        let a = data(seed, m * lda);
+        let pw = PackedWeights::from_kn(&data(seed ^ 1, k * n), k, n, Some(&data(seed ^ 2, n))).unwrap();
+        let act = ACTS[ai];
+        against_scalar!(|kern: &Kernels| {
+            // Sentinel values in the stride gaps must survive.
+            let mut c = vec![7.5f32; m * ldc];
+            kern.gemm_f32(m, &a, lda, &pw, act, &mut c, ldc).unwrap();
+            c
+        });
+    }
+
+    #[test]
+    fn simd_depthwise(h in 1usize..13, w in 1usize..21, c in 1usize..70, k5: bool, stride in 1usize..3, pad in 0usize..5, split in 0usize..13, seed: u64, ai in 0usize..6) {
+        let ks = if k5 { 5 } else { 3 };
+        let (ld_in, ld_out) = (c + pad, c + 2 * pad);
+        let x = data(seed, h * w * ld_in);
+        let dw = DepthwiseWeights::from_pytorch(&data(seed ^ 1, c * ks * ks), c, ks, Some(&data(seed ^ 2, c))).unwrap();
+        let (ho, wo) = (conv_out_size(h, ks, stride), conv_out_size(w, ks, stride));
+        let split = split.min(ho);
+        let act = ACTS[ai];
+        against_scalar!(|kern: &Kernels| {
+            let mut out = vec![7.5f32; ho * wo * ld_out];
+            let (top, bottom) = out.split_at_mut(split * wo * ld_out);
+            kern.depthwise_f32(&x, h, w, ld_in, &dw, stride, act, top, ld_out, 0..split).unwrap();
+            kern.depthwise_f32(&x, h, w, ld_in, &dw, stride, act, bottom, ld_out, split..ho).unwrap();
+            out
+        });
+    }
+
+    #[test]
+    fn simd_conv3x3(h in 1usize..12, w in 1usize..12, cin in 1usize..20, cout in 1usize..40, stride in 1usize..3, seed: u64, ai in 0usize..6) {
+        let x = data(seed, h * w * cin);
+        let cw = Conv3x3Weights::from_pytorch(&data(seed ^ 1, cout * cin * 9), cout, cin, Some(&data(seed ^ 2, cout))).unwrap();
+        let (ho, wo) = (conv_out_size(h, 3, stride), conv_out_size(w, 3, stride));
+        let act = ACTS[ai];
+        against_scalar!(|kern: &Kernels| {
+            let mut out = vec![0.0f32; ho * wo * cout];
+            let mut scratch = vec![0.0; cw.scratch_len()];
+            kern.conv3x3_f32(&x, h, w, cin, &cw, stride, act, &mut out, cout, 0..ho, &mut scratch).unwrap();
+            out
+        });
+    }
+
+    #[test]
+    fn simd_elementwise(pixels in 1usize..40, c in 1usize..80, pad in 0usize..4, seed: u64, ai in 0usize..6, accumulate: bool) {
+        let ld = c + pad;
+        let x = data(seed, pixels * ld).iter().map(|v| v * 8.0).collect::<Vec<_>>();
+        let y = data(seed ^ 1, pixels * ld);
+        let s = data(seed ^ 2, c.max(pixels));
+        let act = ACTS[ai];
+        against_scalar!(|kern: &Kernels| {
+            let mut out = vec![0.0f32; pixels * ld];
+            kern.act_f32(&x, ld, &mut out, ld, pixels, c, act).unwrap();
+            let mut inplace = x.clone();
+            kern.act_inplace_f32(&mut inplace, pixels, c, ld, act).unwrap();
+            out.extend(inplace);
+            let mut sc = x.clone();
+            kern.scale_channels_f32(&mut sc, pixels, c, ld, &s, act).unwrap();
+            out.extend(sc);
+            let mut acc = y.clone();
+            kern.scale_channels_add_f32(&x, ld, &s, &mut acc, ld, pixels, c, accumulate).unwrap();
+            out.extend(acc);
+            let mut ad = x.clone();
+            kern.add_f32(&mut ad, ld, &y, ld, pixels, c, act).unwrap();
+            out.extend(ad);
+            let mut mm = x.clone();
+            kern.mul_pixel_map_f32(&mut mm, pixels, c, ld, &s).unwrap();
+            out.extend(mm);
+            let (mut avg, mut max) = (vec![0.0; c], vec![0.0; c]);
+            kern.global_avg_max_pool_f32(&x, pixels, c, ld, &mut avg, &mut max).unwrap();
+            out.extend(avg);
+            out.extend(max);
+            let mut cs = vec![0.0; pixels];
+            kern.cosine_similarity_f32(&x, pixels, c, ld, &s[..c], &mut cs).unwrap();
+            out.extend(cs);
+            out
+        });
+    }
+
+    #[test]
+    fn simd_resize(h_in in 1usize..10, w_in in 1usize..10, h_out in 1usize..24, w_out in 1usize..24, c in 1usize..40, pad in 0usize..3, seed: u64) {
+        let (ld_in, ld_out) = (c + pad, c + 2 * pad);
+        let x = data(seed, h_in * w_in * ld_in);
+        against_scalar!(|kern: &Kernels| {
+            let mut out = vec![7.5f32; h_out * w_out * ld_out];
+            kern.resize_bilinear_f32(&x, h_in, w_in, c, ld_in, &mut out, h_out, w_out, ld_out, 0..h_out).unwrap();
+            out
+        });
+    }
+}
+
+/// Realistic GEMM shapes at full size (one case each): vector bodies, panels, row tails.
+#[test]
+fn simd_gemm_network_shapes() {
+    for &(m, k, n) in &[
+        (64, 512, 1024),
+        (256, 1136, 512),
+        (100, 40, 120),
+        (1, 960, 240),
+    ] {
+        let a = data(m as u64, m * k);
+        let pw = PackedWeights::from_kn(&data(7, k * n), k, n, Some(&data(8, n))).unwrap();
+        let mut reference = vec![0.0; m * n];
+        scalar()
+            .gemm_f32(m, &a, k, &pw, Act::Relu, &mut reference, n)
+            .unwrap();
+        for kern in simd_sets() {
+            let mut c = vec![0.0; m * n];
+            kern.gemm_f32(m, &a, k, &pw, Act::Relu, &mut c, n).unwrap();
+            let err = max_rel_err(&c, &reference);
+            assert!(err <= TOL, "{} {m}x{k}x{n}: {err}", kern.isa());
+        }
+    }
+}
+
+fn torch_fixture() -> serde_json::Value {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/kernels/torch_reference.json"
+    );
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn floats(v: &serde_json::Value) -> Vec<f32> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect()
+}
+
+fn usize_of(v: &serde_json::Value, key: &str) -> usize {
+    v[key].as_u64().unwrap() as usize
+}
+
+/// Every kernel set against `F.interpolate(bilinear, align_corners=False)` computed by PyTorch.
+#[test]
+fn resize_matches_pytorch() {
+    let fx = torch_fixture();
+    for case in fx["resize"].as_array().unwrap() {
+        let (c, hi, wi) = (
+            usize_of(case, "c"),
+            usize_of(case, "h_in"),
+            usize_of(case, "w_in"),
+        );
+        let (ho, wo) = (usize_of(case, "h_out"), usize_of(case, "w_out"));
+        let (x, expect) = (floats(&case["input"]), floats(&case["output"]));
+        for kern in std::iter::once(scalar()).chain(simd_sets()) {
+            let mut out = vec![0.0; ho * wo * c];
+            kern.resize_bilinear_f32(&x, hi, wi, c, c, &mut out, ho, wo, c, 0..ho)
+                .unwrap();
+            let err = out
+                .iter()
+                .zip(&expect)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                err <= 1e-6,
+                "{}: {hi}x{wi} -> {ho}x{wo}: max abs err {err}",
+                kern.isa()
+            );
+        }
+    }
+}
+
+/// Every kernel set against `nn.CosineSimilarity(dim=1, eps=1e-8)` computed by PyTorch,
+/// including norms below eps.
+#[test]
+fn cosine_matches_pytorch() {
+    let fx = torch_fixture();
+    for case in fx["cosine"].as_array().unwrap() {
+        let (c, pixels) = (usize_of(case, "c"), usize_of(case, "pixels"));
+        let (x, r, expect) = (
+            floats(&case["x"]),
+            floats(&case["r"]),
+            floats(&case["output"]),
+        );
+        for kern in std::iter::once(scalar()).chain(simd_sets()) {
+            let mut out = vec![0.0; pixels];
+            kern.cosine_similarity_f32(&x, pixels, c, c, &r, &mut out)
+                .unwrap();
+            let err = max_rel_err(&out, &expect);
+            assert!(err <= 1e-6, "{}: c={c}: err {err}", kern.isa());
+        }
+    }
+}
