@@ -44,7 +44,7 @@ fn parity_with_authors_network() {
         chw_to_hwc(&a.data, 3, 256, 256)
     };
     let (query, reference) = (input("query.npy"), input("reference.npy"));
-    let mut engine = Engine::load(&dir.join("mosts_random.safetensors"), 2).expect("model loads");
+    let mut engine = Engine::load(&dir.join("mosts_random.safetensors")).expect("model loads");
     let expect_prob = read_npy(&dir.join("prob.npy")).expect("prob");
     let expect_ref = read_npy(&dir.join("ref_embed.npy")).expect("ref_embed");
 

@@ -15,20 +15,120 @@ pub mod ops;
 pub mod weights;
 
 pub use error::NnError;
-pub use model::Engine;
+pub use model::{chw_to_hwc, Engine};
+
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
+use crate::config::{check_range, ConfigError};
 
-/// Configuration section (see `deploy/mosts.toml`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+/// Which kernel set the engine uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum KernelChoice {
+    /// The fastest set this CPU supports (`MOSTS_KERNELS` may force one).
+    #[default]
+    Auto,
+    /// AVX-512F.
+    Avx512,
+    /// AVX2 + FMA (the target board).
+    Avx2,
+    /// Portable scalar reference.
+    Scalar,
+}
+
+impl KernelChoice {
+    /// The spelling of `crate::kernels::select`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Avx512 => "avx512",
+            Self::Avx2 => "avx2",
+            Self::Scalar => "scalar",
+        }
+    }
+}
+
+/// How an [`Engine`] is built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EngineOptions {
+    /// Intra-op threads (1 = the calling thread only).
+    pub threads: usize,
+    /// Kernel set.
+    pub kernels: KernelChoice,
+    /// Capacity of the cached-reference store (several floor textures at once).
+    pub max_references: usize,
+}
+
+impl Default for EngineOptions {
+    fn default() -> Self {
+        Self {
+            threads: 1,
+            kernels: KernelChoice::Auto,
+            max_references: 4,
+        }
+    }
+}
+
+/// Most intra-op threads accepted.
+pub const MAX_THREADS: usize = 64;
+/// Most cached references accepted.
+pub const MAX_REFERENCES: usize = 64;
+
+/// Configuration section `[network]` (see `deploy/mosts.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct NetworkConfig {}
+pub struct NetworkConfig {
+    /// Kernel set: auto, avx512, avx2 or scalar.
+    pub kernels: KernelChoice,
+    /// Intra-op threads of the network stage.
+    pub threads: usize,
+    /// Model file (safetensors, authors' names). Absent: none (no default model is embedded yet).
+    pub model_path: Option<PathBuf>,
+    /// Reference images of the drivable floor texture(s), cached at start (cached mode).
+    pub reference_paths: Vec<PathBuf>,
+    /// Capacity of the cached-reference store (references can be swapped at run time).
+    pub max_references: usize,
+    /// Probability at or above which a pixel counts as drivable.
+    pub drivable_threshold: f32,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            kernels: KernelChoice::Auto,
+            threads: 1,
+            model_path: None,
+            reference_paths: Vec::new(),
+            max_references: 4,
+            drivable_threshold: 0.5,
+        }
+    }
+}
 
 impl NetworkConfig {
     /// Check value ranges.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        check_range("network.threads", self.threads, 1, MAX_THREADS)?;
+        check_range("network.max_references", self.max_references, 1, MAX_REFERENCES)?;
+        check_range("network.drivable_threshold", self.drivable_threshold, 0.0, 1.0)?;
+        if self.reference_paths.len() > self.max_references {
+            return Err(ConfigError::OutOfRange {
+                field: "network.reference_paths".into(),
+                value: format!("{} paths", self.reference_paths.len()),
+                expected: format!("at most network.max_references = {}", self.max_references),
+            });
+        }
         Ok(())
+    }
+
+    /// The engine options this section asks for.
+    pub fn engine_options(&self) -> EngineOptions {
+        EngineOptions {
+            threads: self.threads,
+            kernels: self.kernels,
+            max_references: self.max_references,
+        }
     }
 }

@@ -17,7 +17,7 @@ use super::features::{Features, Shape};
 use super::head::{Head, EMBED_DIM};
 use super::ops;
 use super::weights::{FileKind, ModelMeta, WeightStore};
-use super::NnError;
+use super::{EngineOptions, NnError};
 
 /// The network with its buffers.
 #[derive(Debug, Clone)]
@@ -29,16 +29,30 @@ pub struct Engine {
     n_refs: usize,
     max_refs: usize,
     prob: Vec<f32>,
+    kernels: &'static crate::kernels::Kernels,
+    threads: usize,
 }
 
 impl Engine {
-    /// Load a MOSTS model file; `max_references` sizes the cached-reference store.
-    pub fn load(path: &Path, max_references: usize) -> Result<Self, NnError> {
-        Self::from_store(WeightStore::load(path)?, max_references)
+    /// Load a MOSTS model file with default options.
+    pub fn load(path: &Path) -> Result<Self, NnError> {
+        Self::load_with(path, &EngineOptions::default())
+    }
+
+    /// Load a MOSTS model file.
+    pub fn load_with(path: &Path, options: &EngineOptions) -> Result<Self, NnError> {
+        Self::from_store(WeightStore::load(path)?, options)
     }
 
     /// Build from tensors already read.
-    pub fn from_store(mut ws: WeightStore, max_references: usize) -> Result<Self, NnError> {
+    pub fn from_store(mut ws: WeightStore, options: &EngineOptions) -> Result<Self, NnError> {
+        let kernels = crate::kernels::select(options.kernels.name()).map_err(|e| {
+            NnError::KernelsUnavailable {
+                requested: options.kernels.name().to_string(),
+                available: e.to_string(),
+            }
+        })?;
+        let max_references = options.max_references;
         let meta = ws.meta.clone();
         if meta.kind != FileKind::Model {
             return Err(NnError::Metadata {
@@ -61,12 +75,24 @@ impl Engine {
             refs: vec![0.0; max_refs * EMBED_DIM],
             n_refs: 0,
             max_refs,
+            kernels,
+            threads: options.threads.max(1),
         })
     }
 
     /// The model facts (backbone, input size, normalisation).
     pub fn meta(&self) -> &ModelMeta {
         &self.meta
+    }
+
+    /// The kernel set in use (`scalar`, `avx2`, `avx512`).
+    pub fn kernels_name(&self) -> &'static str {
+        self.kernels.isa().name()
+    }
+
+    /// Intra-op threads.
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// Input side in pixels.

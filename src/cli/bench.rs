@@ -1,0 +1,95 @@
+//! `mosts bench`: latency of the Siamese forward, the cached (query-only) forward and the backbone
+//! alone, after warm-up, on a fixed synthetic input pair.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use mosts::nn::{Engine, EngineOptions, KernelChoice};
+use mosts::util::rng::Rng;
+
+/// Arguments of `mosts bench`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Model file (safetensors). Required: no default model is embedded yet.
+    #[arg(long, value_name = "M.safetensors")]
+    pub model: PathBuf,
+    /// Intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Kernel set: auto, avx512, avx2 or scalar.
+    #[arg(long, default_value = "auto")]
+    pub kernels: KernelChoice,
+    /// Timed iterations per mode (after as many warm-up runs as a tenth of that, at least 3).
+    #[arg(long, default_value_t = 50)]
+    pub iters: usize,
+    /// Print one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i]
+}
+
+fn time(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<(f64, f64)> {
+    for _ in 0..(iters / 10).max(3) {
+        f()?;
+    }
+    let mut ms = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let t = Instant::now();
+        f()?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    Ok((percentile(&ms, 0.5), percentile(&ms, 0.9)))
+}
+
+/// Run `mosts bench`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.iters >= 1, "--iters must be at least 1");
+    let options = EngineOptions {
+        threads: args.threads,
+        kernels: args.kernels,
+        max_references: 1,
+    };
+    let mut engine = Engine::load_with(&args.model, &options)
+        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let n = engine.input_size();
+    let mut rng = Rng::new(1);
+    let query: Vec<f32> = (0..n * n * 3).map(|_| rng.f32()).collect();
+    let reference: Vec<f32> = (0..n * n * 3).map(|_| rng.f32()).collect();
+    let siamese = time(args.iters, || {
+        engine.forward(&query, &reference)?;
+        Ok(())
+    })?;
+    engine.set_reference(&reference)?;
+    let query_only = time(args.iters, || {
+        engine.forward_query(&query)?;
+        Ok(())
+    })?;
+    let backbone = time(args.iters, || {
+        engine.forward_backbone(&query)?;
+        Ok(())
+    })?;
+    let kernels = engine.kernels_name();
+    if args.json {
+        let j = |(m, p): (f64, f64)| serde_json::json!({"median_ms": m, "p90_ms": p});
+        let out = serde_json::json!({
+            "siamese": j(siamese),
+            "query_only": j(query_only),
+            "backbone": j(backbone),
+            "kernels": kernels,
+            "threads": args.threads,
+        });
+        println!("{out}");
+    } else {
+        println!("kernels {kernels}, threads {}, {} iterations", args.threads, args.iters);
+        for (name, (m, p)) in [("siamese", siamese), ("query_only", query_only), ("backbone", backbone)] {
+            println!("{name:>11}: median {m:8.2} ms  p90 {p:8.2} ms");
+        }
+    }
+    Ok(())
+}

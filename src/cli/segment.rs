@@ -1,0 +1,75 @@
+//! `mosts segment`: run the MOSTS network on one query / reference image pair.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use mosts::nn::npy::write_npy;
+use mosts::nn::{Engine, EngineOptions, KernelChoice};
+
+/// Arguments of `mosts segment`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Model file (safetensors with the authors' tensor names). Required: no default model is
+    /// embedded yet.
+    #[arg(long, value_name = "M.safetensors")]
+    pub model: PathBuf,
+    /// Query image (any size; resized bilinearly to the model input).
+    #[arg(long, value_name = "Q.png")]
+    pub query: PathBuf,
+    /// Reference image of the drivable texture (any size).
+    #[arg(long, value_name = "R.png")]
+    pub reference: PathBuf,
+    /// Write the probability map (float32 .npy, shape [input, input], before any resize).
+    #[arg(long, value_name = "OUT.npy")]
+    pub probabilities: Option<PathBuf>,
+    /// Write the query with drivable pixels tinted blue and the rest red (PNG, query size).
+    #[arg(long, value_name = "OUT.png")]
+    pub overlay: Option<PathBuf>,
+    /// Intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Kernel set: auto, avx512, avx2 or scalar.
+    #[arg(long, default_value = "auto")]
+    pub kernels: KernelChoice,
+}
+
+pub(crate) fn load_rgb8(path: &PathBuf) -> anyhow::Result<(Vec<u8>, usize, usize)> {
+    let img = image::open(path)
+        .with_context(|| format!("reading image {}", path.display()))?
+        .to_rgb8();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    Ok((img.into_raw(), w, h))
+}
+
+/// Run `mosts segment`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let options = EngineOptions {
+        threads: args.threads,
+        kernels: args.kernels,
+        max_references: 1,
+    };
+    let mut engine = Engine::load_with(&args.model, &options)
+        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let n = engine.input_size();
+    let (q_rgb, qw, qh) = load_rgb8(&args.query)?;
+    let (r_rgb, rw, rh) = load_rgb8(&args.reference)?;
+    let mut query = vec![0.0; n * n * 3];
+    let mut reference = vec![0.0; n * n * 3];
+    engine.prepare_rgb8(&q_rgb, qw, qh, &mut query)?;
+    engine.prepare_rgb8(&r_rgb, rw, rh, &mut reference)?;
+    let prob = engine.forward(&query, &reference)?.to_vec();
+    let drivable = prob.iter().filter(|p| **p >= 0.5).count() as f64 / prob.len() as f64;
+    println!("drivable fraction (p >= 0.5): {:.3}", drivable);
+    if let Some(path) = &args.probabilities {
+        write_npy(path, &[n, n], &prob)?;
+        println!("probabilities: {}", path.display());
+    }
+    if let Some(path) = &args.overlay {
+        let mut rgb = q_rgb;
+        mosts::viz::segment::overlay_rgb8(&mut rgb, qw, qh, &prob, n, 0.5);
+        let img = image::RgbImage::from_raw(qw as u32, qh as u32, rgb).context("overlay buffer size")?;
+        img.save(path).with_context(|| format!("writing overlay {}", path.display()))?;
+        println!("overlay: {}", path.display());
+    }
+    Ok(())
+}
