@@ -86,8 +86,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         });
         println!("{out}");
     } else {
-        println!("kernels {kernels}, threads {}, {} iterations", args.threads, args.iters);
-        for (name, (m, p)) in [("siamese", siamese), ("query_only", query_only), ("backbone", backbone)] {
+        println!(
+            "kernels {kernels}, threads {}, {} iterations",
+            args.threads, args.iters
+        );
+        for (name, (m, p)) in [
+            ("siamese", siamese),
+            ("query_only", query_only),
+            ("backbone", backbone),
+        ] {
             println!("{name:>11}: median {m:8.2} ms  p90 {p:8.2} ms");
         }
     }

@@ -67,8 +67,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(path) = &args.overlay {
         let mut rgb = q_rgb;
         mosts::viz::segment::overlay_rgb8(&mut rgb, qw, qh, &prob, n, 0.5);
-        let img = image::RgbImage::from_raw(qw as u32, qh as u32, rgb).context("overlay buffer size")?;
-        img.save(path).with_context(|| format!("writing overlay {}", path.display()))?;
+        let img =
+            image::RgbImage::from_raw(qw as u32, qh as u32, rgb).context("overlay buffer size")?;
+        img.save(path)
+            .with_context(|| format!("writing overlay {}", path.display()))?;
         println!("overlay: {}", path.display());
     }
     Ok(())

@@ -354,3 +354,136 @@ pub fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     }
     t
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::rng::Rng;
+
+    /// Plain-loop convolution on NHWC input with PyTorch-layout weights `[cout, cin/g, k, k]`.
+    #[allow(clippy::too_many_arguments)]
+    fn naive_conv(
+        x: &[f32],
+        h: usize,
+        w: usize,
+        cin: usize,
+        wt: &[f32],
+        b: &[f32],
+        cout: usize,
+        k: usize,
+        s: usize,
+        groups: usize,
+        pad_t: usize,
+        pad_l: usize,
+        oh: usize,
+        ow: usize,
+        act: Act,
+    ) -> Vec<f32> {
+        let cpg_in = cin / groups;
+        let cpg_out = cout / groups;
+        let mut out = vec![0.0; oh * ow * cout];
+        for oy in 0..oh {
+            for ox in 0..ow {
+                for o in 0..cout {
+                    let g = o / cpg_out;
+                    let mut acc = b[o] as f64;
+                    for ci in 0..cpg_in {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * s + ky) as isize - pad_t as isize;
+                                let ix = (ox * s + kx) as isize - pad_l as isize;
+                                if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                                    continue;
+                                }
+                                let xv = x[(iy as usize * w + ix as usize) * cin + g * cpg_in + ci];
+                                acc += xv as f64 * wt[((o * cpg_in + ci) * k + ky) * k + kx] as f64;
+                            }
+                        }
+                    }
+                    out[(oy * ow + ox) * cout + o] = act.apply(acc as f32);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_conv_kind_matches_a_naive_loop() {
+        let mut rng = Rng::new(3);
+        let cases = [
+            (ConvKind::Pointwise, 9, 7, 37, 19, 1, 1, Padding::Symmetric),
+            (ConvKind::Depthwise, 7, 6, 35, 35, 3, 1, Padding::Symmetric),
+            (ConvKind::Depthwise, 9, 8, 19, 19, 5, 2, Padding::Symmetric),
+            (ConvKind::Depthwise, 8, 8, 40, 40, 3, 2, Padding::Same),
+            (ConvKind::Dense, 11, 10, 3, 16, 3, 2, Padding::Symmetric),
+            (ConvKind::Dense, 6, 6, 5, 7, 3, 1, Padding::Same),
+        ]
+        .map(|(kind, h, w, cin, cout, k, s, pad)| (kind, h, w, cin, cout, k, s, pad, Act::Relu6));
+        let mut all = cases.to_vec();
+        all.push((
+            ConvKind::Pointwise,
+            5,
+            3,
+            37,
+            21,
+            1,
+            1,
+            Padding::Symmetric,
+            Act::HSwish,
+        ));
+        for (kind, h, w, cin, cout, k, s, pad, act) in all {
+            let groups = if kind == ConvKind::Depthwise { cin } else { 1 };
+            let wt: Vec<f32> = (0..cout * (cin / groups) * k * k)
+                .map(|_| rng.normal())
+                .collect();
+            let b: Vec<f32> = (0..cout).map(|_| rng.normal()).collect();
+            let x: Vec<f32> = (0..h * w * cin).map(|_| rng.normal()).collect();
+            let conv = Conv2d::from_torch(kind, cin, cout, k, s, pad, act, &wt, b.clone());
+            let g = conv.geom(h, w);
+            let mut out = vec![0.0; g.oh * g.ow * cout];
+            let mut scratch = vec![0.0; conv.scratch_len(h, w)];
+            conv.forward(&x, h, w, cin, &mut out, cout, &mut scratch);
+            let want = naive_conv(
+                &x, h, w, cin, &wt, &b, cout, k, s, groups, g.pad_t, g.pad_l, g.oh, g.ow, act,
+            );
+            let err = out
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            assert!(
+                err < 1e-4,
+                "{kind:?} {h}x{w} {cin}->{cout} k{k} s{s} {pad:?}: err {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn same_padding_matches_tensorflow() {
+        let conv = Conv2d::from_torch(
+            ConvKind::Depthwise,
+            1,
+            1,
+            3,
+            2,
+            Padding::Same,
+            Act::Identity,
+            &[0.0; 9],
+            vec![0.0],
+        );
+        // 256 -> 128 with total padding 1: none before, one after.
+        assert_eq!(conv.out_side(256), (128, 0));
+        let conv5 = Conv2d::from_torch(
+            ConvKind::Depthwise,
+            1,
+            1,
+            5,
+            2,
+            Padding::Same,
+            Act::Identity,
+            &[0.0; 25],
+            vec![0.0],
+        );
+        assert_eq!(conv5.out_side(64), (32, 1));
+    }
+}

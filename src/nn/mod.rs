@@ -111,8 +111,18 @@ impl NetworkConfig {
     /// Check value ranges.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_range("network.threads", self.threads, 1, MAX_THREADS)?;
-        check_range("network.max_references", self.max_references, 1, MAX_REFERENCES)?;
-        check_range("network.drivable_threshold", self.drivable_threshold, 0.0, 1.0)?;
+        check_range(
+            "network.max_references",
+            self.max_references,
+            1,
+            MAX_REFERENCES,
+        )?;
+        check_range(
+            "network.drivable_threshold",
+            self.drivable_threshold,
+            0.0,
+            1.0,
+        )?;
         if self.reference_paths.len() > self.max_references {
             return Err(ConfigError::OutOfRange {
                 field: "network.reference_paths".into(),

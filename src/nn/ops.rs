@@ -43,27 +43,35 @@ pub fn gemm(
     matmul(c, accum, a, b, 1.0f32, Par::Seq);
 }
 
+/// Apply `f` to every element of `row`, after adding `bias` when given. Monomorphised per
+/// activation so the loop vectorises.
+#[inline(always)]
+fn map_row<F: Fn(f32) -> f32>(row: &mut [f32], bias: Option<&[f32]>, f: F) {
+    match bias {
+        Some(b) => row.iter_mut().zip(b).for_each(|(x, b)| *x = f(*x + b)),
+        None => row.iter_mut().for_each(|x| *x = f(*x)),
+    }
+}
+
+/// Apply `act` to a row (with optional bias), dispatching once per row.
+#[inline]
+pub fn act_row(row: &mut [f32], bias: Option<&[f32]>, act: Act) {
+    match act {
+        Act::Identity => map_row(row, bias, |x| x),
+        Act::Relu => map_row(row, bias, |x| x.max(0.0)),
+        Act::Relu6 => map_row(row, bias, |x| x.clamp(0.0, 6.0)),
+        Act::HSwish => map_row(row, bias, |x| x * ((x + 3.0).clamp(0.0, 6.0) * (1.0 / 6.0))),
+        Act::HSigmoid => map_row(row, bias, |x| (x + 3.0).clamp(0.0, 6.0) * (1.0 / 6.0)),
+        Act::Sigmoid => map_row(row, bias, |x| 1.0 / (1.0 + (-x).exp())),
+    }
+}
+
 /// Add `bias` to the first `bias.len()` channels of each of `npix` pixels (stride `ld`) and apply
 /// `act`.
 pub fn bias_act(data: &mut [f32], npix: usize, ld: usize, bias: &[f32], act: Act) {
     let c = bias.len();
     for p in 0..npix {
-        let row = &mut data[p * ld..p * ld + c];
-        match act {
-            Act::Identity => row.iter_mut().zip(bias).for_each(|(x, b)| *x += b),
-            Act::Relu => row
-                .iter_mut()
-                .zip(bias)
-                .for_each(|(x, b)| *x = (*x + b).max(0.0)),
-            Act::Relu6 => row
-                .iter_mut()
-                .zip(bias)
-                .for_each(|(x, b)| *x = (*x + b).clamp(0.0, 6.0)),
-            _ => row
-                .iter_mut()
-                .zip(bias)
-                .for_each(|(x, b)| *x = act.apply(*x + b)),
-        }
+        act_row(&mut data[p * ld..p * ld + c], Some(bias), act);
     }
 }
 
@@ -73,9 +81,7 @@ pub fn act_inplace(data: &mut [f32], npix: usize, ld: usize, c: usize, act: Act)
         return;
     }
     for p in 0..npix {
-        data[p * ld..p * ld + c]
-            .iter_mut()
-            .for_each(|x| *x = act.apply(*x));
+        act_row(&mut data[p * ld..p * ld + c], None, act);
     }
 }
 
@@ -100,7 +106,11 @@ pub struct Geom {
     pub pad_l: usize,
 }
 
-/// Depthwise convolution: `wt` is `[k*k][c]`, output = act(conv + bias).
+/// Channels per register-resident accumulator block in [`depthwise`].
+const DW_BLOCK: usize = 16;
+
+/// Depthwise convolution: `wt` is `[k*k][c]`, output = act(conv + bias). Channels are processed
+/// in blocks of [`DW_BLOCK`] whose accumulators stay in registers across all taps.
 #[allow(clippy::too_many_arguments)]
 pub fn depthwise(
     input: &[f32],
@@ -113,35 +123,60 @@ pub fn depthwise(
     out: &mut [f32],
     ld_out: usize,
 ) {
+    let full = c / DW_BLOCK * DW_BLOCK;
     for oy in 0..g.oh {
+        let y0 = (oy * g.s) as isize - g.pad_t as isize;
+        let ky_lo = (-y0).max(0) as usize;
+        let ky_hi = ((g.h as isize - y0).min(g.k as isize)).max(0) as usize;
         for ox in 0..g.ow {
+            let x0 = (ox * g.s) as isize - g.pad_l as isize;
+            let kx_lo = (-x0).max(0) as usize;
+            let kx_hi = ((g.w as isize - x0).min(g.k as isize)).max(0) as usize;
             let o = (oy * g.ow + ox) * ld_out;
-            let acc = &mut out[o..o + c];
-            acc.copy_from_slice(&bias[..c]);
-            for ky in 0..g.k {
-                let iy = (oy * g.s + ky) as isize - g.pad_t as isize;
-                if iy < 0 || iy >= g.h as isize {
-                    continue;
-                }
-                for kx in 0..g.k {
-                    let ix = (ox * g.s + kx) as isize - g.pad_l as isize;
-                    if ix < 0 || ix >= g.w as isize {
-                        continue;
+            let orow = &mut out[o..o + c];
+            let mut cb = 0;
+            while cb < full {
+                let mut acc = [0.0f32; DW_BLOCK];
+                acc.copy_from_slice(&bias[cb..cb + DW_BLOCK]);
+                for ky in ky_lo..ky_hi {
+                    let iy = (y0 + ky as isize) as usize;
+                    for kx in kx_lo..kx_hi {
+                        let ix = (x0 + kx as isize) as usize;
+                        let i = (iy * g.w + ix) * ld_in + cb;
+                        let x: &[f32; DW_BLOCK] = input[i..i + DW_BLOCK]
+                            .try_into()
+                            .unwrap_or(&[0.0; DW_BLOCK]);
+                        let t = (ky * g.k + kx) * c + cb;
+                        let w: &[f32; DW_BLOCK] =
+                            wt[t..t + DW_BLOCK].try_into().unwrap_or(&[0.0; DW_BLOCK]);
+                        for j in 0..DW_BLOCK {
+                            acc[j] += x[j] * w[j];
+                        }
                     }
-                    let i = (iy as usize * g.w + ix as usize) * ld_in;
-                    let x = &input[i..i + c];
-                    let wk = &wt[(ky * g.k + kx) * c..(ky * g.k + kx + 1) * c];
-                    for ((a, xv), wv) in acc.iter_mut().zip(x).zip(wk) {
-                        *a += xv * wv;
+                }
+                orow[cb..cb + DW_BLOCK].copy_from_slice(&acc);
+                cb += DW_BLOCK;
+            }
+            if full < c {
+                let tail = &mut orow[full..];
+                tail.copy_from_slice(&bias[full..c]);
+                for ky in ky_lo..ky_hi {
+                    let iy = (y0 + ky as isize) as usize;
+                    for kx in kx_lo..kx_hi {
+                        let ix = (x0 + kx as isize) as usize;
+                        let i = (iy * g.w + ix) * ld_in;
+                        let t = (ky * g.k + kx) * c;
+                        for ((a, xv), wv) in tail
+                            .iter_mut()
+                            .zip(&input[i + full..i + c])
+                            .zip(&wt[t + full..t + c])
+                        {
+                            *a += xv * wv;
+                        }
                     }
                 }
             }
-            match act {
-                Act::Identity => {}
-                Act::Relu => acc.iter_mut().for_each(|v| *v = v.max(0.0)),
-                Act::Relu6 => acc.iter_mut().for_each(|v| *v = v.clamp(0.0, 6.0)),
-                _ => acc.iter_mut().for_each(|v| *v = act.apply(*v)),
-            }
+            act_row(orow, None, act);
         }
     }
 }
@@ -323,5 +358,23 @@ mod tests {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod resize_tests {
+    use super::*;
+
+    /// PyTorch `F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)` of
+    /// [[1, 2], [3, 4]] (computed with PyTorch 2.x).
+    #[test]
+    fn bilinear_x2_matches_pytorch() {
+        let x = [1.0f32, 2.0, 3.0, 4.0];
+        let mut out = [0.0f32; 16];
+        resize_bilinear(&x, 1, 2, 2, 1, &mut out, 1, 4, 4, false);
+        let want = [
+            1.0, 1.25, 1.75, 2.0, 1.5, 1.75, 2.25, 2.5, 2.5, 2.75, 3.25, 3.5, 3.0, 3.25, 3.75, 4.0,
+        ];
+        assert_eq!(out, want);
     }
 }

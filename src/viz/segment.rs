@@ -14,22 +14,37 @@ fn sample(prob: &[f32], side: usize, u: f32, v: f32) -> f32 {
     let (x1, y1) = ((x0 + 1).min(side - 1), (y0 + 1).min(side - 1));
     let (fx, fy) = (x - x0 as f32, y - y0 as f32);
     let at = |yy: usize, xx: usize| prob[yy * side + xx];
-    (1.0 - fy) * ((1.0 - fx) * at(y0, x0) + fx * at(y0, x1)) + fy * ((1.0 - fx) * at(y1, x0) + fx * at(y1, x1))
+    (1.0 - fy) * ((1.0 - fx) * at(y0, x0) + fx * at(y0, x1))
+        + fy * ((1.0 - fx) * at(y1, x0) + fx * at(y1, x1))
 }
 
 /// Tint `rgb` (interleaved 8-bit, `width x height`) in place from the `side x side` probability
 /// map `prob`. Does nothing when the sizes do not match the slices.
-pub fn overlay_rgb8(rgb: &mut [u8], width: usize, height: usize, prob: &[f32], side: usize, threshold: f32) {
+pub fn overlay_rgb8(
+    rgb: &mut [u8],
+    width: usize,
+    height: usize,
+    prob: &[f32],
+    side: usize,
+    threshold: f32,
+) {
     if rgb.len() != width * height * 3 || prob.len() != side * side || side == 0 {
         return;
     }
     for y in 0..height {
         for x in 0..width {
-            let p = sample(prob, side, (x as f32 + 0.5) / width as f32, (y as f32 + 0.5) / height as f32);
+            let p = sample(
+                prob,
+                side,
+                (x as f32 + 0.5) / width as f32,
+                (y as f32 + 0.5) / height as f32,
+            );
             let tint = if p >= threshold { BLUE } else { RED };
             let px = &mut rgb[(y * width + x) * 3..(y * width + x) * 3 + 3];
             for c in 0..3 {
-                px[c] = ((1.0 - ALPHA) * px[c] as f32 + ALPHA * tint[c]).round().clamp(0.0, 255.0) as u8;
+                px[c] = ((1.0 - ALPHA) * px[c] as f32 + ALPHA * tint[c])
+                    .round()
+                    .clamp(0.0, 255.0) as u8;
             }
         }
     }
