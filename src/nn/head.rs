@@ -296,6 +296,12 @@ impl Head {
         }
     }
 
+    /// The similarity map of the last forward (stride-32 grid, row-major): per pixel, the
+    /// maximum over references of the cosine similarity.
+    pub fn similarity(&self) -> &[f32] {
+        &self.sim
+    }
+
     /// The average-pooled reference texture embedding of stride-32 reference features, into `r`.
     pub fn reference_embedding(&mut self, feat4: &[f32], r: &mut [f32]) {
         let s = self.shapes[3];
@@ -304,15 +310,16 @@ impl Head {
     }
 
     /// Run the query branch's head on the query's four features with pooled reference embeddings
-    /// `refs` (each `EMBED_DIM` long, at least one); writes `input_size^2` probabilities.
-    pub fn forward(&mut self, feats: [&[f32]; 4], refs: &[&[f32]], prob: &mut [f32]) {
+    /// `refs` (`EMBED_DIM` floats each, concatenated, at least one); writes `input_size^2`
+    /// probabilities.
+    pub fn forward(&mut self, feats: [&[f32]; 4], refs: &[f32], prob: &mut [f32]) {
         let [s1, s2, s3, s4] = self.shapes;
         let n4 = s4.npix();
         self.te_query.forward(feats[3], s4, &mut self.embed);
         let emb = &self.embed.emb;
         // Similarity: max over references.
         self.sim.fill(f32::NEG_INFINITY);
-        for r in refs {
+        for r in refs.chunks_exact(EMBED_DIM) {
             ops::cosine_map(emb, n4, EMBED_DIM, r, COS_EPS, &mut self.sim_one);
             self.sim
                 .iter_mut()

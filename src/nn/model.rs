@@ -192,18 +192,8 @@ impl Engine {
         }
         self.features.forward(query);
         let feats = [0, 1, 2, 3].map(|i| self.features.feature(i).0);
-        let mut refs: [&[f32]; 8] = [&[]; 8];
-        let n = self.n_refs.min(8);
-        let chunks = self.refs[..self.n_refs * EMBED_DIM].chunks_exact(EMBED_DIM);
-        if self.n_refs <= 8 {
-            for (slot, c) in refs.iter_mut().zip(chunks) {
-                *slot = c;
-            }
-            self.head.forward(feats, &refs[..n], &mut self.prob);
-        } else {
-            let all: Vec<&[f32]> = chunks.collect();
-            self.head.forward(feats, &all, &mut self.prob);
-        }
+        let refs = &self.refs[..self.n_refs * EMBED_DIM];
+        self.head.forward(feats, refs, &mut self.prob);
         Ok(&self.prob)
     }
 
@@ -212,6 +202,12 @@ impl Engine {
         self.check_input("query", query)?;
         self.set_reference(reference)?;
         self.forward_query(query)
+    }
+
+    /// The similarity map of the last query forward (stride-32 grid, row-major; the maximum over
+    /// the cached references).
+    pub fn similarity(&self) -> &[f32] {
+        self.head.similarity()
     }
 
     /// The last probability map.
@@ -269,4 +265,46 @@ pub fn chw_to_hwc(chw: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
         }
     }
     out
+}
+
+/// The (name, PyTorch shape) list of every tensor a MOSTS model with `meta`'s backbone and input
+/// size reads, in load order (for writers of model files and for synthetic models).
+pub fn expected_tensors(meta: &ModelMeta) -> Vec<(String, Vec<usize>)> {
+    let mut ws =
+        WeightStore::from_tensors(Default::default(), meta.clone(), Path::new("<expected>"));
+    let desc = BackboneDesc::load(&mut ws, meta.backbone, "encode.");
+    let features = Features::new(desc, meta.input_size);
+    Head::load(&mut ws, features.feature_shapes(), meta.input_size);
+    ws.requested().to_vec()
+}
+
+/// A model with random weights in the style of the parity fixture (conv weights N(0, 1.5 / fan_in),
+/// Linear N(0, 1 / fan_in), BN gamma N(1, 0.25^2), beta and mean N(0, 0.1^2), var U[0.5, 2]),
+/// seeded; for tests and benches that must run without the shared fixture.
+pub fn random_store(meta: &ModelMeta, seed: u64) -> WeightStore {
+    let mut rng = crate::util::rng::Rng::new(seed);
+    let mut tensors = std::collections::BTreeMap::new();
+    for (name, shape) in expected_tensors(meta) {
+        let count: usize = shape.iter().product();
+        let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
+        let data: Vec<f32> = (0..count)
+            .map(|_| {
+                if name.ends_with("running_var") {
+                    rng.range_f32(0.5, 2.0)
+                } else if name.ends_with("running_mean")
+                    || (shape.len() == 1 && name.ends_with("bias"))
+                {
+                    0.1 * rng.normal()
+                } else if shape.len() == 1 {
+                    1.0 + 0.25 * rng.normal()
+                } else if shape.len() == 2 {
+                    rng.normal() / (fan_in as f32).sqrt()
+                } else {
+                    rng.normal() * (1.5 / fan_in as f32).sqrt()
+                }
+            })
+            .collect();
+        tensors.insert(name, super::weights::RawTensor { shape, data });
+    }
+    WeightStore::from_tensors(tensors, meta.clone(), Path::new("<random>"))
 }

@@ -103,6 +103,7 @@ pub struct WeightStore {
     taken: BTreeSet<String>,
     missing: Vec<String>,
     mismatched: Vec<String>,
+    requested: Vec<(String, Vec<usize>)>,
     /// The file's declared model facts (defaults where metadata is absent).
     pub meta: ModelMeta,
     /// BatchNorm epsilon used by [`take_bn`](Self::take_bn) folds; the builder of each part sets
@@ -243,6 +244,7 @@ impl WeightStore {
             taken: BTreeSet::new(),
             missing: Vec::new(),
             mismatched: Vec::new(),
+            requested: Vec::new(),
             meta,
             bn_eps: BN_EPS,
         }
@@ -258,6 +260,7 @@ impl WeightStore {
     /// can go on and report every problem at once.
     pub fn take(&mut self, name: &str, shape: &[usize]) -> Vec<f32> {
         let count: usize = shape.iter().product();
+        self.requested.push((name.to_string(), shape.to_vec()));
         match self.tensors.get(name) {
             None => {
                 self.missing.push(name.to_string());
@@ -286,6 +289,11 @@ impl WeightStore {
             mean: self.take(&format!("{prefix}.running_mean"), &[c]),
             var: self.take(&format!("{prefix}.running_var"), &[c]),
         }
+    }
+
+    /// Every (name, shape) taken so far, in order: the model's expected tensor list.
+    pub fn requested(&self) -> &[(String, Vec<usize>)] {
+        &self.requested
     }
 
     /// Report missing, mis-shaped and unused tensors, in that order of precedence.

@@ -1,0 +1,75 @@
+//! The steady state allocates nothing: a counting global allocator wraps the system one, and
+//! Siamese, cached (one and several references) and backbone-only forwards run after warm-up
+//! while allocations are counted. Uses a seeded random model, so it needs no shared data.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use mosts::nn::model::random_store;
+use mosts::nn::weights::ModelMeta;
+use mosts::nn::{Engine, EngineOptions};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call unchanged to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn forwards_allocate_nothing_after_warm_up() {
+    let meta = ModelMeta {
+        input_size: 128,
+        ..ModelMeta::default()
+    };
+    let options = EngineOptions {
+        max_references: 2,
+        ..EngineOptions::default()
+    };
+    let mut engine = Engine::from_store(random_store(&meta, 5), &options).expect("random model");
+    let n = engine.input_size();
+    let q: Vec<f32> = (0..n * n * 3).map(|i| (i % 255) as f32 / 255.0).collect();
+    let r: Vec<f32> = (0..n * n * 3).map(|i| (i % 97) as f32 / 97.0).collect();
+    // Warm-up (lazy initialisation in dependencies, thread-locals).
+    engine.forward(&q, &r).expect("siamese");
+    engine.set_references(&[&r, &q]).expect("two references");
+    engine.forward_query(&q).expect("cached");
+
+    COUNTING.store(true, Ordering::SeqCst);
+    for _ in 0..3 {
+        engine.forward(&q, &r).expect("siamese");
+        engine.forward_query(&q).expect("cached");
+        engine.set_references(&[&r, &q]).expect("two references");
+        engine.forward_query(&q).expect("cached, two references");
+        engine.forward_backbone(&q).expect("backbone");
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    let n_alloc = ALLOCS.load(Ordering::SeqCst);
+    assert_eq!(
+        n_alloc, 0,
+        "{n_alloc} allocations during steady-state forwards"
+    );
+}
