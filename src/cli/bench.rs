@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use mosts::nn::{Engine, EngineOptions, KernelChoice};
+use mosts::nn::{Engine, EngineOptions, GemmChoice, KernelChoice};
 use mosts::util::rng::Rng;
 
 /// Arguments of `mosts bench`.
@@ -20,6 +20,9 @@ pub struct Args {
     /// Kernel set: auto, avx512, avx2 or scalar.
     #[arg(long, default_value = "auto")]
     pub kernels: KernelChoice,
+    /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.
+    #[arg(long, default_value = "faer")]
+    pub gemm: GemmChoice,
     /// Timed iterations per mode (after as many warm-up runs as a tenth of that, at least 3).
     #[arg(long, default_value_t = 50)]
     pub iters: usize,
@@ -53,6 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let options = EngineOptions {
         threads: args.threads,
         kernels: args.kernels,
+        gemm: args.gemm,
         max_references: 1,
     };
     let mut engine = Engine::load_with(&args.model, &options)
@@ -82,6 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "query_only": j(query_only),
             "backbone": j(backbone),
             "kernels": kernels,
+            "gemm": format!("{:?}", args.gemm).to_lowercase(),
             "threads": args.threads,
         });
         println!("{out}");

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use mosts::nn::npy::write_npy;
-use mosts::nn::{Engine, EngineOptions, KernelChoice};
+use mosts::nn::{Engine, EngineOptions, GemmChoice, KernelChoice};
 
 /// Arguments of `mosts segment`.
 #[derive(Debug, clap::Args)]
@@ -31,6 +31,9 @@ pub struct Args {
     /// Kernel set: auto, avx512, avx2 or scalar.
     #[arg(long, default_value = "auto")]
     pub kernels: KernelChoice,
+    /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.
+    #[arg(long, default_value = "faer")]
+    pub gemm: GemmChoice,
 }
 
 pub(crate) fn load_rgb8(path: &PathBuf) -> anyhow::Result<(Vec<u8>, usize, usize)> {
@@ -46,6 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let options = EngineOptions {
         threads: args.threads,
         kernels: args.kernels,
+        gemm: args.gemm,
         max_references: 1,
     };
     let mut engine = Engine::load_with(&args.model, &options)

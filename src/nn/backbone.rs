@@ -38,7 +38,7 @@ pub struct InvertedResidual {
 #[derive(Debug, Clone)]
 pub enum Unit {
     /// A plain convolution (stem, final 1x1).
-    Conv(Conv2d),
+    Conv(Box<Conv2d>),
     /// An inverted-residual block.
     Block(Box<InvertedResidual>),
 }
@@ -175,7 +175,7 @@ fn plain_conv(
     padding: Padding,
     act: Act,
 ) -> Unit {
-    Unit::Conv(Conv2d::load(
+    Unit::Conv(Box::new(Conv2d::load(
         ws,
         ConvSpec {
             weight,
@@ -189,7 +189,7 @@ fn plain_conv(
             padding,
             act,
         },
-    ))
+    )))
 }
 
 /// MobileNetV3-Large: (kernel, hidden, out, SE, h-swish, stride) per block, grouped by the authors'

@@ -89,6 +89,14 @@ pub enum NnError {
         /// What this CPU supports.
         available: String,
     },
+    /// A kernel rejected its arguments (a planning bug: buffers are sized at load).
+    #[error("kernel call in {layer}: {source}")]
+    Kernel {
+        /// The layer.
+        layer: &'static str,
+        /// The kernel's error.
+        source: crate::kernels::KernelError,
+    },
     /// An image could not be decoded or encoded.
     #[error("image {path}: {message}")]
     Image {

@@ -3,7 +3,8 @@
 //! convolutions share one im2col scratch. [`Features::forward`] allocates nothing.
 
 use super::backbone::{BackboneDesc, InvertedResidual, Unit};
-use super::ops;
+use super::ops::{self, Ctx};
+use super::NnError;
 
 /// Spatial size and channels of an NHWC map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -84,7 +85,7 @@ impl Features {
     }
 
     /// Run on an NHWC `input_size x input_size x 3` input.
-    pub fn forward(&mut self, input: &[f32]) {
+    pub fn forward(&mut self, ctx: &Ctx, input: &[f32]) -> Result<(), NnError> {
         let s = self.input_size;
         for i in 0..self.desc.units.len() {
             let (before, rest) = self.outs.split_at_mut(i);
@@ -96,9 +97,10 @@ impl Features {
             };
             match &self.desc.units[i] {
                 Unit::Conv(conv) => {
-                    conv.forward(x, xs.h, xs.w, xs.c, out, conv.cout, &mut self.scratch);
+                    conv.forward(ctx, x, xs.h, xs.w, xs.c, out, conv.cout, &mut self.scratch)?;
                 }
                 Unit::Block(b) => run_block(
+                    ctx,
                     b,
                     x,
                     xs,
@@ -106,9 +108,10 @@ impl Features {
                     &mut self.expanded,
                     &mut self.depthwise,
                     &mut self.scratch,
-                ),
+                )?,
             }
         }
+        Ok(())
     }
 
     /// Feature `i` (0..4: stride 4, 8, 16, 32) of the last forward, NHWC, with its shape.
@@ -123,7 +126,9 @@ impl Features {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_block(
+    ctx: &Ctx,
     b: &InvertedResidual,
     x: &[f32],
     xs: Shape,
@@ -131,26 +136,27 @@ fn run_block(
     expanded: &mut [f32],
     depthwise: &mut [f32],
     scratch: &mut [f32],
-) {
+) -> Result<(), NnError> {
     let hidden = b.dw.cout;
     let e: &[f32] = match &b.expand {
         Some(conv) => {
-            conv.forward(x, xs.h, xs.w, xs.c, expanded, hidden, scratch);
+            conv.forward(ctx, x, xs.h, xs.w, xs.c, expanded, hidden, scratch)?;
             expanded
         }
         None => x,
     };
     let (oh, ow) =
-        b.dw.forward(e, xs.h, xs.w, hidden, depthwise, hidden, scratch);
+        b.dw.forward(ctx, e, xs.h, xs.w, hidden, depthwise, hidden, scratch)?;
     let npix = oh * ow;
     if let Some(se) = &b.se {
         se.forward(depthwise, npix, hidden, scratch);
     }
     ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act);
     b.project
-        .forward(depthwise, oh, ow, hidden, out, b.project.cout, scratch);
+        .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
     if b.residual {
         let n = npix * b.project.cout;
         out[..n].iter_mut().zip(&x[..n]).for_each(|(o, v)| *o += v);
     }
+    Ok(())
 }

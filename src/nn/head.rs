@@ -13,8 +13,9 @@
 
 use super::features::Shape;
 use super::layers::{transpose, Act, Conv2d, ConvKind, ConvSpec, Padding};
-use super::ops;
+use super::ops::{self, Ctx};
 use super::weights::{fold_bn, WeightStore};
+use super::NnError;
 
 /// Width of the texture embedding.
 pub const EMBED_DIM: usize = 1024;
@@ -92,14 +93,23 @@ impl TextureEmbedding {
         }
     }
 
-    fn forward(&self, x: &[f32], s: Shape, bufs: &mut EmbedBufs) {
+    fn forward(&self, ctx: &Ctx, x: &[f32], s: Shape, bufs: &mut EmbedBufs) -> Result<(), NnError> {
         let (h, w) = (s.h, s.w);
         self.te1
-            .forward(x, h, w, s.c, &mut bufs.a, 256, &mut bufs.cols);
+            .forward(ctx, x, h, w, s.c, &mut bufs.a, 256, &mut bufs.cols)?;
         self.te2
-            .forward(&bufs.a, h, w, 256, &mut bufs.b, 256, &mut bufs.cols);
-        self.te3
-            .forward(&bufs.b, h, w, 256, &mut bufs.emb, EMBED_DIM, &mut bufs.cols);
+            .forward(ctx, &bufs.a, h, w, 256, &mut bufs.b, 256, &mut bufs.cols)?;
+        self.te3.forward(
+            ctx,
+            &bufs.b,
+            h,
+            w,
+            256,
+            &mut bufs.emb,
+            EMBED_DIM,
+            &mut bufs.cols,
+        )?;
+        Ok(())
     }
 }
 
@@ -149,41 +159,26 @@ impl DecoderStep {
         }
     }
 
-    /// `x` at `xs`, `skip` at twice the size; `low` scratch at `xs` with `cout` channels.
+    /// `x` at `xs`, `skip` at twice the size; `low` scratch at `xs` with `cout` channels, `tmp`
+    /// scratch at `ss` with `cout` channels.
+    #[allow(clippy::too_many_arguments)]
     fn forward(
         &self,
+        ctx: &Ctx,
         x: &[f32],
         xs: Shape,
         skip: &[f32],
         ss: Shape,
         low: &mut [f32],
         out: &mut [f32],
-    ) {
+        tmp: &mut [f32],
+    ) -> Result<(), NnError> {
         let cout = self.wide.cout;
-        ops::gemm(
-            xs.npix(),
-            xs.c,
-            cout,
-            x,
-            xs.c,
-            &self.wide.weight,
-            low,
-            cout,
-            false,
-        );
+        self.wide
+            .forward(ctx, x, xs.h, xs.w, xs.c, low, cout, &mut [])?;
         ops::resize_bilinear(low, cout, xs.h, xs.w, cout, out, cout, ss.h, ss.w, false);
-        ops::gemm(
-            ss.npix(),
-            ss.c,
-            cout,
-            skip,
-            ss.c,
-            &self.skip.weight,
-            out,
-            cout,
-            true,
-        );
-        ops::bias_act(out, ss.npix(), cout, &self.skip.bias, Act::Relu);
+        self.skip
+            .forward_accumulate(ctx, skip, ss.npix(), ss.c, out, cout, tmp)
     }
 }
 
@@ -199,8 +194,7 @@ pub struct Head {
     dec2: DecoderStep,
     dec3: DecoderStep,
     dec4: DecoderStep,
-    out_w: Vec<f32>,
-    out_b: f32,
+    out_conv: Conv2d,
     shapes: [Shape; 4],
     input_size: usize,
     // Buffers.
@@ -217,6 +211,7 @@ pub struct Head {
     d32: Vec<f32>,
     d64: Vec<f32>,
     logits: Vec<f32>,
+    tmp: Vec<f32>,
 }
 
 impl Head {
@@ -258,7 +253,18 @@ impl Head {
         let dec3 = DecoderStep::load(ws, "decode3", 512, c2, 256);
         let dec4 = DecoderStep::load(ws, "decode4", 256, c1, 128);
         let out_w = ws.take("decode4.3.weight", &[1, 128, 1, 1]);
-        let out_b = ws.take("decode4.3.bias", &[1])[0];
+        let out_b = ws.take("decode4.3.bias", &[1]);
+        let out_conv = Conv2d::from_torch(
+            ConvKind::Pointwise,
+            128,
+            1,
+            1,
+            1,
+            Padding::Symmetric,
+            Act::Identity,
+            &out_w,
+            out_b,
+        );
         let n4 = shapes[3].npix();
         let embed = EmbedBufs {
             a: vec![0.0; n4 * 256],
@@ -276,8 +282,7 @@ impl Head {
             dec2,
             dec3,
             dec4,
-            out_w,
-            out_b,
+            out_conv,
             shapes,
             input_size,
             embed,
@@ -293,6 +298,12 @@ impl Head {
             d32: vec![0.0; shapes[1].npix() * 256],
             d64: vec![0.0; shapes[0].npix() * 128],
             logits: vec![0.0; shapes[0].npix()],
+            tmp: vec![
+                0.0;
+                (shapes[0].npix() * 128)
+                    .max(shapes[1].npix() * 256)
+                    .max(shapes[2].npix() * 512)
+            ],
         }
     }
 
@@ -303,19 +314,31 @@ impl Head {
     }
 
     /// The average-pooled reference texture embedding of stride-32 reference features, into `r`.
-    pub fn reference_embedding(&mut self, feat4: &[f32], r: &mut [f32]) {
+    pub fn reference_embedding(
+        &mut self,
+        ctx: &Ctx,
+        feat4: &[f32],
+        r: &mut [f32],
+    ) -> Result<(), NnError> {
         let s = self.shapes[3];
-        self.te_ref.forward(feat4, s, &mut self.embed);
+        self.te_ref.forward(ctx, feat4, s, &mut self.embed)?;
         ops::global_avg(&self.embed.emb, s.npix(), EMBED_DIM, EMBED_DIM, r);
+        Ok(())
     }
 
     /// Run the query branch's head on the query's four features with pooled reference embeddings
     /// `refs` (`EMBED_DIM` floats each, concatenated, at least one); writes `input_size^2`
     /// probabilities.
-    pub fn forward(&mut self, feats: [&[f32]; 4], refs: &[f32], prob: &mut [f32]) {
+    pub fn forward(
+        &mut self,
+        ctx: &Ctx,
+        feats: [&[f32]; 4],
+        refs: &[f32],
+        prob: &mut [f32],
+    ) -> Result<(), NnError> {
         let [s1, s2, s3, s4] = self.shapes;
         let n4 = s4.npix();
-        self.te_query.forward(feats[3], s4, &mut self.embed);
+        self.te_query.forward(ctx, feats[3], s4, &mut self.embed)?;
         let emb = &self.embed.emb;
         // Similarity: max over references.
         self.sim.fill(f32::NEG_INFINITY);
@@ -341,6 +364,7 @@ impl Head {
         for g in 0..GROUPS {
             let span = g * n4 * w2..(g + 1) * n4 * w2;
             self.group_dw.forward(
+                ctx,
                 &self.grp_in[span.clone()],
                 s4.h,
                 s4.w,
@@ -348,10 +372,11 @@ impl Head {
                 &mut self.grp_dw[span],
                 w2,
                 &mut [],
-            );
+            )?;
         }
         // One GEMM for the 4 groups (shared weights).
         self.group_pw.forward(
+            ctx,
             &self.grp_dw,
             GROUPS * s4.h,
             s4.w,
@@ -359,7 +384,7 @@ impl Head {
             &mut self.grp_pw,
             EMBED_DIM,
             &mut [],
-        );
+        )?;
         // Shared channel attention per group, summed.
         self.grouped.fill(0.0);
         let (pools, hidden) = self.ca.split_at_mut(4 * EMBED_DIM);
@@ -389,35 +414,52 @@ impl Head {
         // Decoder.
         let g4 = Shape { c: EMBED_DIM, ..s4 };
         self.dec2.forward(
+            ctx,
             &self.grouped,
             g4,
             feats[2],
             s3,
             &mut self.low,
             &mut self.d16,
-        );
+            &mut self.tmp,
+        )?;
         let d16s = Shape { c: 512, ..s3 };
-        self.dec3
-            .forward(&self.d16, d16s, feats[1], s2, &mut self.low, &mut self.d32);
+        self.dec3.forward(
+            ctx,
+            &self.d16,
+            d16s,
+            feats[1],
+            s2,
+            &mut self.low,
+            &mut self.d32,
+            &mut self.tmp,
+        )?;
         let d32s = Shape { c: 256, ..s2 };
-        self.dec4
-            .forward(&self.d32, d32s, feats[0], s1, &mut self.low, &mut self.d64);
-        ops::gemm(
-            s1.npix(),
-            128,
-            1,
+        self.dec4.forward(
+            ctx,
+            &self.d32,
+            d32s,
+            feats[0],
+            s1,
+            &mut self.low,
+            &mut self.d64,
+            &mut self.tmp,
+        )?;
+        self.out_conv.forward(
+            ctx,
             &self.d64,
+            s1.h,
+            s1.w,
             128,
-            &self.out_w,
             &mut self.logits,
             1,
-            false,
-        );
-        self.logits.iter_mut().for_each(|v| *v += self.out_b);
+            &mut [],
+        )?;
         let n = self.input_size;
         ops::resize_bilinear(&self.logits, 1, s1.h, s1.w, 1, prob, 1, n, n, false);
         prob[..n * n]
             .iter_mut()
             .for_each(|v| *v = Act::Sigmoid.apply(*v));
+        Ok(())
     }
 }

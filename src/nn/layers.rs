@@ -3,8 +3,10 @@
 //! activation, and squeeze-excite. Each layer is built once from PyTorch-layout tensors
 //! (`[cout, cin/groups, k, k]`) and then only reads its inputs and writes caller-owned buffers.
 
-use super::ops::{self, Geom};
+use super::ops::{self, kernel_act, Ctx, Geom};
 use super::weights::{fold_bn, WeightStore};
+use super::{GemmChoice, NnError};
+use crate::kernels::{DepthwiseWeights, PackedWeights};
 
 /// Activation functions of the supported networks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,6 +81,14 @@ pub struct Conv2d {
     pub weight: Vec<f32>,
     /// Bias (BatchNorm shift folded in).
     pub bias: Vec<f32>,
+    /// The kernels' GEMM weights (pointwise and dense).
+    packed: Option<PackedWeights>,
+    /// The kernels' depthwise weights (symmetric padding; "SAME" runs the loop of `ops`).
+    dw: Option<DepthwiseWeights>,
+}
+
+fn kerr(layer: &'static str) -> impl Fn(crate::kernels::KernelError) -> NnError {
+    move |source| NnError::Kernel { layer, source }
 }
 
 /// How to read a convolution from a weight file.
@@ -169,6 +179,19 @@ impl Conv2d {
                 }
             }
         }
+        // Packing cannot fail for the shapes built here (lengths match by construction); a
+        // failure leaves the layer on the loops of `ops`.
+        let (packed, dw) = match kind {
+            ConvKind::Pointwise | ConvKind::Dense => (
+                PackedWeights::from_kn(&weight, kk * cin, cout, Some(&bias)).ok(),
+                None,
+            ),
+            ConvKind::Depthwise if padding == Padding::Symmetric && (k == 3 || k == 5) => (
+                None,
+                DepthwiseWeights::from_pytorch(w, cout, k, Some(&bias)).ok(),
+            ),
+            ConvKind::Depthwise => (None, None),
+        };
         Self {
             kind,
             cin,
@@ -179,6 +202,99 @@ impl Conv2d {
             act,
             weight,
             bias,
+            packed,
+            dw,
+        }
+    }
+
+    /// `out[p] = act(W x[p] + b)` for `npix` rows of `k = weight rows` inputs (pointwise or
+    /// im2col'ed dense).
+    #[allow(clippy::too_many_arguments)]
+    fn gemm(
+        &self,
+        ctx: &Ctx,
+        npix: usize,
+        kdim: usize,
+        a: &[f32],
+        lda: usize,
+        out: &mut [f32],
+        ld_out: usize,
+    ) -> Result<(), NnError> {
+        match (&self.packed, ctx.gemm) {
+            (Some(p), GemmChoice::Kernels) => ctx
+                .kernels
+                .gemm_f32(npix, a, lda, p, kernel_act(self.act), out, ld_out)
+                .map_err(kerr("gemm")),
+            _ => {
+                ops::gemm(
+                    npix,
+                    kdim,
+                    self.cout,
+                    a,
+                    lda,
+                    &self.weight,
+                    out,
+                    ld_out,
+                    false,
+                );
+                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
+                Ok(())
+            }
+        }
+    }
+
+    /// Pointwise only: `out = act(out + W x + b)` (decoder skip branch). `tmp` holds `npix x cout`
+    /// floats for the kernels' GEMM, which does not accumulate.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_accumulate(
+        &self,
+        ctx: &Ctx,
+        input: &[f32],
+        npix: usize,
+        ld_in: usize,
+        out: &mut [f32],
+        ld_out: usize,
+        tmp: &mut [f32],
+    ) -> Result<(), NnError> {
+        match (&self.packed, ctx.gemm) {
+            (Some(p), GemmChoice::Kernels) => {
+                let k = ctx.kernels;
+                k.gemm_f32(
+                    npix,
+                    input,
+                    ld_in,
+                    p,
+                    kernel_act(Act::Identity),
+                    tmp,
+                    self.cout,
+                )
+                .map_err(kerr("gemm (accumulate)"))?;
+                k.add_f32(
+                    out,
+                    ld_out,
+                    tmp,
+                    self.cout,
+                    npix,
+                    self.cout,
+                    kernel_act(self.act),
+                )
+                .map_err(kerr("add"))
+            }
+            _ => {
+                ops::gemm(
+                    npix,
+                    self.cin,
+                    self.cout,
+                    input,
+                    ld_in,
+                    &self.weight,
+                    out,
+                    ld_out,
+                    true,
+                );
+                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
+                Ok(())
+            }
         }
     }
 
@@ -229,6 +345,7 @@ impl Conv2d {
     #[allow(clippy::too_many_arguments)]
     pub fn forward(
         &self,
+        ctx: &Ctx,
         input: &[f32],
         h: usize,
         w: usize,
@@ -236,26 +353,28 @@ impl Conv2d {
         out: &mut [f32],
         ld_out: usize,
         scratch: &mut [f32],
-    ) -> (usize, usize) {
+    ) -> Result<(usize, usize), NnError> {
         let g = self.geom(h, w);
         let npix = g.oh * g.ow;
         match self.kind {
-            ConvKind::Pointwise => {
-                ops::gemm(
-                    npix,
-                    self.cin,
-                    self.cout,
-                    input,
-                    ld_in,
-                    &self.weight,
-                    out,
-                    ld_out,
-                    false,
-                );
-                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
-            }
-            ConvKind::Depthwise => {
-                ops::depthwise(
+            ConvKind::Pointwise => self.gemm(ctx, npix, self.cin, input, ld_in, out, ld_out)?,
+            ConvKind::Depthwise => match &self.dw {
+                Some(dw) => ctx
+                    .kernels
+                    .depthwise_f32(
+                        input,
+                        h,
+                        w,
+                        ld_in,
+                        dw,
+                        self.stride,
+                        kernel_act(self.act),
+                        out,
+                        ld_out,
+                        0..g.oh,
+                    )
+                    .map_err(kerr("depthwise"))?,
+                None => ops::depthwise(
                     input,
                     ld_in,
                     g,
@@ -265,26 +384,15 @@ impl Conv2d {
                     self.act,
                     out,
                     ld_out,
-                );
-            }
+                ),
+            },
             ConvKind::Dense => {
                 let kk = self.k * self.k * self.cin;
                 ops::im2col(input, ld_in, g, self.cin, scratch);
-                ops::gemm(
-                    npix,
-                    kk,
-                    self.cout,
-                    scratch,
-                    kk,
-                    &self.weight,
-                    out,
-                    ld_out,
-                    false,
-                );
-                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
+                self.gemm(ctx, npix, kk, scratch, kk, out, ld_out)?;
             }
         }
-        (g.oh, g.ow)
+        Ok((g.oh, g.ow))
     }
 }
 
@@ -407,6 +515,19 @@ mod tests {
         out
     }
 
+    /// Every kernel set this CPU has, with each GEMM backend.
+    pub(crate) fn all_ctx() -> Vec<Ctx> {
+        let mut v = Vec::new();
+        for isa in crate::kernels::Isa::ALL {
+            if let Some(k) = crate::kernels::for_isa(isa) {
+                for gemm in [GemmChoice::Faer, GemmChoice::Kernels] {
+                    v.push(Ctx { kernels: k, gemm });
+                }
+            }
+        }
+        v
+    }
+
     #[test]
     fn every_conv_kind_matches_a_naive_loop() {
         let mut rng = Rng::new(3);
@@ -442,19 +563,25 @@ mod tests {
             let g = conv.geom(h, w);
             let mut out = vec![0.0; g.oh * g.ow * cout];
             let mut scratch = vec![0.0; conv.scratch_len(h, w)];
-            conv.forward(&x, h, w, cin, &mut out, cout, &mut scratch);
             let want = naive_conv(
                 &x, h, w, cin, &wt, &b, cout, k, s, groups, g.pad_t, g.pad_l, g.oh, g.ow, act,
             );
-            let err = out
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f32::max);
-            assert!(
-                err < 1e-4,
-                "{kind:?} {h}x{w} {cin}->{cout} k{k} s{s} {pad:?}: err {err}"
-            );
+            for ctx in all_ctx() {
+                out.fill(f32::NAN);
+                conv.forward(&ctx, &x, h, w, cin, &mut out, cout, &mut scratch)
+                    .expect("forward");
+                let err = out
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f32::max);
+                let isa = ctx.kernels.isa();
+                assert!(
+                    err < 1e-4,
+                    "{kind:?} {h}x{w} {cin}->{cout} k{k} s{s} {pad:?} {isa} {:?}: err {err}",
+                    ctx.gemm
+                );
+            }
         }
     }
 

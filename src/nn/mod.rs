@@ -50,6 +50,17 @@ impl KernelChoice {
     }
 }
 
+/// Which GEMM runs the 1x1 and dense convolutions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum GemmChoice {
+    /// faer's matmul (its own runtime SIMD dispatch), then bias + activation.
+    #[default]
+    Faer,
+    /// The kernel set's packed GEMM with fused bias + activation (follows `kernels`).
+    Kernels,
+}
+
 /// How an [`Engine`] is built.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EngineOptions {
@@ -57,6 +68,8 @@ pub struct EngineOptions {
     pub threads: usize,
     /// Kernel set.
     pub kernels: KernelChoice,
+    /// GEMM backend.
+    pub gemm: GemmChoice,
     /// Capacity of the cached-reference store (several floor textures at once).
     pub max_references: usize,
 }
@@ -66,6 +79,7 @@ impl Default for EngineOptions {
         Self {
             threads: 1,
             kernels: KernelChoice::Auto,
+            gemm: GemmChoice::Faer,
             max_references: 4,
         }
     }
@@ -82,6 +96,8 @@ pub const MAX_REFERENCES: usize = 64;
 pub struct NetworkConfig {
     /// Kernel set: auto, avx512, avx2 or scalar.
     pub kernels: KernelChoice,
+    /// GEMM backend: faer or kernels.
+    pub gemm: GemmChoice,
     /// Intra-op threads of the network stage.
     pub threads: usize,
     /// Model file (safetensors, authors' names). Absent: none (no default model is embedded yet).
@@ -98,6 +114,7 @@ impl Default for NetworkConfig {
     fn default() -> Self {
         Self {
             kernels: KernelChoice::Auto,
+            gemm: GemmChoice::Faer,
             threads: 1,
             model_path: None,
             reference_paths: Vec::new(),
@@ -138,6 +155,7 @@ impl NetworkConfig {
         EngineOptions {
             threads: self.threads,
             kernels: self.kernels,
+            gemm: self.gemm,
             max_references: self.max_references,
         }
     }

@@ -15,7 +15,7 @@ use std::path::Path;
 use super::backbone::BackboneDesc;
 use super::features::{Features, Shape};
 use super::head::{Head, EMBED_DIM};
-use super::ops;
+use super::ops::{self, Ctx};
 use super::weights::{FileKind, ModelMeta, WeightStore};
 use super::{EngineOptions, NnError};
 
@@ -29,7 +29,7 @@ pub struct Engine {
     n_refs: usize,
     max_refs: usize,
     prob: Vec<f32>,
-    kernels: &'static crate::kernels::Kernels,
+    ctx: Ctx,
     threads: usize,
 }
 
@@ -75,7 +75,10 @@ impl Engine {
             refs: vec![0.0; max_refs * EMBED_DIM],
             n_refs: 0,
             max_refs,
-            kernels,
+            ctx: Ctx {
+                kernels,
+                gemm: options.gemm,
+            },
             threads: options.threads.max(1),
         })
     }
@@ -87,7 +90,12 @@ impl Engine {
 
     /// The kernel set in use (`scalar`, `avx2`, `avx512`).
     pub fn kernels_name(&self) -> &'static str {
-        self.kernels.isa().name()
+        self.ctx.kernels.isa().name()
+    }
+
+    /// The GEMM backend in use.
+    pub fn gemm(&self) -> super::GemmChoice {
+        self.ctx.gemm
     }
 
     /// Intra-op threads.
@@ -115,8 +123,7 @@ impl Engine {
     /// Run the backbone alone on an input (features readable with [`feature`](Self::feature)).
     pub fn forward_backbone(&mut self, x: &[f32]) -> Result<(), NnError> {
         self.check_input("image", x)?;
-        self.features.forward(x);
-        Ok(())
+        self.features.forward(&self.ctx, x)
     }
 
     /// The pooled reference embedding of `reference` into `out` (`EMBED_DIM` floats).
@@ -126,10 +133,9 @@ impl Engine {
         out: &mut [f32],
     ) -> Result<(), NnError> {
         self.check_input("reference", reference)?;
-        self.features.forward(reference);
+        self.features.forward(&self.ctx, reference)?;
         let (f4, _) = self.features.feature(3);
-        self.head.reference_embedding(f4, out);
-        Ok(())
+        self.head.reference_embedding(&self.ctx, f4, out)
     }
 
     /// Cache one reference (replaces any others).
@@ -190,10 +196,10 @@ impl Engine {
         if self.n_refs == 0 {
             return Err(NnError::NoReference);
         }
-        self.features.forward(query);
+        self.features.forward(&self.ctx, query)?;
         let feats = [0, 1, 2, 3].map(|i| self.features.feature(i).0);
         let refs = &self.refs[..self.n_refs * EMBED_DIM];
-        self.head.forward(feats, refs, &mut self.prob);
+        self.head.forward(&self.ctx, feats, refs, &mut self.prob)?;
         Ok(&self.prob)
     }
 

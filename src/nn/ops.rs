@@ -10,6 +10,39 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::layers::Act;
+use super::GemmChoice;
+use crate::kernels::{self, Kernels};
+
+/// What every layer's forward needs besides its data: the kernel table and the GEMM backend.
+#[derive(Debug, Clone, Copy)]
+pub struct Ctx {
+    /// The kernel set (scalar, AVX2 or AVX-512 bodies).
+    pub kernels: &'static Kernels,
+    /// Which GEMM the 1x1 and dense convolutions use.
+    pub gemm: GemmChoice,
+}
+
+impl Ctx {
+    /// The scalar reference kernels with their GEMM (the test reference path).
+    pub fn scalar() -> Self {
+        Self {
+            kernels: kernels::for_isa(kernels::Isa::Scalar).unwrap_or_else(kernels::best),
+            gemm: GemmChoice::Kernels,
+        }
+    }
+}
+
+/// The kernels' spelling of an activation.
+pub fn kernel_act(a: Act) -> kernels::Act {
+    match a {
+        Act::Identity => kernels::Act::None,
+        Act::Relu => kernels::Act::Relu,
+        Act::Relu6 => kernels::Act::Relu6,
+        Act::HSwish => kernels::Act::HardSwish,
+        Act::HSigmoid => kernels::Act::HardSigmoid,
+        Act::Sigmoid => kernels::Act::Sigmoid,
+    }
+}
 
 /// C[m x n] (row stride `ldc`) = / += A[m x k] (row stride `lda`) * B[k x n] (contiguous).
 #[allow(clippy::too_many_arguments)]
