@@ -465,3 +465,15 @@ impl BackboneDesc {
         self.taps.map(|t| self.units[t].cout())
     }
 }
+
+/// The (name, PyTorch shape) list of every tensor backbone `kind` reads under `prefix`, in load
+/// order (e.g. to check a converted ImageNet checkpoint before training).
+pub fn expected_backbone_tensors(kind: BackboneKind, prefix: &str) -> Vec<(String, Vec<usize>)> {
+    let mut ws = WeightStore::from_tensors(
+        Default::default(),
+        Default::default(),
+        std::path::Path::new("<expected>"),
+    );
+    BackboneDesc::load(&mut ws, kind, prefix);
+    ws.requested().to_vec()
+}
