@@ -1,6 +1,153 @@
-//! avx2 kernel set. PROVISIONAL: the SIMD bodies are not written yet; every entry point
-//! forwards to the scalar reference so the table and its API exist.
+//! AVX2 + FMA kernel set (the target board): 256-bit registers, `maskload`/`maskstore` for
+//! channel tails, GEMM micro-tile 6 rows x 16 columns (12 accumulators).
 
-pub(super) use super::scalar::{
-    act, add, conv3x3, cosine, depthwise, gemm, mul_map, pool, resize, scale, scale_add,
-};
+use std::arch::x86_64::*;
+
+use super::gemm::{gemm_external, gemm_loops, gemm_tile, tile_rows, use_external};
+use super::simd::{simd_entry_points, Simd};
+
+/// Marker type of the AVX2 register set.
+#[derive(Clone, Copy)]
+pub(super) struct Avx2;
+
+#[inline(always)]
+unsafe fn mask(n: usize) -> __m256i {
+    // SAFETY: register-only (caller runs with avx2).
+    unsafe {
+        _mm256_cmpgt_epi32(
+            _mm256_set1_epi32(n as i32),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        )
+    }
+}
+
+// SAFETY: every method is only reached from `#[target_feature(enable = "avx2,fma")]` entry
+// points, which the dispatch table only hands out when the CPU has avx2 and fma.
+unsafe impl Simd for Avx2 {
+    const LANES: usize = 8;
+    const MR: usize = 6;
+    const NP: usize = 1;
+    type V = __m256;
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> __m256 {
+        unsafe { _mm256_set1_ps(x) }
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> __m256 {
+        unsafe { _mm256_loadu_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m256) {
+        unsafe { _mm256_storeu_ps(p, v) }
+    }
+    #[inline(always)]
+    unsafe fn load_part(p: *const f32, n: usize) -> __m256 {
+        unsafe { _mm256_maskload_ps(p, mask(n)) }
+    }
+    #[inline(always)]
+    unsafe fn store_part(p: *mut f32, v: __m256, n: usize) {
+        unsafe { _mm256_maskstore_ps(p, mask(n), v) }
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_add_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_div_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn min(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_min_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_max_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn fma(a: __m256, b: __m256, c: __m256) -> __m256 {
+        unsafe { _mm256_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    unsafe fn round(a: __m256) -> __m256 {
+        unsafe { _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(a) }
+    }
+    #[inline(always)]
+    unsafe fn pow2i(n: __m256) -> __m256 {
+        unsafe {
+            let e = _mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127));
+            _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e))
+        }
+    }
+    #[inline(always)]
+    unsafe fn hsum(a: __m256) -> f32 {
+        unsafe {
+            let s = _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps::<1>(a));
+            let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+            let s = _mm_add_ss(s, _mm_shuffle_ps::<1>(s, s));
+            _mm_cvtss_f32(s)
+        }
+    }
+}
+
+simd_entry_points!(Avx2, "avx2,fma");
+
+/// GEMM: 6x16 tiles (one weight panel, two registers wide).
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn gemm(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if use_external(m, w.k, w.n) {
+        // SAFETY: arguments validated by api.rs.
+        unsafe {
+            gemm_external::<Avx2>(
+                private_gemm_x86::InstrSet::Avx256,
+                m,
+                a,
+                lda,
+                w,
+                act,
+                c,
+                ldc,
+            )
+        };
+        return;
+    }
+    gemm_own(m, a, lda, w, act, c, ldc)
+}
+
+/// Our own register-tiled GEMM.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn gemm_own(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // SAFETY: arguments validated by api.rs; gemm_loops passes in-bounds tile pointers.
+    unsafe {
+        gemm_loops::<Avx2>(m, a, lda, w, c, ldc, |t| {
+            tile_rows!(
+                Avx2, 2, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
+                t.last
+            )
+        })
+    }
+}

@@ -1,6 +1,154 @@
-//! avx512 kernel set. PROVISIONAL: the SIMD bodies are not written yet; every entry point
-//! forwards to the scalar reference so the table and its API exist.
+//! AVX-512F kernel set: 512-bit registers, masked loads and stores for channel tails, GEMM
+//! micro-tile 6 rows x 64 columns (24 accumulators, four weight panels).
 
-pub(super) use super::scalar::{
-    act, add, conv3x3, cosine, depthwise, gemm, mul_map, pool, resize, scale, scale_add,
-};
+use std::arch::x86_64::*;
+
+use super::gemm::{gemm_external, gemm_loops, gemm_tile, tile_rows, use_external};
+use super::simd::{simd_entry_points, Simd};
+
+/// Marker type of the AVX-512 register set.
+#[derive(Clone, Copy)]
+pub(super) struct Avx512;
+
+#[inline(always)]
+fn mask(n: usize) -> __mmask16 {
+    ((1u32 << n) - 1) as __mmask16
+}
+
+// SAFETY: every method is only reached from `#[target_feature(enable = "avx512f,avx2,fma")]`
+// entry points, which the dispatch table only hands out when the CPU has them.
+unsafe impl Simd for Avx512 {
+    const LANES: usize = 16;
+    const MR: usize = 6;
+    const NP: usize = 4;
+    type V = __m512;
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> __m512 {
+        unsafe { _mm512_set1_ps(x) }
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> __m512 {
+        unsafe { _mm512_loadu_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m512) {
+        unsafe { _mm512_storeu_ps(p, v) }
+    }
+    #[inline(always)]
+    unsafe fn load_part(p: *const f32, n: usize) -> __m512 {
+        unsafe { _mm512_maskz_loadu_ps(mask(n), p) }
+    }
+    #[inline(always)]
+    unsafe fn store_part(p: *mut f32, v: __m512, n: usize) {
+        unsafe { _mm512_mask_storeu_ps(p, mask(n), v) }
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_add_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_div_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn min(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_min_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_max_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn fma(a: __m512, b: __m512, c: __m512) -> __m512 {
+        unsafe { _mm512_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    unsafe fn round(a: __m512) -> __m512 {
+        unsafe { _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(a) }
+    }
+    #[inline(always)]
+    unsafe fn pow2i(n: __m512) -> __m512 {
+        unsafe {
+            let e = _mm512_add_epi32(_mm512_cvtps_epi32(n), _mm512_set1_epi32(127));
+            _mm512_castsi512_ps(_mm512_slli_epi32::<23>(e))
+        }
+    }
+    #[inline(always)]
+    unsafe fn hsum(a: __m512) -> f32 {
+        unsafe { _mm512_reduce_add_ps(a) }
+    }
+}
+
+simd_entry_points!(Avx512, "avx512f,avx2,fma");
+
+/// GEMM: 6x64 tiles (four panels); 6x48, 6x32, 6x16 for the last panels.
+#[target_feature(enable = "avx512f,avx2,fma")]
+pub(super) unsafe fn gemm(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if use_external(m, w.k, w.n) {
+        // SAFETY: arguments validated by api.rs.
+        unsafe {
+            gemm_external::<Avx512>(
+                private_gemm_x86::InstrSet::Avx512,
+                m,
+                a,
+                lda,
+                w,
+                act,
+                c,
+                ldc,
+            )
+        };
+        return;
+    }
+    gemm_own(m, a, lda, w, act, c, ldc)
+}
+
+/// Our own register-tiled GEMM.
+#[target_feature(enable = "avx512f,avx2,fma")]
+pub(super) unsafe fn gemm_own(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // SAFETY: arguments validated by api.rs; gemm_loops passes in-bounds tile pointers.
+    unsafe {
+        gemm_loops::<Avx512>(m, a, lda, w, c, ldc, |t| match t.panels {
+            4 => tile_rows!(
+                Avx512, 4, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
+                t.last
+            ),
+            3 => tile_rows!(
+                Avx512, 3, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
+                t.last
+            ),
+            2 => tile_rows!(
+                Avx512, 2, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
+                t.last
+            ),
+            _ => tile_rows!(
+                Avx512, 1, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
+                t.last
+            ),
+        })
+    }
+}

@@ -55,6 +55,8 @@ mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 #[cfg(target_arch = "x86_64")]
+mod gemm;
+#[cfg(target_arch = "x86_64")]
 mod simd;
 
 #[cfg(test)]
@@ -134,7 +136,7 @@ pub enum Act {
     Relu,
     /// `min(max(x, 0), 6)`.
     Relu6,
-    /// h-swish: `x * relu6(x + 3) / 6` (PyTorch `Hardswish`).
+    /// h-swish: `x * (relu6(x + 3) / 6)` (MobileNetV3's `h_swish`, evaluated in that order).
     HardSwish,
     /// h-sigmoid: `relu6(x + 3) / 6` (MobileNetV3's `h_sigmoid`; equals PyTorch `Hardsigmoid`).
     HardSigmoid,
@@ -150,7 +152,7 @@ impl Act {
             Act::None => x,
             Act::Relu => x.max(0.0),
             Act::Relu6 => x.clamp(0.0, 6.0),
-            Act::HardSwish => x * (x + 3.0).clamp(0.0, 6.0) / 6.0,
+            Act::HardSwish => x * ((x + 3.0).clamp(0.0, 6.0) / 6.0),
             Act::HardSigmoid => (x + 3.0).clamp(0.0, 6.0) / 6.0,
             Act::Sigmoid => 1.0 / (1.0 + (-x).exp()),
         }

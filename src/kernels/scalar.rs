@@ -21,15 +21,14 @@ pub(super) unsafe fn gemm(
     c: &mut [f32],
     ldc: usize,
 ) {
-    let k = w.k;
+    let (k, ldb) = (w.k, w.ldb);
     for pj in 0..w.n_panels() {
-        let panel = &w.panels[pj * k * P..(pj + 1) * k * P];
         let cols = (w.n - pj * P).min(P);
         for p in 0..m {
             let row = &a[p * lda..p * lda + k];
             let mut acc = [0.0f32; P];
             for (kk, &av) in row.iter().enumerate() {
-                let b = &panel[kk * P..kk * P + P];
+                let b = &w.w[kk * ldb + pj * P..kk * ldb + pj * P + P];
                 for (s, &bv) in acc.iter_mut().zip(b) {
                     *s += av * bv;
                 }

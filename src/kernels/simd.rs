@@ -1,1 +1,662 @@
-//! Generic SIMD bodies (pending).
+//! Generic SIMD bodies, written once against the [`Simd`] trait and instantiated per ISA by
+//! [`simd_entry_points!`] inside `#[target_feature]` wrappers (avx2.rs, avx512.rs).
+//!
+//! Every body is `#[inline(always)]` so it is compiled with the wrapper's target features.
+//! Channel loops do full vectors, then one partial vector (`load_part` / `store_part`: masked
+//! on AVX-512, `maskload`/`maskstore` on AVX2). Arguments are validated by `api.rs`; the raw
+//! pointer arithmetic below stays inside the lengths checked there.
+
+use std::ops::Range;
+
+use super::{conv_out_size, scalar, Act, DepthwiseWeights};
+
+/// One SIMD register type of f32 lanes and the operations the bodies need.
+///
+/// # Safety
+/// Implementations use ISA intrinsics: call only from code compiled with (and running on a CPU
+/// with) the ISA's features. Pointers must be valid for `LANES` (or `n`) floats.
+pub(super) unsafe trait Simd {
+    /// f32 lanes per register.
+    const LANES: usize;
+    /// GEMM micro-tile rows.
+    const MR: usize;
+    /// GEMM micro-tile width in 16-column panels.
+    const NP: usize;
+    /// The register type.
+    type V: Copy;
+    unsafe fn splat(x: f32) -> Self::V;
+    unsafe fn load(p: *const f32) -> Self::V;
+    unsafe fn store(p: *mut f32, v: Self::V);
+    /// Lanes `0..n` from memory (`n < LANES`), the rest zero; reads only `n` floats.
+    unsafe fn load_part(p: *const f32, n: usize) -> Self::V;
+    /// Writes lanes `0..n` only.
+    unsafe fn store_part(p: *mut f32, v: Self::V, n: usize);
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn div(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn min(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
+    /// `a * b + c`, fused.
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// Round to nearest integer (ties even).
+    unsafe fn round(a: Self::V) -> Self::V;
+    /// `2^n` for integer-valued `n` in `-126..=127`.
+    unsafe fn pow2i(n: Self::V) -> Self::V;
+    unsafe fn hsum(a: Self::V) -> f32;
+    unsafe fn zero() -> Self::V {
+        // SAFETY: forwarded contract.
+        unsafe { Self::splat(0.0) }
+    }
+}
+
+/// Load `n <= LANES` floats (full or partial).
+#[inline(always)]
+pub(super) unsafe fn load_n<S: Simd>(p: *const f32, n: usize) -> S::V {
+    // SAFETY: p valid for n floats (caller).
+    unsafe {
+        if n == S::LANES {
+            S::load(p)
+        } else {
+            S::load_part(p, n)
+        }
+    }
+}
+
+#[inline(always)]
+pub(super) unsafe fn store_n<S: Simd>(p: *mut f32, v: S::V, n: usize) {
+    // SAFETY: p valid for n floats (caller).
+    unsafe {
+        if n == S::LANES {
+            S::store(p, v)
+        } else {
+            S::store_part(p, v, n)
+        }
+    }
+}
+
+/// `exp(x)`, Cephes-style: `2^n * p(r)`, relative error about 2e-7 for `|x| <= 87`.
+#[inline(always)]
+unsafe fn exp<S: Simd>(x: S::V) -> S::V {
+    // SAFETY: register-only arithmetic.
+    unsafe {
+        let x = S::min(S::max(x, S::splat(-87.0)), S::splat(87.0));
+        let n = S::round(S::mul(x, S::splat(std::f32::consts::LOG2_E)));
+        let r = S::fma(n, S::splat(-0.693_359_4), x);
+        let r = S::fma(n, S::splat(2.121_944_4e-4), r);
+        let mut y = S::splat(1.987_569_1e-4);
+        for c in [
+            1.398_199_9e-3,
+            8.333_452e-3,
+            4.166_579_6e-2,
+            1.666_666_5e-1,
+            5e-1,
+        ] {
+            y = S::fma(y, r, S::splat(c));
+        }
+        let r2 = S::mul(r, r);
+        let y = S::add(S::fma(y, r2, r), S::splat(1.0));
+        S::mul(y, S::pow2i(n))
+    }
+}
+
+/// Vector form of [`Act::apply`] (same operation order; sigmoid via [`exp`]).
+#[inline(always)]
+pub(super) unsafe fn act_v<S: Simd>(v: S::V, act: Act) -> S::V {
+    // SAFETY: register-only arithmetic.
+    unsafe {
+        match act {
+            Act::None => v,
+            Act::Relu => S::max(v, S::zero()),
+            Act::Relu6 => S::min(S::max(v, S::zero()), S::splat(6.0)),
+            Act::HardSwish => S::mul(v, hsig::<S>(v)),
+            Act::HardSigmoid => hsig::<S>(v),
+            Act::Sigmoid => {
+                let one = S::splat(1.0);
+                S::div(one, S::add(one, exp::<S>(S::sub(S::zero(), v))))
+            }
+        }
+    }
+}
+
+#[inline(always)]
+unsafe fn hsig<S: Simd>(v: S::V) -> S::V {
+    // SAFETY: register-only arithmetic.
+    unsafe {
+        let t = S::min(S::max(S::add(v, S::splat(3.0)), S::zero()), S::splat(6.0));
+        S::div(t, S::splat(6.0))
+    }
+}
+
+// ---------------------------------------------------------------- depthwise
+
+#[inline(always)]
+fn tap_range(o: usize, stride: usize, pad: usize, ks: usize, size: usize) -> (usize, usize) {
+    // Taps t with 0 <= o * stride + t - pad < size.
+    let base = o * stride;
+    let lo = pad.saturating_sub(base);
+    let hi = (size + pad).saturating_sub(base).min(ks);
+    (lo, hi.max(lo))
+}
+
+#[inline(always)]
+pub(super) unsafe fn depthwise<S: Simd>(
+    input: &[f32],
+    h: usize,
+    w: usize,
+    ld_in: usize,
+    wt: &DepthwiseWeights,
+    stride: usize,
+    act: Act,
+    out: &mut [f32],
+    ld_out: usize,
+    rows: Range<usize>,
+) {
+    let (c, ks) = (wt.c, wt.ksize);
+    let pad = ks / 2;
+    let w_out = conv_out_size(w, ks, stride);
+    let (ip, tp, bp, op) = (
+        input.as_ptr(),
+        wt.taps.as_ptr(),
+        wt.bias.as_ptr(),
+        out.as_mut_ptr(),
+    );
+    // Four vectors per step keep four FMA chains in flight.
+    let step = 4 * S::LANES;
+    for oy in rows.clone() {
+        let (ky0, ky1) = tap_range(oy, stride, pad, ks, h);
+        let iy0 = oy * stride + ky0 - pad;
+        for ox in 0..w_out {
+            let (kx0, kx1) = tap_range(ox, stride, pad, ks, w);
+            let ix0 = ox * stride + kx0 - pad;
+            let o = ((oy - rows.start) * w_out + ox) * ld_out;
+            // SAFETY: taps (ky0..ky1, kx0..kx1) map to pixels inside the h x w input; channel
+            // offsets stay below c <= ld_in / ld_out; out holds rows.len() * w_out pixels.
+            unsafe {
+                let mut ch = 0;
+                while ch + step <= c {
+                    let mut acc = [S::zero(); 4];
+                    for ky in ky0..ky1 {
+                        let irow = ip.add(((iy0 + ky - ky0) * w + ix0) * ld_in + ch);
+                        let trow = tp.add((ky * ks + kx0) * c + ch);
+                        for kx in 0..kx1 - kx0 {
+                            let (ipx, tpx) = (irow.add(kx * ld_in), trow.add(kx * c));
+                            for (u, a) in acc.iter_mut().enumerate() {
+                                *a = S::fma(
+                                    S::load(ipx.add(u * S::LANES)),
+                                    S::load(tpx.add(u * S::LANES)),
+                                    *a,
+                                );
+                            }
+                        }
+                    }
+                    for (u, a) in acc.iter().enumerate() {
+                        let off = ch + u * S::LANES;
+                        let v = act_v::<S>(S::add(*a, S::load(bp.add(off))), act);
+                        S::store(op.add(o + off), v);
+                    }
+                    ch += step;
+                }
+                while ch < c {
+                    let n = (c - ch).min(S::LANES);
+                    let mut acc = S::zero();
+                    for ky in ky0..ky1 {
+                        let irow = ip.add(((iy0 + ky - ky0) * w + ix0) * ld_in + ch);
+                        let trow = tp.add((ky * ks + kx0) * c + ch);
+                        for kx in 0..kx1 - kx0 {
+                            acc = S::fma(
+                                load_n::<S>(irow.add(kx * ld_in), n),
+                                load_n::<S>(trow.add(kx * c), n),
+                                acc,
+                            );
+                        }
+                    }
+                    let v = act_v::<S>(S::add(acc, load_n::<S>(bp.add(ch), n)), act);
+                    store_n::<S>(op.add(o + ch), v, n);
+                    ch += n;
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------- elementwise
+
+/// `dst[p, ch] = f(src[p, ch])` over `pixels x c` (src may equal dst).
+#[inline(always)]
+unsafe fn map_rows<S: Simd>(
+    src: *const f32,
+    ld_src: usize,
+    dst: *mut f32,
+    ld_dst: usize,
+    pixels: usize,
+    c: usize,
+    f: impl Fn(S::V, usize) -> S::V,
+) {
+    for p in 0..pixels {
+        // SAFETY: p < pixels, ch < c: inside both validated buffers.
+        unsafe {
+            let (s, d) = (src.add(p * ld_src), dst.add(p * ld_dst));
+            let mut ch = 0;
+            while ch < c {
+                let n = (c - ch).min(S::LANES);
+                store_n::<S>(d.add(ch), f(load_n::<S>(s.add(ch), n), ch), n);
+                ch += n;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+pub(super) unsafe fn act<S: Simd>(
+    src: Option<&[f32]>,
+    ld_src: usize,
+    dst: &mut [f32],
+    ld_dst: usize,
+    pixels: usize,
+    c: usize,
+    act: Act,
+) {
+    let d = dst.as_mut_ptr();
+    let (s, ld_s) = match src {
+        Some(s) => (s.as_ptr(), ld_src),
+        None => (d as *const f32, ld_dst),
+    };
+    // SAFETY: validated buffers; in place reads each vector before writing it.
+    unsafe { map_rows::<S>(s, ld_s, d, ld_dst, pixels, c, |v, _| act_v::<S>(v, act)) }
+}
+
+#[inline(always)]
+pub(super) unsafe fn scale<S: Simd>(
+    x: &mut [f32],
+    pixels: usize,
+    c: usize,
+    ld: usize,
+    s: &[f32],
+    act: Act,
+) {
+    let (xp, sp) = (x.as_mut_ptr(), s.as_ptr());
+    // SAFETY: validated buffers; s holds c floats.
+    unsafe {
+        map_rows::<S>(xp, ld, xp, ld, pixels, c, |v, ch| {
+            let n = (c - ch).min(S::LANES);
+            act_v::<S>(S::mul(v, load_n::<S>(sp.add(ch), n)), act)
+        })
+    }
+}
+
+#[inline(always)]
+pub(super) unsafe fn scale_add<S: Simd>(
+    x: &[f32],
+    ld_x: usize,
+    s: &[f32],
+    acc: &mut [f32],
+    ld_acc: usize,
+    pixels: usize,
+    c: usize,
+    accumulate: bool,
+) {
+    let (xp, sp, ap) = (x.as_ptr(), s.as_ptr(), acc.as_mut_ptr());
+    for p in 0..pixels {
+        // SAFETY: validated buffers.
+        unsafe {
+            let (xr, ar) = (xp.add(p * ld_x), ap.add(p * ld_acc));
+            let mut ch = 0;
+            while ch < c {
+                let n = (c - ch).min(S::LANES);
+                let v = S::mul(load_n::<S>(xr.add(ch), n), load_n::<S>(sp.add(ch), n));
+                let v = if accumulate {
+                    S::add(load_n::<S>(ar.add(ch), n), v)
+                } else {
+                    v
+                };
+                store_n::<S>(ar.add(ch), v, n);
+                ch += n;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+pub(super) unsafe fn add<S: Simd>(
+    x: &mut [f32],
+    ld_x: usize,
+    y: &[f32],
+    ld_y: usize,
+    pixels: usize,
+    c: usize,
+    act: Act,
+) {
+    let (xp, yp) = (x.as_mut_ptr(), y.as_ptr());
+    for p in 0..pixels {
+        // SAFETY: validated buffers.
+        unsafe {
+            let (xr, yr) = (xp.add(p * ld_x), yp.add(p * ld_y));
+            let mut ch = 0;
+            while ch < c {
+                let n = (c - ch).min(S::LANES);
+                let v = S::add(load_n::<S>(xr.add(ch), n), load_n::<S>(yr.add(ch), n));
+                store_n::<S>(xr.add(ch), act_v::<S>(v, act), n);
+                ch += n;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+pub(super) unsafe fn mul_map<S: Simd>(
+    x: &mut [f32],
+    pixels: usize,
+    c: usize,
+    ld: usize,
+    s: &[f32],
+) {
+    let xp = x.as_mut_ptr();
+    for (p, &sv) in s[..pixels].iter().enumerate() {
+        // SAFETY: validated buffers.
+        unsafe {
+            let xr = xp.add(p * ld);
+            let sv = S::splat(sv);
+            map_rows::<S>(xr, 0, xr, 0, 1, c, |v, _| S::mul(v, sv));
+        }
+    }
+}
+
+#[inline(always)]
+pub(super) unsafe fn pool<S: Simd>(
+    x: &[f32],
+    pixels: usize,
+    c: usize,
+    ld: usize,
+    avg: Option<&mut [f32]>,
+    max: Option<&mut [f32]>,
+) {
+    let xp = x.as_ptr();
+    let avg_p = avg.map(|a| a.as_mut_ptr());
+    let max_p = max.map(|m| m.as_mut_ptr());
+    let mut ch = 0;
+    while ch < c {
+        // Four vectors of channels per pass over the pixels.
+        let n_all = (c - ch).min(4 * S::LANES);
+        let mut sum = [S::zero(); 4];
+        // SAFETY: validated buffers; every lane read is a channel < c of a pixel < pixels.
+        unsafe {
+            let mut mx = [S::splat(f32::NEG_INFINITY); 4];
+            for p in 0..pixels {
+                let row = xp.add(p * ld + ch);
+                for u in 0..4 {
+                    let off = u * S::LANES;
+                    if off >= n_all {
+                        break;
+                    }
+                    let v = load_n::<S>(row.add(off), (n_all - off).min(S::LANES));
+                    sum[u] = S::add(sum[u], v);
+                    mx[u] = S::max(mx[u], v);
+                }
+            }
+            let inv = S::splat(pixels as f32);
+            for u in 0..4 {
+                let off = u * S::LANES;
+                if off >= n_all {
+                    break;
+                }
+                let n = (n_all - off).min(S::LANES);
+                if let Some(a) = avg_p {
+                    store_n::<S>(a.add(ch + off), S::div(sum[u], inv), n);
+                }
+                if let Some(m) = max_p {
+                    store_n::<S>(m.add(ch + off), mx[u], n);
+                }
+            }
+        }
+        ch += n_all;
+    }
+}
+
+/// Cosine similarity: dot and squared norm per pixel, then `dot / (max(|x|, eps) * max(|r|,
+/// eps))` (equal to PyTorch's normalise-then-sum up to rounding).
+#[inline(always)]
+pub(super) unsafe fn cosine<S: Simd>(
+    x: &[f32],
+    pixels: usize,
+    c: usize,
+    ld: usize,
+    r: &[f32],
+    out: &mut [f32],
+) {
+    let rp = r.as_ptr();
+    let nr = r[..c]
+        .iter()
+        .map(|v| v * v)
+        .sum::<f32>()
+        .sqrt()
+        .max(scalar::COSINE_EPS);
+    for (p, o) in out[..pixels].iter_mut().enumerate() {
+        // SAFETY: validated buffers.
+        unsafe {
+            let xr = x.as_ptr().add(p * ld);
+            let (mut dot, mut sq) = (S::zero(), S::zero());
+            let mut ch = 0;
+            while ch < c {
+                let n = (c - ch).min(S::LANES);
+                let xv = load_n::<S>(xr.add(ch), n);
+                dot = S::fma(xv, load_n::<S>(rp.add(ch), n), dot);
+                sq = S::fma(xv, xv, sq);
+                ch += n;
+            }
+            let nx = S::hsum(sq).sqrt().max(scalar::COSINE_EPS);
+            *o = S::hsum(dot) / nx / nr;
+        }
+    }
+}
+
+/// Bilinear resize vectorised over channels, same operation order as the scalar body.
+#[inline(always)]
+pub(super) unsafe fn resize<S: Simd>(
+    input: &[f32],
+    h_in: usize,
+    w_in: usize,
+    c: usize,
+    ld_in: usize,
+    out: &mut [f32],
+    h_out: usize,
+    w_out: usize,
+    ld_out: usize,
+    rows: Range<usize>,
+) {
+    let sy = h_in as f32 / h_out as f32;
+    let sx = w_in as f32 / w_out as f32;
+    let (ip, op) = (input.as_ptr(), out.as_mut_ptr());
+    for oy in rows.clone() {
+        let (y0, y1, ly0, ly1) = scalar::bilinear_index(sy, oy, h_in, h_out);
+        for ox in 0..w_out {
+            let (x0, x1, lx0, lx1) = scalar::bilinear_index(sx, ox, w_in, w_out);
+            // SAFETY: y0, y1 < h_in, x0, x1 < w_in, channels < c: inside the validated buffers.
+            unsafe {
+                let (p00, p01) = (
+                    ip.add((y0 * w_in + x0) * ld_in),
+                    ip.add((y0 * w_in + x1) * ld_in),
+                );
+                let (p10, p11) = (
+                    ip.add((y1 * w_in + x0) * ld_in),
+                    ip.add((y1 * w_in + x1) * ld_in),
+                );
+                let o = op.add(((oy - rows.start) * w_out + ox) * ld_out);
+                let (vx0, vx1, vy0, vy1) =
+                    (S::splat(lx0), S::splat(lx1), S::splat(ly0), S::splat(ly1));
+                let mut ch = 0;
+                while ch < c {
+                    let n = (c - ch).min(S::LANES);
+                    let t0 = S::add(
+                        S::mul(load_n::<S>(p00.add(ch), n), vx0),
+                        S::mul(load_n::<S>(p01.add(ch), n), vx1),
+                    );
+                    let t1 = S::add(
+                        S::mul(load_n::<S>(p10.add(ch), n), vx0),
+                        S::mul(load_n::<S>(p11.add(ch), n), vx1),
+                    );
+                    store_n::<S>(o.add(ch), S::add(S::mul(t0, vy0), S::mul(t1, vy1)), n);
+                    ch += n;
+                }
+            }
+        }
+    }
+}
+
+/// Generates the table entry points of one ISA: `#[target_feature]` wrappers around the generic
+/// bodies above (and the ISA's own `gemm`, which picks tile shapes).
+macro_rules! simd_entry_points {
+    ($s:ty, $feat:literal) => {
+        use std::ops::Range;
+
+        use super::simd;
+        use super::{Act, Conv3x3Weights, DepthwiseWeights, PackedWeights};
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn depthwise(
+            input: &[f32],
+            h: usize,
+            w: usize,
+            ld_in: usize,
+            wt: &DepthwiseWeights,
+            stride: usize,
+            act: Act,
+            out: &mut [f32],
+            ld_out: usize,
+            rows: Range<usize>,
+        ) {
+            // SAFETY: arguments validated by api.rs; features enabled on this function.
+            unsafe { simd::depthwise::<$s>(input, h, w, ld_in, wt, stride, act, out, ld_out, rows) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn conv3x3(
+            input: &[f32],
+            h: usize,
+            w: usize,
+            ld_in: usize,
+            wt: &Conv3x3Weights,
+            stride: usize,
+            act: Act,
+            out: &mut [f32],
+            ld_out: usize,
+            rows: Range<usize>,
+            scratch: &mut [f32],
+        ) {
+            // SAFETY: arguments validated by api.rs; this ISA's gemm has the same contract.
+            unsafe {
+                super::scalar::conv3x3_with(
+                    gemm, input, h, w, ld_in, wt, stride, act, out, ld_out, rows, scratch,
+                )
+            }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn act(
+            src: Option<&[f32]>,
+            ld_src: usize,
+            dst: &mut [f32],
+            ld_dst: usize,
+            pixels: usize,
+            c: usize,
+            act: Act,
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::act::<$s>(src, ld_src, dst, ld_dst, pixels, c, act) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn pool(
+            x: &[f32],
+            pixels: usize,
+            c: usize,
+            ld: usize,
+            avg: Option<&mut [f32]>,
+            max: Option<&mut [f32]>,
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::pool::<$s>(x, pixels, c, ld, avg, max) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn scale(
+            x: &mut [f32],
+            pixels: usize,
+            c: usize,
+            ld: usize,
+            s: &[f32],
+            act: Act,
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::scale::<$s>(x, pixels, c, ld, s, act) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn scale_add(
+            x: &[f32],
+            ld_x: usize,
+            s: &[f32],
+            acc: &mut [f32],
+            ld_acc: usize,
+            pixels: usize,
+            c: usize,
+            accumulate: bool,
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::scale_add::<$s>(x, ld_x, s, acc, ld_acc, pixels, c, accumulate) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn add(
+            x: &mut [f32],
+            ld_x: usize,
+            y: &[f32],
+            ld_y: usize,
+            pixels: usize,
+            c: usize,
+            act: Act,
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::add::<$s>(x, ld_x, y, ld_y, pixels, c, act) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn mul_map(x: &mut [f32], pixels: usize, c: usize, ld: usize, s: &[f32]) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::mul_map::<$s>(x, pixels, c, ld, s) }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn resize(
+            input: &[f32],
+            h_in: usize,
+            w_in: usize,
+            c: usize,
+            ld_in: usize,
+            out: &mut [f32],
+            h_out: usize,
+            w_out: usize,
+            ld_out: usize,
+            rows: Range<usize>,
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe {
+                simd::resize::<$s>(input, h_in, w_in, c, ld_in, out, h_out, w_out, ld_out, rows)
+            }
+        }
+
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn cosine(
+            x: &[f32],
+            pixels: usize,
+            c: usize,
+            ld: usize,
+            r: &[f32],
+            out: &mut [f32],
+        ) {
+            // SAFETY: arguments validated by api.rs.
+            unsafe { simd::cosine::<$s>(x, pixels, c, ld, r, out) }
+        }
+    };
+}
+pub(super) use simd_entry_points;

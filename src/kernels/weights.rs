@@ -21,15 +21,17 @@ fn check_len(what: &'static str, len: usize, expected: usize) -> Result<(), Kern
     Ok(())
 }
 
-/// GEMM weights `W[k, n]` with bias `b[n]`, repacked into column panels.
+/// GEMM weights `W[k, n]` with bias `b[n]`, repacked once at load.
 ///
-/// Layout (private to the kernels): panel `j` (columns `16 j .. 16 j + 16`) is a contiguous
-/// `k x 16` row-major block; columns past `n` are zero. The bias is padded to a multiple of 16.
+/// Layout (private to the kernels): row-major `k x ldb` with `ldb = n` rounded up to a multiple
+/// of [`PackedWeights::PANEL`] (16), columns past `n` zero, so every 16-column panel can be read
+/// with full vector loads. The bias is zero padded to `ldb` as well.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PackedWeights {
     pub(super) k: usize,
     pub(super) n: usize,
-    pub(super) panels: Vec<f32>,
+    pub(super) ldb: usize,
+    pub(super) w: Vec<f32>,
     pub(super) bias: Vec<f32>,
 }
 
@@ -81,22 +83,22 @@ impl PackedWeights {
         if let Some(b) = bias {
             check_len("PackedWeights bias", b.len(), n)?;
         }
-        let np = n.div_ceil(Self::PANEL);
-        let mut panels = vec![0.0f32; np * k * Self::PANEL];
-        for j in 0..n {
-            let (pj, col) = (j / Self::PANEL, j % Self::PANEL);
-            for kk in 0..k {
-                panels[(pj * k + kk) * Self::PANEL + col] = get(kk, j);
+        let ldb = n.div_ceil(Self::PANEL) * Self::PANEL;
+        let mut w = vec![0.0f32; k * ldb];
+        for kk in 0..k {
+            for j in 0..n {
+                w[kk * ldb + j] = get(kk, j);
             }
         }
-        let mut bias_p = vec![0.0f32; np * Self::PANEL];
+        let mut bias_p = vec![0.0f32; ldb];
         if let Some(b) = bias {
             bias_p[..n].copy_from_slice(b);
         }
         Ok(Self {
             k,
             n,
-            panels,
+            ldb,
+            w,
             bias: bias_p,
         })
     }
@@ -118,12 +120,12 @@ impl PackedWeights {
 
     /// Element `W[kk, j]` (for tests and debugging).
     pub fn get(&self, kk: usize, j: usize) -> f32 {
-        self.panels[((j / Self::PANEL) * self.k + kk) * Self::PANEL + j % Self::PANEL]
+        self.w[kk * self.ldb + j]
     }
 
     /// Number of 16-column panels.
     pub(super) fn n_panels(&self) -> usize {
-        self.n.div_ceil(Self::PANEL)
+        self.ldb / Self::PANEL
     }
 }
 
@@ -147,7 +149,7 @@ impl DepthwiseWeights {
         ksize: usize,
         bias: Option<&[f32]>,
     ) -> Result<Self, KernelError> {
-        if ksize % 2 == 0 || ksize > 7 {
+        if ksize.is_multiple_of(2) || ksize > 7 {
             return Err(KernelError::ShapeMismatch {
                 what: "depthwise kernel size (odd, <= 7)",
                 got: ksize,

@@ -1,0 +1,245 @@
+//! Kernel benches: `kernels/<op>/<shape>` with one entry per kernel set (`scalar`, `avx2`,
+//! `avx512`, and `faer` for GEMM), at the network's shapes (256x256 input). Throughput is FLOPs
+//! (2 per multiply-add) for GEMM and convolutions, elements for the rest.
+//!
+//! Run briefly: `cargo bench --bench kernels -- --warm-up-time 1 --measurement-time 3`.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use mosts::kernels::{
+    conv_out_size, for_isa, Act, Conv3x3Weights, DepthwiseWeights, Isa, Kernels, PackedWeights,
+};
+use std::hint::black_box;
+
+fn data(seed: u64, n: usize) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// Kernel sets to bench: SIMD sets always, scalar only when `with_scalar` (slow shapes skip it).
+fn sets(with_scalar: bool) -> Vec<&'static Kernels> {
+    Isa::ALL
+        .into_iter()
+        .filter(|&i| with_scalar || i != Isa::Scalar)
+        .filter_map(for_isa)
+        .collect()
+}
+
+fn gemm(c: &mut Criterion) {
+    // (m, k, n): backbone 1x1 convs, head, decoder; the last is DESIGN.md's faer figure.
+    let shapes: &[(usize, usize, usize)] = &[
+        (16384, 16, 64),
+        (4096, 24, 72),
+        (4096, 72, 24),
+        (1024, 40, 120),
+        (1024, 120, 40),
+        (256, 80, 480),
+        (256, 480, 112),
+        (64, 160, 960),
+        (64, 960, 160),
+        (64, 960, 256),
+        (64, 2304, 256),
+        (64, 512, 1024),
+        (256, 1136, 512),
+        (1024, 552, 256),
+        (4096, 280, 128),
+        (960, 256, 4096),
+    ];
+    let mut g = c.benchmark_group("kernels/gemm");
+    for &(m, k, n) in shapes {
+        let a = data(1, m * k);
+        let w_kn = data(2, k * n);
+        let pw = PackedWeights::from_kn(&w_kn, k, n, Some(&data(3, n))).unwrap();
+        let mut out = vec![0.0f32; m * n];
+        let flops = 2 * m * k * n;
+        g.throughput(Throughput::Elements(flops as u64));
+        let shape = format!("{m}x{k}x{n}");
+        for kern in sets(flops <= 50_000_000) {
+            g.bench_function(BenchmarkId::new(kern.isa().name(), &shape), |b| {
+                b.iter(|| {
+                    kern.gemm_f32(m, black_box(&a), k, &pw, Act::Relu, &mut out, n)
+                        .unwrap()
+                })
+            });
+        }
+        // faer: plain GEMM, no bias or activation.
+        g.bench_function(BenchmarkId::new("faer", &shape), |b| {
+            b.iter(|| {
+                matmul(
+                    MatMut::from_row_major_slice_mut(&mut out, m, n),
+                    Accum::Replace,
+                    MatRef::from_row_major_slice(black_box(&a), m, k),
+                    MatRef::from_row_major_slice(&w_kn, k, n),
+                    1.0f32,
+                    Par::Seq,
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
+fn depthwise(c: &mut Criterion) {
+    // (h, w, c, ksize, stride): MobileNetV3-Large blocks at 256x256, and the head's grouping.
+    let shapes: &[(usize, usize, usize, usize, usize)] = &[
+        (128, 128, 16, 3, 1),
+        (128, 128, 64, 3, 2),
+        (64, 64, 72, 3, 1),
+        (64, 64, 72, 5, 2),
+        (32, 32, 120, 5, 1),
+        (32, 32, 240, 3, 2),
+        (16, 16, 200, 3, 1),
+        (16, 16, 672, 5, 1),
+        (8, 8, 960, 5, 1),
+        (8, 8, 512, 3, 1),
+    ];
+    let mut g = c.benchmark_group("kernels/depthwise");
+    for &(h, w, ch, ks, s) in shapes {
+        let x = data(1, h * w * ch);
+        let dw = DepthwiseWeights::from_pytorch(&data(2, ch * ks * ks), ch, ks, Some(&data(3, ch)))
+            .unwrap();
+        let (ho, wo) = (conv_out_size(h, ks, s), conv_out_size(w, ks, s));
+        let mut out = vec![0.0f32; ho * wo * ch];
+        g.throughput(Throughput::Elements((2 * ho * wo * ch * ks * ks) as u64));
+        let shape = format!("{h}x{w}x{ch}_k{ks}s{s}");
+        for kern in sets(true) {
+            g.bench_function(BenchmarkId::new(kern.isa().name(), &shape), |b| {
+                b.iter(|| {
+                    kern.depthwise_f32(
+                        black_box(&x),
+                        h,
+                        w,
+                        ch,
+                        &dw,
+                        s,
+                        Act::HardSwish,
+                        &mut out,
+                        ch,
+                        0..ho,
+                    )
+                    .unwrap()
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+fn conv3x3(c: &mut Criterion) {
+    // stem 3->16 stride 2 on 256x256; texture embedding 256->256 on 8x8.
+    let shapes: &[(usize, usize, usize, usize, usize)] =
+        &[(256, 256, 3, 16, 2), (8, 8, 256, 256, 1)];
+    let mut g = c.benchmark_group("kernels/conv3x3");
+    for &(h, w, cin, cout, s) in shapes {
+        let x = data(1, h * w * cin);
+        let cw = Conv3x3Weights::from_pytorch(&data(2, cout * cin * 9), cout, cin, None).unwrap();
+        let (ho, wo) = (conv_out_size(h, 3, s), conv_out_size(w, 3, s));
+        let mut out = vec![0.0f32; ho * wo * cout];
+        let mut scratch = vec![0.0f32; cw.scratch_len()];
+        g.throughput(Throughput::Elements((2 * ho * wo * cout * cin * 9) as u64));
+        let shape = format!("{h}x{w}x{cin}to{cout}_s{s}");
+        for kern in sets(true) {
+            g.bench_function(BenchmarkId::new(kern.isa().name(), &shape), |b| {
+                b.iter(|| {
+                    kern.conv3x3_f32(
+                        black_box(&x),
+                        h,
+                        w,
+                        cin,
+                        &cw,
+                        s,
+                        Act::HardSwish,
+                        &mut out,
+                        cout,
+                        0..ho,
+                        &mut scratch,
+                    )
+                    .unwrap()
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+fn elementwise(c: &mut Criterion) {
+    let mut g = c.benchmark_group("kernels");
+    // In-place h-swish over a 128x128x64 expansion tensor; sigmoid over the 256x256 output.
+    for (name, pixels, ch, act) in [
+        ("act_hswish/128x128x64", 16384, 64, Act::HardSwish),
+        ("act_sigmoid/256x256x1", 65536, 1, Act::Sigmoid),
+    ] {
+        let mut x = data(1, pixels * ch);
+        g.throughput(Throughput::Elements((pixels * ch) as u64));
+        for kern in sets(true) {
+            g.bench_function(BenchmarkId::new(name, kern.isa().name()), |b| {
+                b.iter(|| kern.act_inplace_f32(&mut x, pixels, ch, ch, act).unwrap())
+            });
+        }
+    }
+    // Channel attention pooling and the similarity map on the 8x8x1024 embedding.
+    let x = data(2, 64 * 1024);
+    let r = data(3, 1024);
+    let (mut avg, mut max, mut sim) = (vec![0.0; 1024], vec![0.0; 1024], vec![0.0; 64]);
+    g.throughput(Throughput::Elements(64 * 1024));
+    for kern in sets(true) {
+        g.bench_function(
+            BenchmarkId::new("pool_avg_max/8x8x1024", kern.isa().name()),
+            |b| {
+                b.iter(|| {
+                    kern.global_avg_max_pool_f32(black_box(&x), 64, 1024, 1024, &mut avg, &mut max)
+                        .unwrap()
+                })
+            },
+        );
+        g.bench_function(
+            BenchmarkId::new("cosine/8x8x1024", kern.isa().name()),
+            |b| {
+                b.iter(|| {
+                    kern.cosine_similarity_f32(black_box(&x), 64, 1024, 1024, &r, &mut sim)
+                        .unwrap()
+                })
+            },
+        );
+    }
+    // Decoder upsampling into the concat buffer (x2, 32x32x512 -> 64x64, ld 280+..), final x4.
+    for (name, hi, ch, ho, ld_out) in [
+        ("resize/32x32x256_to_64x64_ld280", 32, 256, 64, 280),
+        ("resize/64x64x1_to_256x256", 64, 1, 256, 1),
+    ] {
+        let x = data(4, hi * hi * ch);
+        let mut out = vec![0.0f32; ho * ho * ld_out];
+        g.throughput(Throughput::Elements((ho * ho * ch) as u64));
+        for kern in sets(true) {
+            g.bench_function(BenchmarkId::new(name, kern.isa().name()), |b| {
+                b.iter(|| {
+                    kern.resize_bilinear_f32(
+                        black_box(&x),
+                        hi,
+                        hi,
+                        ch,
+                        ch,
+                        &mut out,
+                        ho,
+                        ho,
+                        ld_out,
+                        0..ho,
+                    )
+                    .unwrap()
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, gemm, depthwise, conv3x3, elementwise);
+criterion_main!(benches);
