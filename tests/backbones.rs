@@ -102,6 +102,8 @@ fn check_hash_fixture(kind: BackboneKind, folder: &str, channels: [usize; 4]) {
         Ctx {
             kernels: mosts::kernels::best(),
             gemm: GemmChoice::Faer,
+            threads: 2,
+            par_min_macs: 0,
         },
     ] {
         let mut f = Features::new(desc.clone(), 64);

@@ -2,7 +2,7 @@
 //! randomised BatchNorm, a real query/reference pair, the four backbone features, the pooled reference
 //! embedding and the probability map, all NCHW float32). Asserts max abs error <= 1e-4 in Siamese and
 //! cached modes, for every kernel set this CPU has (scalar, AVX2, AVX-512) with each GEMM backend
-//! (faer, the kernels' own). Skips, saying so, when the shared folder is absent.
+//! (faer, the kernels' own), and with two intra-op threads. Skips, saying so, when the shared folder is absent.
 
 use std::path::{Path, PathBuf};
 
@@ -99,6 +99,17 @@ fn parity_with_authors_network() {
                     failures.push(format!("[{isa}, {gemm:?}] {name}: {e} > {TOL}"));
                 }
             }
+        }
+    }
+    // Intra-op threads split GEMM and depthwise rows: same result.
+    let options = EngineOptions {
+        threads: 2,
+        ..EngineOptions::default()
+    };
+    for (name, e) in errors(&dir, &options) {
+        println!("parity [auto kernels, 2 threads] {name}: max abs error {e:.3e}");
+        if e > TOL {
+            failures.push(format!("[2 threads] {name}: {e} > {TOL}"));
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");

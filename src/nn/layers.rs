@@ -220,26 +220,34 @@ impl Conv2d {
         out: &mut [f32],
         ld_out: usize,
     ) -> Result<(), NnError> {
-        match (&self.packed, ctx.gemm) {
-            (Some(p), GemmChoice::Kernels) => ctx
-                .kernels
-                .gemm_f32(npix, a, lda, p, kernel_act(self.act), out, ld_out)
-                .map_err(kerr("gemm")),
-            _ => {
-                ops::gemm(
-                    npix,
-                    kdim,
-                    self.cout,
-                    a,
-                    lda,
-                    &self.weight,
-                    out,
-                    ld_out,
-                    false,
-                );
-                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
-                Ok(())
-            }
+        let err = std::sync::Mutex::new(None);
+        ops::par_rows(
+            ctx,
+            npix,
+            ld_out,
+            npix * kdim * self.cout,
+            out,
+            |rows, out| {
+                let (m, a) = (rows.len(), &a[rows.start * lda..]);
+                match (&self.packed, ctx.gemm) {
+                    (Some(p), GemmChoice::Kernels) => {
+                        if let Err(e) =
+                            ctx.kernels
+                                .gemm_f32(m, a, lda, p, kernel_act(self.act), out, ld_out)
+                        {
+                            *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                        }
+                    }
+                    _ => {
+                        ops::gemm(m, kdim, self.cout, a, lda, &self.weight, out, ld_out, false);
+                        ops::bias_act(out, m, ld_out, &self.bias, self.act);
+                    }
+                }
+            },
+        );
+        match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            Some(e) => Err(kerr("gemm")(e)),
+            None => Ok(()),
         }
     }
 
@@ -359,21 +367,31 @@ impl Conv2d {
         match self.kind {
             ConvKind::Pointwise => self.gemm(ctx, npix, self.cin, input, ld_in, out, ld_out)?,
             ConvKind::Depthwise => match &self.dw {
-                Some(dw) => ctx
-                    .kernels
-                    .depthwise_f32(
-                        input,
-                        h,
-                        w,
-                        ld_in,
-                        dw,
-                        self.stride,
-                        kernel_act(self.act),
-                        out,
-                        ld_out,
-                        0..g.oh,
-                    )
-                    .map_err(kerr("depthwise"))?,
+                Some(dw) => {
+                    let err = std::sync::Mutex::new(None);
+                    // Depthwise is memory-bound: weigh its work more before splitting.
+                    let macs = npix * self.cout * self.k * self.k * 8;
+                    ops::par_rows(ctx, g.oh, g.ow * ld_out, macs, out, |rows, out| {
+                        let act = kernel_act(self.act);
+                        if let Err(e) = ctx.kernels.depthwise_f32(
+                            input,
+                            h,
+                            w,
+                            ld_in,
+                            dw,
+                            self.stride,
+                            act,
+                            out,
+                            ld_out,
+                            rows,
+                        ) {
+                            *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                        }
+                    });
+                    if let Some(e) = err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+                        return Err(kerr("depthwise")(e));
+                    }
+                }
                 None => ops::depthwise(
                     input,
                     ld_in,
@@ -521,7 +539,14 @@ mod tests {
         for isa in crate::kernels::Isa::ALL {
             if let Some(k) = crate::kernels::for_isa(isa) {
                 for gemm in [GemmChoice::Faer, GemmChoice::Kernels] {
-                    v.push(Ctx { kernels: k, gemm });
+                    for threads in [1, 3] {
+                        v.push(Ctx {
+                            kernels: k,
+                            gemm,
+                            threads,
+                            par_min_macs: 0,
+                        });
+                    }
                 }
             }
         }

@@ -78,6 +78,8 @@ impl Engine {
             ctx: Ctx {
                 kernels,
                 gemm: options.gemm,
+                threads: options.threads.clamp(1, super::MAX_THREADS),
+                par_min_macs: ops::PAR_MIN_MACS,
             },
             threads: options.threads.max(1),
         })

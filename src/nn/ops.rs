@@ -20,6 +20,63 @@ pub struct Ctx {
     pub kernels: &'static Kernels,
     /// Which GEMM the 1x1 and dense convolutions use.
     pub gemm: GemmChoice,
+    /// Intra-op threads (1 = the calling thread only).
+    pub threads: usize,
+    /// Smallest work (multiply-accumulates) split over threads; [`PAR_MIN_MACS`] normally.
+    pub par_min_macs: usize,
+}
+
+/// Smallest multiply-accumulate count worth splitting over threads (a scoped thread costs tens of
+/// microseconds to start).
+pub const PAR_MIN_MACS: usize = 4 << 20;
+
+/// Run `f(rows, out_chunk)` over `rows` split into up to `threads` contiguous ranges, each with
+/// the slice of `out` that starts at row `r0` (`row_stride` floats per row); the calling thread
+/// takes the first range. With one thread, or `work_macs` under `ctx.par_min_macs`, runs inline.
+/// Scoped threads allocate their stacks: the zero-allocation guarantee holds for one thread.
+pub fn par_rows<F>(
+    ctx: &Ctx,
+    rows: usize,
+    row_stride: usize,
+    work_macs: usize,
+    out: &mut [f32],
+    f: F,
+) where
+    F: Fn(std::ops::Range<usize>, &mut [f32]) + Sync,
+{
+    let t = ctx.threads.min(rows).max(1);
+    if t == 1 || work_macs < ctx.par_min_macs {
+        f(0..rows, out);
+        return;
+    }
+    let per = rows.div_ceil(t);
+    std::thread::scope(|s| {
+        let mut rest = out;
+        let mut chunks = Vec::new();
+        let mut r0 = 0;
+        while r0 < rows {
+            let r1 = (r0 + per).min(rows);
+            let take = if r1 == rows {
+                rest.len()
+            } else {
+                (r1 - r0) * row_stride
+            };
+            let cut = take.min(rest.len());
+            let (head, tail) = std::mem::take(&mut rest).split_at_mut(cut);
+            chunks.push((r0..r1, head));
+            rest = tail;
+            r0 = r1;
+        }
+        let mut it = chunks.into_iter();
+        let first = it.next();
+        for (range, chunk) in it {
+            let f = &f;
+            s.spawn(move || f(range, chunk));
+        }
+        if let Some((range, chunk)) = first {
+            f(range, chunk);
+        }
+    });
 }
 
 impl Ctx {
@@ -28,6 +85,8 @@ impl Ctx {
         Self {
             kernels: kernels::for_isa(kernels::Isa::Scalar).unwrap_or_else(kernels::best),
             gemm: GemmChoice::Kernels,
+            threads: 1,
+            par_min_macs: PAR_MIN_MACS,
         }
     }
 }
