@@ -148,10 +148,10 @@ fn run_block(
     let (oh, ow) =
         b.dw.forward(ctx, e, xs.h, xs.w, hidden, depthwise, hidden, scratch)?;
     let npix = oh * ow;
-    if let Some(se) = &b.se {
-        se.forward(depthwise, npix, hidden, scratch);
+    match &b.se {
+        Some(se) => se.forward(ctx, depthwise, npix, hidden, scratch, b.post_se_act)?,
+        None => ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act),
     }
-    ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act);
     b.project
         .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
     if b.residual {

@@ -176,7 +176,12 @@ impl DecoderStep {
         let cout = self.wide.cout;
         self.wide
             .forward(ctx, x, xs.h, xs.w, xs.c, low, cout, &mut [])?;
-        ops::resize_bilinear(low, cout, xs.h, xs.w, cout, out, cout, ss.h, ss.w, false);
+        ctx.kernels
+            .resize_bilinear_f32(low, xs.h, xs.w, cout, cout, out, ss.h, ss.w, cout, 0..ss.h)
+            .map_err(|source| NnError::Kernel {
+                layer: "decoder resize",
+                source,
+            })?;
         self.skip
             .forward_accumulate(ctx, skip, ss.npix(), ss.c, out, cout, tmp)
     }
@@ -456,7 +461,12 @@ impl Head {
             &mut [],
         )?;
         let n = self.input_size;
-        ops::resize_bilinear(&self.logits, 1, s1.h, s1.w, 1, prob, 1, n, n, false);
+        ctx.kernels
+            .resize_bilinear_f32(&self.logits, s1.h, s1.w, 1, 1, prob, n, n, 1, 0..n)
+            .map_err(|source| NnError::Kernel {
+                layer: "output resize",
+                source,
+            })?;
         prob[..n * n]
             .iter_mut()
             .for_each(|v| *v = Act::Sigmoid.apply(*v));

@@ -427,6 +427,8 @@ pub struct SqueezeExcite {
     w2: Vec<f32>,
     b2: Vec<f32>,
     gate: Act,
+    /// The kernels' weights of fc1 and fc2.
+    packed: Option<(PackedWeights, PackedWeights)>,
 }
 
 impl SqueezeExcite {
@@ -436,6 +438,9 @@ impl SqueezeExcite {
         let b1 = ws.take(&format!("{prefix}.fc.0.bias"), &[r]);
         let w2 = ws.take(&format!("{prefix}.fc.2.weight"), &[c, r]);
         let b2 = ws.take(&format!("{prefix}.fc.2.bias"), &[c]);
+        let packed = PackedWeights::from_out_in(&w1, r, c, Some(&b1))
+            .ok()
+            .zip(PackedWeights::from_out_in(&w2, c, r, Some(&b2)).ok());
         Self {
             c,
             r,
@@ -444,6 +449,7 @@ impl SqueezeExcite {
             w2: transpose(&w2, c, r),
             b2,
             gate: Act::HSigmoid,
+            packed,
         }
     }
 
@@ -452,21 +458,40 @@ impl SqueezeExcite {
         2 * self.c + self.r
     }
 
-    /// Rescale `npix` pixels of `data` (stride `ld`) in place.
-    pub fn forward(&self, data: &mut [f32], npix: usize, ld: usize, scratch: &mut [f32]) {
+    /// Rescale `npix` pixels of `data` (stride `ld`) in place, then apply `post_act` (fused).
+    pub fn forward(
+        &self,
+        ctx: &Ctx,
+        data: &mut [f32],
+        npix: usize,
+        ld: usize,
+        scratch: &mut [f32],
+        post_act: Act,
+    ) -> Result<(), NnError> {
         let (pooled, rest) = scratch.split_at_mut(self.c);
         let (hidden, gate) = rest.split_at_mut(self.r);
-        ops::global_avg(data, npix, ld, self.c, pooled);
-        ops::fc(pooled, &self.w1, Some(&self.b1), self.r, Act::Relu, hidden);
-        ops::fc(
-            hidden,
-            &self.w2,
-            Some(&self.b2),
-            self.c,
-            self.gate,
-            &mut gate[..self.c],
-        );
-        ops::scale_channels(data, npix, ld, &gate[..self.c]);
+        let gate = &mut gate[..self.c];
+        match &self.packed {
+            Some((p1, p2)) => {
+                let k = ctx.kernels;
+                k.global_avg_pool_f32(data, npix, self.c, ld, pooled)
+                    .map_err(kerr("se pool"))?;
+                k.fc_f32(pooled, p1, kernel_act(Act::Relu), hidden)
+                    .map_err(kerr("se fc1"))?;
+                k.fc_f32(hidden, p2, kernel_act(self.gate), gate)
+                    .map_err(kerr("se fc2"))?;
+                k.scale_channels_f32(data, npix, self.c, ld, gate, kernel_act(post_act))
+                    .map_err(kerr("se scale"))?;
+            }
+            None => {
+                ops::global_avg(data, npix, ld, self.c, pooled);
+                ops::fc(pooled, &self.w1, Some(&self.b1), self.r, Act::Relu, hidden);
+                ops::fc(hidden, &self.w2, Some(&self.b2), self.c, self.gate, gate);
+                ops::scale_channels(data, npix, ld, gate);
+                ops::act_inplace(data, npix, ld, self.c, post_act);
+            }
+        }
+        Ok(())
     }
 }
 
