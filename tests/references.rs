@@ -86,3 +86,39 @@ fn errors_name_the_problem() {
         "over capacity"
     );
 }
+
+#[test]
+fn two_threads_siamese_matches_one_thread() {
+    let meta = ModelMeta {
+        input_size: 64,
+        ..ModelMeta::default()
+    };
+    let run = |threads| {
+        let options = EngineOptions {
+            threads,
+            ..EngineOptions::default()
+        };
+        let mut e = Engine::from_store(random_store(&meta, 11), &options).expect("random model");
+        let n = e.input_size();
+        let p = e
+            .forward(&image(1, n), &image(2, n))
+            .expect("siamese")
+            .to_vec();
+        let r = e.reference_embeddings().next().expect("ref").to_vec();
+        let c = e.forward_query(&image(1, n)).expect("cached").to_vec();
+        (p, r, c)
+    };
+    let (p1, r1, c1) = run(1);
+    let (p2, r2, c2) = run(2);
+    let max = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    };
+    assert!(max(&p1, &p2) <= 1e-5 && max(&r1, &r2) <= 1e-5 && max(&c1, &c2) <= 1e-5);
+    assert!(
+        max(&p2, &c2) <= 1e-6,
+        "siamese and cached agree with 2 threads"
+    );
+}

@@ -24,6 +24,9 @@ use super::{EngineOptions, NnError};
 pub struct Engine {
     meta: ModelMeta,
     features: Features,
+    /// A second backbone plan for the reference branch, present with 2+ threads: the Siamese
+    /// forward then runs the reference and query backbones concurrently.
+    features_ref: Option<Features>,
     head: Head,
     refs: Vec<f32>,
     n_refs: usize,
@@ -64,6 +67,7 @@ impl Engine {
         }
         let desc = BackboneDesc::load(&mut ws, meta.backbone, "encode.");
         let features = Features::new(desc, meta.input_size);
+        let features_ref = (options.threads >= 2).then(|| features.clone());
         let head = Head::load(&mut ws, features.feature_shapes(), meta.input_size);
         ws.finish()?;
         let max_refs = max_references.max(1);
@@ -71,6 +75,7 @@ impl Engine {
             prob: vec![0.0; meta.input_size * meta.input_size],
             meta,
             features,
+            features_ref,
             head,
             refs: vec![0.0; max_refs * EMBED_DIM],
             n_refs: 0,
@@ -206,10 +211,40 @@ impl Engine {
     }
 
     /// The paper's Siamese forward: reference and query each call. Replaces cached references.
+    /// With 2+ threads the two backbones run concurrently (half the threads each), then the head
+    /// uses all threads.
     pub fn forward(&mut self, query: &[f32], reference: &[f32]) -> Result<&[f32], NnError> {
         self.check_input("query", query)?;
-        self.set_reference(reference)?;
-        self.forward_query(query)
+        self.check_input("reference", reference)?;
+        let Some(features_ref) = self.features_ref.as_mut() else {
+            self.set_reference(reference)?;
+            return self.forward_query(query);
+        };
+        let half = Ctx {
+            threads: (self.ctx.threads / 2).max(1),
+            ..self.ctx
+        };
+        let (fq, head) = (&mut self.features, &mut self.head);
+        let r = &mut self.refs[..EMBED_DIM];
+        let (rq, rr) = std::thread::scope(|s| {
+            let branch = s.spawn(|| {
+                features_ref.forward(&half, reference)?;
+                head.reference_embedding(&half, features_ref.feature(3).0, r)
+            });
+            let rq = fq.forward(&half, query);
+            let rr = branch
+                .join()
+                .unwrap_or_else(|e| std::panic::resume_unwind(e));
+            (rq, rr)
+        });
+        self.n_refs = 0;
+        rq?;
+        rr?;
+        self.n_refs = 1;
+        let feats = [0, 1, 2, 3].map(|i| self.features.feature(i).0);
+        self.head
+            .forward(&self.ctx, feats, &self.refs[..EMBED_DIM], &mut self.prob)?;
+        Ok(&self.prob)
     }
 
     /// The similarity map of the last query forward (stride-32 grid, row-major; the maximum over
