@@ -48,6 +48,7 @@ def main() -> int:
     ap.add_argument("--iters", type=int, default=100)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--kernels", default="auto")
+    ap.add_argument("--gemm", default="kernels")
     args = ap.parse_args()
 
     ref = Path(args.shared) / "reference"
@@ -68,7 +69,7 @@ def main() -> int:
         )
         out = subprocess.run(
             [args.mosts, "bench", "--model", str(model), "--threads", str(args.threads), "--iters",
-             str(args.iters), "--kernels", args.kernels, "--json"],
+             str(args.iters), "--kernels", args.kernels, "--gemm", args.gemm, "--json"],
             check=True, capture_output=True, text=True,
         ).stdout
         j = json.loads(out.strip().splitlines()[-1])

@@ -21,7 +21,7 @@ pub struct Args {
     #[arg(long, default_value = "auto")]
     pub kernels: KernelChoice,
     /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.
-    #[arg(long, default_value = "faer")]
+    #[arg(long, default_value = "kernels")]
     pub gemm: GemmChoice,
     /// Timed iterations per mode (after as many warm-up runs as a tenth of that, at least 3).
     #[arg(long, default_value_t = 50)]
@@ -36,7 +36,10 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i]
 }
 
-fn time(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<(f64, f64)> {
+fn time(
+    iters: usize,
+    mut f: impl FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<(f64, f64, f64)> {
     for _ in 0..(iters / 10).max(3) {
         f()?;
     }
@@ -47,7 +50,7 @@ fn time(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Resu
         ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
     ms.sort_by(f64::total_cmp);
-    Ok((percentile(&ms, 0.5), percentile(&ms, 0.9)))
+    Ok((percentile(&ms, 0.5), percentile(&ms, 0.9), ms[0]))
 }
 
 /// Run `mosts bench`.
@@ -80,7 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     let kernels = engine.kernels_name();
     if args.json {
-        let j = |(m, p): (f64, f64)| serde_json::json!({"median_ms": m, "p90_ms": p});
+        let j = |(m, p, lo): (f64, f64, f64)| serde_json::json!({"median_ms": m, "p90_ms": p, "min_ms": lo});
         let out = serde_json::json!({
             "siamese": j(siamese),
             "query_only": j(query_only),
@@ -95,12 +98,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "kernels {kernels}, threads {}, {} iterations",
             args.threads, args.iters
         );
-        for (name, (m, p)) in [
+        for (name, (m, p, lo)) in [
             ("siamese", siamese),
             ("query_only", query_only),
             ("backbone", backbone),
         ] {
-            println!("{name:>11}: median {m:8.2} ms  p90 {p:8.2} ms");
+            println!("{name:>11}: median {m:8.2} ms  p90 {p:8.2} ms  min {lo:8.2} ms");
         }
     }
     Ok(())

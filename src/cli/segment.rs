@@ -32,7 +32,7 @@ pub struct Args {
     #[arg(long, default_value = "auto")]
     pub kernels: KernelChoice,
     /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.
-    #[arg(long, default_value = "faer")]
+    #[arg(long, default_value = "kernels")]
     pub gemm: GemmChoice,
 }
 

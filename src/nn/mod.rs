@@ -54,10 +54,10 @@ impl KernelChoice {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum GemmChoice {
-    /// faer's matmul (its own runtime SIMD dispatch), then bias + activation.
-    #[default]
+    /// faer's matmul (its own runtime SIMD dispatch, ignores `kernels`), then bias + activation.
     Faer,
     /// The kernel set's packed GEMM with fused bias + activation (follows `kernels`).
+    #[default]
     Kernels,
 }
 
@@ -79,7 +79,7 @@ impl Default for EngineOptions {
         Self {
             threads: 1,
             kernels: KernelChoice::Auto,
-            gemm: GemmChoice::Faer,
+            gemm: GemmChoice::Kernels,
             max_references: 4,
         }
     }
@@ -114,7 +114,7 @@ impl Default for NetworkConfig {
     fn default() -> Self {
         Self {
             kernels: KernelChoice::Auto,
-            gemm: GemmChoice::Faer,
+            gemm: GemmChoice::Kernels,
             threads: 1,
             model_path: None,
             reference_paths: Vec::new(),
