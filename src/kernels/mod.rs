@@ -18,7 +18,18 @@
 //! read or write a channel slice of a wider buffer (channel concat without copies: pass
 //! `&mut buf[offset..]` and the wide buffer's `ld`). A "pixels x c with stride ld" buffer needs
 //! at least `(pixels - 1) * ld + c` floats. Every entry point checks lengths and strides and
-//! returns [`KernelError`] instead of panicking; none allocates.
+//! returns [`KernelError`] instead of panicking; none allocates, with one exception: the first
+//! GEMM with `k >= 32` on a thread lets `private-gemm-x86` reserve its thread-local packing
+//! buffer (sized from the L3 cache, virtual memory, once per thread; warm up each worker
+//! thread before counting allocations).
+//!
+//! # GEMM
+//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` through
+//! `private-gemm-x86` (the hand-written micro-kernels behind faer 0.24's `matmul`, called with
+//! this set's instruction set, so the AVX2 set really is AVX2) plus a cache-blocked bias and
+//! activation pass; smaller `k` (stem, the backbone's 16/24-channel 1x1 convs) and `m < 4`
+//! (FC layers) run our own register-tiled kernel (AVX2 6x16, AVX-512 6x64) with the epilogue
+//! fused. Measured on the network's shapes in `benches/kernels.rs`.
 //!
 //! # Threads
 //! Kernels are single-threaded and callable on sub-ranges so a caller can split work:
@@ -54,6 +65,8 @@ mod weights;
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod depthwise;
 #[cfg(target_arch = "x86_64")]
 mod gemm;
 #[cfg(target_arch = "x86_64")]

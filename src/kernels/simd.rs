@@ -8,7 +8,7 @@
 
 use std::ops::Range;
 
-use super::{conv_out_size, scalar, Act, DepthwiseWeights};
+use super::{scalar, Act};
 
 /// One SIMD register type of f32 lanes and the operations the bodies need.
 ///
@@ -124,114 +124,65 @@ unsafe fn hsig<S: Simd>(v: S::V) -> S::V {
     // SAFETY: register-only arithmetic.
     unsafe {
         let t = S::min(S::max(S::add(v, S::splat(3.0)), S::zero()), S::splat(6.0));
-        S::div(t, S::splat(6.0))
-    }
-}
-
-// ---------------------------------------------------------------- depthwise
-
-#[inline(always)]
-fn tap_range(o: usize, stride: usize, pad: usize, ks: usize, size: usize) -> (usize, usize) {
-    // Taps t with 0 <= o * stride + t - pad < size.
-    let base = o * stride;
-    let lo = pad.saturating_sub(base);
-    let hi = (size + pad).saturating_sub(base).min(ks);
-    (lo, hi.max(lo))
-}
-
-#[inline(always)]
-pub(super) unsafe fn depthwise<S: Simd>(
-    input: &[f32],
-    h: usize,
-    w: usize,
-    ld_in: usize,
-    wt: &DepthwiseWeights,
-    stride: usize,
-    act: Act,
-    out: &mut [f32],
-    ld_out: usize,
-    rows: Range<usize>,
-) {
-    let (c, ks) = (wt.c, wt.ksize);
-    let pad = ks / 2;
-    let w_out = conv_out_size(w, ks, stride);
-    let (ip, tp, bp, op) = (
-        input.as_ptr(),
-        wt.taps.as_ptr(),
-        wt.bias.as_ptr(),
-        out.as_mut_ptr(),
-    );
-    // Four vectors per step keep four FMA chains in flight.
-    let step = 4 * S::LANES;
-    for oy in rows.clone() {
-        let (ky0, ky1) = tap_range(oy, stride, pad, ks, h);
-        let iy0 = oy * stride + ky0 - pad;
-        for ox in 0..w_out {
-            let (kx0, kx1) = tap_range(ox, stride, pad, ks, w);
-            let ix0 = ox * stride + kx0 - pad;
-            let o = ((oy - rows.start) * w_out + ox) * ld_out;
-            // SAFETY: taps (ky0..ky1, kx0..kx1) map to pixels inside the h x w input; channel
-            // offsets stay below c <= ld_in / ld_out; out holds rows.len() * w_out pixels.
-            unsafe {
-                let mut ch = 0;
-                while ch + step <= c {
-                    let mut acc = [S::zero(); 4];
-                    for ky in ky0..ky1 {
-                        let irow = ip.add(((iy0 + ky - ky0) * w + ix0) * ld_in + ch);
-                        let trow = tp.add((ky * ks + kx0) * c + ch);
-                        for kx in 0..kx1 - kx0 {
-                            let (ipx, tpx) = (irow.add(kx * ld_in), trow.add(kx * c));
-                            for (u, a) in acc.iter_mut().enumerate() {
-                                *a = S::fma(
-                                    S::load(ipx.add(u * S::LANES)),
-                                    S::load(tpx.add(u * S::LANES)),
-                                    *a,
-                                );
-                            }
-                        }
-                    }
-                    for (u, a) in acc.iter().enumerate() {
-                        let off = ch + u * S::LANES;
-                        let v = act_v::<S>(S::add(*a, S::load(bp.add(off))), act);
-                        S::store(op.add(o + off), v);
-                    }
-                    ch += step;
-                }
-                while ch < c {
-                    let n = (c - ch).min(S::LANES);
-                    let mut acc = S::zero();
-                    for ky in ky0..ky1 {
-                        let irow = ip.add(((iy0 + ky - ky0) * w + ix0) * ld_in + ch);
-                        let trow = tp.add((ky * ks + kx0) * c + ch);
-                        for kx in 0..kx1 - kx0 {
-                            acc = S::fma(
-                                load_n::<S>(irow.add(kx * ld_in), n),
-                                load_n::<S>(trow.add(kx * c), n),
-                                acc,
-                            );
-                        }
-                    }
-                    let v = act_v::<S>(S::add(acc, load_n::<S>(bp.add(ch), n)), act);
-                    store_n::<S>(op.add(o + ch), v, n);
-                    ch += n;
-                }
-            }
-        }
+        // Multiply by 1/6 rather than divide (a division per vector costs more than the rest
+        // of the op); differs from `x / 6` by at most one ulp.
+        S::mul(t, S::splat(1.0 / 6.0))
     }
 }
 
 // ---------------------------------------------------------------- elementwise
 
+/// A per-vector operation for [`map_rows`]. A trait with `#[inline(always)]` methods rather than
+/// a closure: closures are separate functions without the caller's target features, and LLVM
+/// would call them out of line, one call per vector.
+pub(super) trait VecMap<S: Simd> {
+    /// The result for the vector `v` of channels `ch..ch + n`.
+    unsafe fn map(&self, v: S::V, ch: usize, n: usize) -> S::V;
+}
+
+/// `act(v)`.
+pub(super) struct ActMap(pub Act);
+
+impl<S: Simd> VecMap<S> for ActMap {
+    #[inline(always)]
+    unsafe fn map(&self, v: S::V, _ch: usize, _n: usize) -> S::V {
+        // SAFETY: register-only arithmetic.
+        unsafe { act_v::<S>(v, self.0) }
+    }
+}
+
+/// `act(v * s[ch])`.
+struct ScaleMap(*const f32, Act);
+
+impl<S: Simd> VecMap<S> for ScaleMap {
+    #[inline(always)]
+    unsafe fn map(&self, v: S::V, ch: usize, n: usize) -> S::V {
+        // SAFETY: s holds c floats and ch + n <= c (caller).
+        unsafe { act_v::<S>(S::mul(v, load_n::<S>(self.0.add(ch), n)), self.1) }
+    }
+}
+
+/// `v * s`.
+struct MulMap(f32);
+
+impl<S: Simd> VecMap<S> for MulMap {
+    #[inline(always)]
+    unsafe fn map(&self, v: S::V, _ch: usize, _n: usize) -> S::V {
+        // SAFETY: register-only arithmetic.
+        unsafe { S::mul(v, S::splat(self.0)) }
+    }
+}
+
 /// `dst[p, ch] = f(src[p, ch])` over `pixels x c` (src may equal dst).
 #[inline(always)]
-unsafe fn map_rows<S: Simd>(
+pub(super) unsafe fn map_rows<S: Simd>(
     src: *const f32,
     ld_src: usize,
     dst: *mut f32,
     ld_dst: usize,
     pixels: usize,
     c: usize,
-    f: impl Fn(S::V, usize) -> S::V,
+    f: &impl VecMap<S>,
 ) {
     for p in 0..pixels {
         // SAFETY: p < pixels, ch < c: inside both validated buffers.
@@ -240,7 +191,7 @@ unsafe fn map_rows<S: Simd>(
             let mut ch = 0;
             while ch < c {
                 let n = (c - ch).min(S::LANES);
-                store_n::<S>(d.add(ch), f(load_n::<S>(s.add(ch), n), ch), n);
+                store_n::<S>(d.add(ch), f.map(load_n::<S>(s.add(ch), n), ch, n), n);
                 ch += n;
             }
         }
@@ -263,7 +214,7 @@ pub(super) unsafe fn act<S: Simd>(
         None => (d as *const f32, ld_dst),
     };
     // SAFETY: validated buffers; in place reads each vector before writing it.
-    unsafe { map_rows::<S>(s, ld_s, d, ld_dst, pixels, c, |v, _| act_v::<S>(v, act)) }
+    unsafe { map_rows::<S>(s, ld_s, d, ld_dst, pixels, c, &ActMap(act)) }
 }
 
 #[inline(always)]
@@ -277,12 +228,7 @@ pub(super) unsafe fn scale<S: Simd>(
 ) {
     let (xp, sp) = (x.as_mut_ptr(), s.as_ptr());
     // SAFETY: validated buffers; s holds c floats.
-    unsafe {
-        map_rows::<S>(xp, ld, xp, ld, pixels, c, |v, ch| {
-            let n = (c - ch).min(S::LANES);
-            act_v::<S>(S::mul(v, load_n::<S>(sp.add(ch), n)), act)
-        })
-    }
+    unsafe { map_rows::<S>(xp, ld, xp, ld, pixels, c, &ScaleMap(sp, act)) }
 }
 
 #[inline(always)]
@@ -356,8 +302,7 @@ pub(super) unsafe fn mul_map<S: Simd>(
         // SAFETY: validated buffers.
         unsafe {
             let xr = xp.add(p * ld);
-            let sv = S::splat(sv);
-            map_rows::<S>(xr, 0, xr, 0, 1, c, |v, _| S::mul(v, sv));
+            map_rows::<S>(xr, 0, xr, 0, 1, c, &MulMap(sv));
         }
     }
 }
@@ -526,7 +471,11 @@ macro_rules! simd_entry_points {
             rows: Range<usize>,
         ) {
             // SAFETY: arguments validated by api.rs; features enabled on this function.
-            unsafe { simd::depthwise::<$s>(input, h, w, ld_in, wt, stride, act, out, ld_out, rows) }
+            unsafe {
+                super::depthwise::depthwise::<$s>(
+                    input, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+                )
+            }
         }
 
         #[target_feature(enable = $feat)]
