@@ -3,7 +3,7 @@
 
 use std::arch::x86_64::*;
 
-use super::gemm::{gemm_external, gemm_loops, gemm_tile, tile_rows, use_external};
+use super::gemm::{gemm_external, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_external};
 use super::simd::{simd_entry_points, Simd};
 
 /// Marker type of the AVX2 register set.
@@ -111,6 +111,11 @@ pub(super) unsafe fn gemm(
     c: &mut [f32],
     ldc: usize,
 ) {
+    if w.n == 1 {
+        // SAFETY: arguments validated by api.rs.
+        unsafe { gemv_n1::<Avx2>(m, a, lda, w, act, c, ldc) };
+        return;
+    }
     if use_external(m, w.k, w.n) {
         // SAFETY: arguments validated by api.rs.
         unsafe {
@@ -145,8 +150,8 @@ pub(super) unsafe fn gemm_own(
     unsafe {
         gemm_loops::<Avx2>(m, a, lda, w, c, ldc, |t| {
             tile_rows!(
-                Avx2, 2, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
-                t.last
+                Avx2, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
+                t.first, t.last
             )
         })
     }

@@ -3,7 +3,7 @@
 
 use std::arch::x86_64::*;
 
-use super::gemm::{gemm_external, gemm_loops, gemm_tile, tile_rows, use_external};
+use super::gemm::{gemm_external, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_external};
 use super::simd::{simd_entry_points, Simd};
 
 /// Marker type of the AVX-512 register set.
@@ -100,6 +100,11 @@ pub(super) unsafe fn gemm(
     c: &mut [f32],
     ldc: usize,
 ) {
+    if w.n == 1 {
+        // SAFETY: arguments validated by api.rs.
+        unsafe { gemv_n1::<Avx512>(m, a, lda, w, act, c, ldc) };
+        return;
+    }
     if use_external(m, w.k, w.n) {
         // SAFETY: arguments validated by api.rs.
         unsafe {
@@ -134,20 +139,20 @@ pub(super) unsafe fn gemm_own(
     unsafe {
         gemm_loops::<Avx512>(m, a, lda, w, c, ldc, |t| match t.panels {
             4 => tile_rows!(
-                Avx512, 4, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
-                t.last
+                Avx512, 4, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
+                t.first, t.last
             ),
             3 => tile_rows!(
-                Avx512, 3, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
-                t.last
+                Avx512, 3, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
+                t.first, t.last
             ),
             2 => tile_rows!(
-                Avx512, 2, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
-                t.last
+                Avx512, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
+                t.first, t.last
             ),
             _ => tile_rows!(
-                Avx512, 1, t.rows, t.kc, t.a, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols, t.first,
-                t.last
+                Avx512, 1, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
+                t.first, t.last
             ),
         })
     }

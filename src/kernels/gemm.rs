@@ -7,12 +7,13 @@
 //!   followed by a bias + activation pass per cache-sized row chunk. Faster from k = 32 on.
 //! * [`gemm_loops`] + [`gemm_tile`]: our own register-tiled kernel with the epilogue fused;
 //!   used for small k (the backbone's 16/24-channel 1x1 convs, the stem) and m < 4.
+//! * [`gemv_n1`]: `n == 1` (the decoder's last 1x1 conv), one dot product per row.
 //!
 //! Our own kernel's loop nest (GotoBLAS-style, sized for a 48 KB L1 / >= 256 KB L2):
 //! 1. blocks of weight panels whose `k x 16 x panels` floats fit the L2 budget;
 //! 2. row tiles of `S::MR` rows of `a`;
-//! 3. k blocks of at most [`KC`]: the tile's rows are packed k-major into a stack buffer
-//!    (`buf[kk * MR + r]`), so the micro-kernel broadcasts from consecutive addresses;
+//! 3. k blocks of at most [`KC`] (the weight rows of a block stay in L1/L2); `a` is read in
+//!    place (six row pointers fit in registers, so packing would only cost time);
 //! 4. tiles of `S::NP` panels: `ROWS x (NP * 16)` accumulators in registers over the k block;
 //!    the first k block starts from zero, later ones from `c`; the last adds the bias and
 //!    applies the activation.
@@ -25,15 +26,12 @@ const P: usize = PackedWeights::PANEL;
 /// Largest k block.
 pub(super) const KC: usize = 256;
 
-/// Largest `S::MR` any ISA uses (size of the packing buffer).
-const MAX_MR: usize = 16;
-
 /// Weight bytes per L2 block of panels.
 const L2_BUDGET_BYTES: usize = 192 * 1024;
 
 /// One `ROWS x (NV * LANES)` tile over one k block of `kc`.
 ///
-/// `a`: packed rows, `a[kk * S::MR + r]`. `b`: the tile's first weight column at the k block's
+/// `a`: the tile's first row at the k block's first column, rows `lda` apart. `b`: the tile's first weight column at the k block's
 /// first row, rows `ldb` apart. `c`: `ROWS` rows of stride `ldc`, `cols`
 /// valid columns. `first`: start from zero (else from `c`); `last`: add `bias` and apply `act`.
 // Index loops over the constant tile shape are deliberate: they unroll fully, which keeps the
@@ -43,6 +41,7 @@ const L2_BUDGET_BYTES: usize = 192 * 1024;
 pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize>(
     kc: usize,
     a: *const f32,
+    lda: usize,
     b: *const f32,
     ldb: usize,
     bias: *const f32,
@@ -53,7 +52,7 @@ pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize>(
     first: bool,
     last: bool,
 ) {
-    // SAFETY: a holds kc * MR floats; b holds kc rows of NV * LANES floats at stride ldb; bias
+    // SAFETY: a holds ROWS rows of kc floats at stride lda; b holds kc rows of NV * LANES floats at stride ldb; bias
     // holds NV * LANES floats; c holds ROWS rows of `cols` floats at stride ldc (gemm_loops).
     unsafe {
         let mut bp = [b; NV];
@@ -71,19 +70,17 @@ pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize>(
                 }
             }
         }
-        let mut ap = a;
         for kk in 0..kc {
             let mut bv = [S::zero(); NV];
             for v in 0..NV {
                 bv[v] = S::load(bp[v].add(kk * ldb));
             }
             for (r, acc_r) in acc.iter_mut().enumerate() {
-                let av = S::splat(*ap.add(r));
+                let av = S::splat(*a.add(r * lda + kk));
                 for v in 0..NV {
                     acc_r[v] = S::fma(av, bv[v], acc_r[v]);
                 }
             }
-            ap = ap.add(S::MR);
         }
         // Bias in registers; the activation in a second pass over the tile (in L1), which
         // keeps this body small enough for the accumulators to stay in registers.
@@ -140,8 +137,10 @@ pub(super) struct Tile {
     pub rows: usize,
     /// Panels of the tile (`<= S::NP`).
     pub panels: usize,
-    /// Packed rows of a.
+    /// First row of a at the k block's first column.
     pub a: *const f32,
+    /// Row stride of a.
+    pub lda: usize,
     /// First weight column of the tile at the k block's first row.
     pub b: *const f32,
     /// Row stride of the weights.
@@ -176,7 +175,6 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
     let block = (L2_BUDGET_BYTES / per_panel).clamp(1, 64).div_ceil(S::NP) * S::NP;
     let n_kb = k.div_ceil(KC);
     let kc_max = k.div_ceil(n_kb);
-    let mut buf = [0.0f32; MAX_MR * KC];
     let (ap, bp, biasp, cp) = (a.as_ptr(), w.w.as_ptr(), w.bias.as_ptr(), c.as_mut_ptr());
     let mut j0 = 0;
     while j0 < np {
@@ -187,16 +185,6 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
             let mut k0 = 0;
             while k0 < k {
                 let kc = (k - k0).min(kc_max);
-                // SAFETY: rows i..i+rows < m and columns k0..k0+kc <= k of a (validated);
-                // buf holds MAX_MR * KC >= MR * kc floats.
-                unsafe {
-                    for r in 0..rows {
-                        let src = ap.add((i + r) * lda + k0);
-                        for kk in 0..kc {
-                            *buf.get_unchecked_mut(kk * S::MR + r) = *src.add(kk);
-                        }
-                    }
-                }
                 let mut j = j0;
                 while j < j1 {
                     let panels = (j1 - j).min(S::NP);
@@ -205,7 +193,8 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
                         Tile {
                             rows,
                             panels,
-                            a: buf.as_ptr(),
+                            a: ap.add(i * lda + k0),
+                            lda,
                             b: bp.add(k0 * ldb + j * P),
                             ldb,
                             bias: biasp.add(j * P),
@@ -305,5 +294,59 @@ pub(super) unsafe fn gemm_external<S: Simd>(
             }
         }
         i += rows;
+    }
+}
+
+/// `n == 1`: `c[p * ldc] = act(dot(a[p, ..], W[.., 0]) + bias[0])`, four vector accumulators
+/// per row (a 16-column panel would waste 15 of 16 lanes).
+#[inline(always)]
+pub(super) unsafe fn gemv_n1<S: Simd>(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let k = w.k;
+    // The single weight column is strided by ldb; gather it once into a contiguous stack copy
+    // when it fits (the network's case: k = 128), else read it strided per element.
+    const MAX_K: usize = 2048;
+    let mut col = [0.0f32; MAX_K];
+    if k > MAX_K {
+        // SAFETY: forwarded contract; the scalar body is the reference.
+        unsafe { super::scalar::gemm(m, a, lda, w, act, c, ldc) };
+        return;
+    }
+    for (kk, v) in col[..k].iter_mut().enumerate() {
+        *v = w.w[kk * w.ldb];
+    }
+    let (ap, wp, step) = (a.as_ptr(), col.as_ptr(), 4 * S::LANES);
+    for p in 0..m {
+        // SAFETY: row p < m of a holds k floats (validated); col holds k floats.
+        unsafe {
+            let row = ap.add(p * lda);
+            let mut acc = [S::zero(); 4];
+            let mut kk = 0;
+            while kk + step <= k {
+                for (u, x) in acc.iter_mut().enumerate() {
+                    let off = kk + u * S::LANES;
+                    *x = S::fma(S::load(row.add(off)), S::load(wp.add(off)), *x);
+                }
+                kk += step;
+            }
+            while kk < k {
+                let n = (k - kk).min(S::LANES);
+                acc[0] = S::fma(
+                    load_n::<S>(row.add(kk), n),
+                    load_n::<S>(wp.add(kk), n),
+                    acc[0],
+                );
+                kk += n;
+            }
+            let sum = S::add(S::add(acc[0], acc[1]), S::add(acc[2], acc[3]));
+            *c.get_unchecked_mut(p * ldc) = act.apply(S::hsum(sum) + w.bias[0]);
+        }
     }
 }

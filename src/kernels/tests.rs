@@ -341,6 +341,10 @@ fn simd_gemm_network_shapes() {
         (256, 1136, 512),
         (100, 40, 120),
         (1, 960, 240),
+        (4096, 128, 1),
+        (5, 2100, 1),
+        (3, 37, 1),
+        (300, 16, 24),
     ] {
         let a = data(m as u64, m * k);
         let pw = PackedWeights::from_kn(&data(7, k * n), k, n, Some(&data(8, n))).unwrap();
