@@ -3,14 +3,47 @@
 //! (2 per multiply-add) for GEMM and convolutions, elements for the rest.
 //!
 //! Run briefly: `cargo bench --bench kernels -- --warm-up-time 1 --measurement-time 3`.
+//! On a shared machine set `MOSTS_BENCH_CPU_TIME=1`: each sample is then the thread's CPU time
+//! (`kernels::thread_cpu_time`) instead of wall time, so time spent waiting for a core is not
+//! counted.
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use criterion::measurement::WallTime;
+use criterion::{
+    criterion_group, criterion_main, BenchmarkGroup, BenchmarkId, Criterion, Throughput,
+};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use mosts::kernels::{
-    conv_out_size, for_isa, Act, Conv3x3Weights, DepthwiseWeights, Isa, Kernels, PackedWeights,
+    conv_out_size, for_isa, thread_cpu_time, Act, Conv3x3Weights, DepthwiseWeights, Isa, Kernels,
+    PackedWeights,
 };
 use std::hint::black_box;
+use std::time::Instant;
+
+/// Time `f` as one bench: wall time, or thread CPU time with `MOSTS_BENCH_CPU_TIME=1`.
+fn run(g: &mut BenchmarkGroup<'_, WallTime>, id: BenchmarkId, mut f: impl FnMut()) {
+    let cpu = std::env::var("MOSTS_BENCH_CPU_TIME").is_ok_and(|v| v == "1")
+        && thread_cpu_time().is_some();
+    g.bench_function(id, |b| {
+        if cpu {
+            b.iter_custom(|iters| {
+                let t0 = thread_cpu_time().unwrap_or_default();
+                for _ in 0..iters {
+                    f();
+                }
+                thread_cpu_time().unwrap_or_default().saturating_sub(t0)
+            })
+        } else {
+            b.iter_custom(|iters| {
+                let t0 = Instant::now();
+                for _ in 0..iters {
+                    f();
+                }
+                t0.elapsed()
+            })
+        }
+    });
+}
 
 fn data(seed: u64, n: usize) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
@@ -51,6 +84,7 @@ fn gemm(c: &mut Criterion) {
         (256, 1136, 512),
         (1024, 552, 256),
         (4096, 280, 128),
+        (4096, 128, 1),
         (960, 256, 4096),
     ];
     let mut g = c.benchmark_group("kernels/gemm");
@@ -62,26 +96,22 @@ fn gemm(c: &mut Criterion) {
         let flops = 2 * m * k * n;
         g.throughput(Throughput::Elements(flops as u64));
         let shape = format!("{m}x{k}x{n}");
-        for kern in sets(flops <= 50_000_000) {
-            g.bench_function(BenchmarkId::new(kern.isa().name(), &shape), |b| {
-                b.iter(|| {
-                    kern.gemm_f32(m, black_box(&a), k, &pw, Act::Relu, &mut out, n)
-                        .unwrap()
-                })
+        for kern in sets(flops <= 20_000_000) {
+            run(&mut g, BenchmarkId::new(kern.isa().name(), &shape), || {
+                kern.gemm_f32(m, black_box(&a), k, &pw, Act::Relu, &mut out, n)
+                    .unwrap()
             });
         }
         // faer: plain GEMM, no bias or activation.
-        g.bench_function(BenchmarkId::new("faer", &shape), |b| {
-            b.iter(|| {
-                matmul(
-                    MatMut::from_row_major_slice_mut(&mut out, m, n),
-                    Accum::Replace,
-                    MatRef::from_row_major_slice(black_box(&a), m, k),
-                    MatRef::from_row_major_slice(&w_kn, k, n),
-                    1.0f32,
-                    Par::Seq,
-                )
-            })
+        run(&mut g, BenchmarkId::new("faer", &shape), || {
+            matmul(
+                MatMut::from_row_major_slice_mut(&mut out, m, n),
+                Accum::Replace,
+                MatRef::from_row_major_slice(black_box(&a), m, k),
+                MatRef::from_row_major_slice(&w_kn, k, n),
+                1.0f32,
+                Par::Seq,
+            )
         });
     }
     g.finish();
@@ -111,22 +141,20 @@ fn depthwise(c: &mut Criterion) {
         g.throughput(Throughput::Elements((2 * ho * wo * ch * ks * ks) as u64));
         let shape = format!("{h}x{w}x{ch}_k{ks}s{s}");
         for kern in sets(true) {
-            g.bench_function(BenchmarkId::new(kern.isa().name(), &shape), |b| {
-                b.iter(|| {
-                    kern.depthwise_f32(
-                        black_box(&x),
-                        h,
-                        w,
-                        ch,
-                        &dw,
-                        s,
-                        Act::HardSwish,
-                        &mut out,
-                        ch,
-                        0..ho,
-                    )
-                    .unwrap()
-                })
+            run(&mut g, BenchmarkId::new(kern.isa().name(), &shape), || {
+                kern.depthwise_f32(
+                    black_box(&x),
+                    h,
+                    w,
+                    ch,
+                    &dw,
+                    s,
+                    Act::HardSwish,
+                    &mut out,
+                    ch,
+                    0..ho,
+                )
+                .unwrap()
             });
         }
     }
@@ -147,23 +175,21 @@ fn conv3x3(c: &mut Criterion) {
         g.throughput(Throughput::Elements((2 * ho * wo * cout * cin * 9) as u64));
         let shape = format!("{h}x{w}x{cin}to{cout}_s{s}");
         for kern in sets(true) {
-            g.bench_function(BenchmarkId::new(kern.isa().name(), &shape), |b| {
-                b.iter(|| {
-                    kern.conv3x3_f32(
-                        black_box(&x),
-                        h,
-                        w,
-                        cin,
-                        &cw,
-                        s,
-                        Act::HardSwish,
-                        &mut out,
-                        cout,
-                        0..ho,
-                        &mut scratch,
-                    )
-                    .unwrap()
-                })
+            run(&mut g, BenchmarkId::new(kern.isa().name(), &shape), || {
+                kern.conv3x3_f32(
+                    black_box(&x),
+                    h,
+                    w,
+                    cin,
+                    &cw,
+                    s,
+                    Act::HardSwish,
+                    &mut out,
+                    cout,
+                    0..ho,
+                    &mut scratch,
+                )
+                .unwrap()
             });
         }
     }
@@ -171,70 +197,75 @@ fn conv3x3(c: &mut Criterion) {
 }
 
 fn elementwise(c: &mut Criterion) {
-    let mut g = c.benchmark_group("kernels");
     // In-place h-swish over a 128x128x64 expansion tensor; sigmoid over the 256x256 output.
-    for (name, pixels, ch, act) in [
-        ("act_hswish/128x128x64", 16384, 64, Act::HardSwish),
-        ("act_sigmoid/256x256x1", 65536, 1, Act::Sigmoid),
+    let mut g = c.benchmark_group("kernels/act");
+    for (shape, pixels, ch, act) in [
+        ("hswish_128x128x64", 16384, 64, Act::HardSwish),
+        ("sigmoid_256x256x1", 65536, 1, Act::Sigmoid),
     ] {
         let mut x = data(1, pixels * ch);
         g.throughput(Throughput::Elements((pixels * ch) as u64));
         for kern in sets(true) {
-            g.bench_function(BenchmarkId::new(name, kern.isa().name()), |b| {
-                b.iter(|| kern.act_inplace_f32(&mut x, pixels, ch, ch, act).unwrap())
+            run(&mut g, BenchmarkId::new(kern.isa().name(), shape), || {
+                kern.act_inplace_f32(&mut x, pixels, ch, ch, act).unwrap()
             });
         }
     }
+    g.finish();
     // Channel attention pooling and the similarity map on the 8x8x1024 embedding.
     let x = data(2, 64 * 1024);
     let r = data(3, 1024);
     let (mut avg, mut max, mut sim) = (vec![0.0; 1024], vec![0.0; 1024], vec![0.0; 64]);
+    let mut g = c.benchmark_group("kernels/pool_avg_max");
     g.throughput(Throughput::Elements(64 * 1024));
     for kern in sets(true) {
-        g.bench_function(
-            BenchmarkId::new("pool_avg_max/8x8x1024", kern.isa().name()),
-            |b| {
-                b.iter(|| {
-                    kern.global_avg_max_pool_f32(black_box(&x), 64, 1024, 1024, &mut avg, &mut max)
-                        .unwrap()
-                })
-            },
-        );
-        g.bench_function(
-            BenchmarkId::new("cosine/8x8x1024", kern.isa().name()),
-            |b| {
-                b.iter(|| {
-                    kern.cosine_similarity_f32(black_box(&x), 64, 1024, 1024, &r, &mut sim)
-                        .unwrap()
-                })
+        run(
+            &mut g,
+            BenchmarkId::new(kern.isa().name(), "8x8x1024"),
+            || {
+                kern.global_avg_max_pool_f32(black_box(&x), 64, 1024, 1024, &mut avg, &mut max)
+                    .unwrap()
             },
         );
     }
-    // Decoder upsampling into the concat buffer (x2, 32x32x512 -> 64x64, ld 280+..), final x4.
-    for (name, hi, ch, ho, ld_out) in [
-        ("resize/32x32x256_to_64x64_ld280", 32, 256, 64, 280),
-        ("resize/64x64x1_to_256x256", 64, 1, 256, 1),
+    g.finish();
+    let mut g = c.benchmark_group("kernels/cosine");
+    g.throughput(Throughput::Elements(64 * 1024));
+    for kern in sets(true) {
+        run(
+            &mut g,
+            BenchmarkId::new(kern.isa().name(), "8x8x1024"),
+            || {
+                kern.cosine_similarity_f32(black_box(&x), 64, 1024, 1024, &r, &mut sim)
+                    .unwrap()
+            },
+        );
+    }
+    g.finish();
+    // Decoder upsampling into the concat buffer (x2 into a 280-wide pixel stride), final x4.
+    let mut g = c.benchmark_group("kernels/resize");
+    for (shape, hi, ch, ho, ld_out) in [
+        ("32x32x256_to_64x64_ld280", 32, 256, 64, 280),
+        ("64x64x1_to_256x256", 64, 1, 256, 1),
     ] {
         let x = data(4, hi * hi * ch);
         let mut out = vec![0.0f32; ho * ho * ld_out];
         g.throughput(Throughput::Elements((ho * ho * ch) as u64));
         for kern in sets(true) {
-            g.bench_function(BenchmarkId::new(name, kern.isa().name()), |b| {
-                b.iter(|| {
-                    kern.resize_bilinear_f32(
-                        black_box(&x),
-                        hi,
-                        hi,
-                        ch,
-                        ch,
-                        &mut out,
-                        ho,
-                        ho,
-                        ld_out,
-                        0..ho,
-                    )
-                    .unwrap()
-                })
+            run(&mut g, BenchmarkId::new(kern.isa().name(), shape), || {
+                kern.resize_bilinear_f32(
+                    black_box(&x),
+                    hi,
+                    hi,
+                    ch,
+                    ch,
+                    &mut out,
+                    ho,
+                    ho,
+                    ld_out,
+                    0..ho,
+                )
+                .unwrap()
             });
         }
     }

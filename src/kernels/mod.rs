@@ -402,3 +402,38 @@ pub fn best() -> &'static Kernels {
         k
     })
 }
+
+/// CPU time consumed by the calling thread (Linux `CLOCK_THREAD_CPUTIME_ID`), or `None` where
+/// unavailable. For benches on shared machines: unlike wall time it does not count the time the
+/// thread waits for a core.
+pub fn thread_cpu_time() -> Option<std::time::Duration> {
+    #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+    {
+        #[repr(C)]
+        struct Timespec {
+            tv_sec: i64,
+            tv_nsec: i64,
+        }
+        extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+        let mut ts = Timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime writes one timespec (two i64 on 64-bit Linux) into `ts`.
+        let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        if rc == 0 {
+            return Some(std::time::Duration::new(
+                ts.tv_sec as u64,
+                ts.tv_nsec as u32,
+            ));
+        }
+        None
+    }
+    #[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+    {
+        None
+    }
+}
