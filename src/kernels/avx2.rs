@@ -116,7 +116,7 @@ pub(super) unsafe fn gemm(
         unsafe { gemv_n1::<Avx2>(m, a, lda, w, act, c, ldc) };
         return;
     }
-    if use_external(m, w.k, w.n) {
+    if use_external(m, w.k, w.n, Avx2::LANES) {
         // SAFETY: arguments validated by api.rs.
         unsafe {
             gemm_external::<Avx2>(

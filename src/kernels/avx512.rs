@@ -105,7 +105,7 @@ pub(super) unsafe fn gemm(
         unsafe { gemv_n1::<Avx512>(m, a, lda, w, act, c, ldc) };
         return;
     }
-    if use_external(m, w.k, w.n) {
+    if use_external(m, w.k, w.n, Avx512::LANES) {
         // SAFETY: arguments validated by api.rs.
         unsafe {
             gemm_external::<Avx512>(

@@ -73,12 +73,22 @@ unsafe fn pixel<S: Simd, const U: usize, const KS: usize>(
     // offsets stay below c; the weight block holds ks * ks rows of c floats.
     unsafe {
         if KS != 0 && ky0 == 0 && kx0 == 0 && ky1 == KS && kx1 == KS {
+            // Two accumulator chains (even / odd taps) hide the FMA latency when U is small
+            // (16 channels at AVX-512 width: one vector per pixel).
+            let mut odd = [S::zero(); U];
             for ky in 0..KS {
                 let irow = ip.add(((iy0 + ky) * g.w + ix0) * g.ld_in);
                 let trow = tp.add(ky * KS * g.c);
                 for kx in 0..KS {
                     let (ipx, tpx) = (irow.add(kx * g.ld_in), trow.add(kx * g.c));
-                    for (u, a) in acc.iter_mut().enumerate() {
+                    // KS = 5 keeps one chain: its 25 taps already overlap, and unrolling two
+                    // chains of them spills (measured slower).
+                    let chain = if KS != 3 || (ky * KS + kx) % 2 == 0 {
+                        &mut acc
+                    } else {
+                        &mut odd
+                    };
+                    for (u, a) in chain.iter_mut().enumerate() {
                         let off = u * S::LANES;
                         *a = S::fma(
                             load_n::<S>(ipx.add(off), n_of(u)),
@@ -87,6 +97,9 @@ unsafe fn pixel<S: Simd, const U: usize, const KS: usize>(
                         );
                     }
                 }
+            }
+            for (a, o) in acc.iter_mut().zip(odd) {
+                *a = S::add(*a, o);
             }
         } else {
             for ky in ky0..ky1 {

@@ -216,11 +216,12 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
     }
 }
 
-/// Whether the external kernels are faster for this shape: measured on the network's shapes
-/// (benches/kernels.rs), they win from k = 32 on; below that the product is bound by writing
-/// `c` and the fused epilogue of our own tiles wins or ties.
-pub(super) fn use_external(m: usize, k: usize, _n: usize) -> bool {
-    m >= 4 && k >= 32
+/// Whether the external kernels are faster for this shape. Measured on the network's shapes
+/// (benches/kernels.rs): they win from k = 32 on; below that the product is bound by writing
+/// `c` and the fused epilogue of our own tiles wins or ties. Their AVX-512 f32 micro-kernel is
+/// 96 columns of `c` wide, so narrow outputs (n < 32) stay on our tiles there.
+pub(super) fn use_external(m: usize, k: usize, n: usize, lanes: usize) -> bool {
+    m >= 4 && k >= 32 && (lanes < 16 || n >= 32)
 }
 
 /// Rows per call of the external GEMM, so the output block is still in cache for the bias and

@@ -105,7 +105,12 @@ pub(super) fn im2col_row(
                 d.fill(0.0);
             } else {
                 let i = (iy as usize * w + ix as usize) * ld_in;
-                d.copy_from_slice(&input[i..i + cin]);
+                if cin == 3 {
+                    // The RGB stem: a constant-length copy, not a memcpy call per tap.
+                    d[..3].copy_from_slice(&input[i..i + 3]);
+                } else {
+                    d.copy_from_slice(&input[i..i + cin]);
+                }
             }
         }
     }

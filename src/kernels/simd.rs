@@ -213,6 +213,12 @@ pub(super) unsafe fn act<S: Simd>(
         Some(s) => (s.as_ptr(), ld_src),
         None => (d as *const f32, ld_dst),
     };
+    // Dense buffers are one long row (no per-pixel tails when c is small, e.g. c = 1).
+    let (pixels, c) = if ld_s == c && ld_dst == c {
+        (1, pixels * c)
+    } else {
+        (pixels, c)
+    };
     // SAFETY: validated buffers; in place reads each vector before writing it.
     unsafe { map_rows::<S>(s, ld_s, d, ld_dst, pixels, c, &ActMap(act)) }
 }
@@ -412,39 +418,62 @@ pub(super) unsafe fn resize<S: Simd>(
     let sy = h_in as f32 / h_out as f32;
     let sx = w_in as f32 / w_out as f32;
     let (ip, op) = (input.as_ptr(), out.as_mut_ptr());
-    for oy in rows.clone() {
-        let (y0, y1, ly0, ly1) = scalar::bilinear_index(sy, oy, h_in, h_out);
-        for ox in 0..w_out {
-            let (x0, x1, lx0, lx1) = scalar::bilinear_index(sx, ox, w_in, w_out);
-            // SAFETY: y0, y1 < h_in, x0, x1 < w_in, channels < c: inside the validated buffers.
+    // Column indices and weights for a block of output columns, computed once per call and
+    // block (not per row), on the stack.
+    const XB: usize = 256;
+    let mut xi = [(0usize, 0usize); XB];
+    let mut xl = [(0.0f32, 0.0f32); XB];
+    let mut ox0 = 0;
+    while ox0 < w_out {
+        let nb = (w_out - ox0).min(XB);
+        for q in 0..nb {
+            let (x0, x1, l0, l1) = scalar::bilinear_index(sx, ox0 + q, w_in, w_out);
+            xi[q] = (x0 * ld_in, x1 * ld_in);
+            xl[q] = (l0, l1);
+        }
+        for oy in rows.clone() {
+            let (y0, y1, ly0, ly1) = scalar::bilinear_index(sy, oy, h_in, h_out);
+            // SAFETY: y0, y1 < h_in, x0, x1 < w_in, channels < c: inside the validated buffers;
+            // output pixel (oy - rows.start, ox) < rows.len() * w_out.
             unsafe {
-                let (p00, p01) = (
-                    ip.add((y0 * w_in + x0) * ld_in),
-                    ip.add((y0 * w_in + x1) * ld_in),
-                );
-                let (p10, p11) = (
-                    ip.add((y1 * w_in + x0) * ld_in),
-                    ip.add((y1 * w_in + x1) * ld_in),
-                );
-                let o = op.add(((oy - rows.start) * w_out + ox) * ld_out);
-                let (vx0, vx1, vy0, vy1) =
-                    (S::splat(lx0), S::splat(lx1), S::splat(ly0), S::splat(ly1));
-                let mut ch = 0;
-                while ch < c {
-                    let n = (c - ch).min(S::LANES);
-                    let t0 = S::add(
-                        S::mul(load_n::<S>(p00.add(ch), n), vx0),
-                        S::mul(load_n::<S>(p01.add(ch), n), vx1),
-                    );
-                    let t1 = S::add(
-                        S::mul(load_n::<S>(p10.add(ch), n), vx0),
-                        S::mul(load_n::<S>(p11.add(ch), n), vx1),
-                    );
-                    store_n::<S>(o.add(ch), S::add(S::mul(t0, vy0), S::mul(t1, vy1)), n);
-                    ch += n;
+                let (r0, r1) = (ip.add(y0 * w_in * ld_in), ip.add(y1 * w_in * ld_in));
+                let orow = op.add(((oy - rows.start) * w_out + ox0) * ld_out);
+                if c < 4 {
+                    // Too few channels for vectors: the scalar formula, same operation order.
+                    for q in 0..nb {
+                        let ((a, b), (lx0, lx1)) = (xi[q], xl[q]);
+                        for ch in 0..c {
+                            let t0 = *r0.add(a + ch) * lx0 + *r0.add(b + ch) * lx1;
+                            let t1 = *r1.add(a + ch) * lx0 + *r1.add(b + ch) * lx1;
+                            *orow.add(q * ld_out + ch) = t0 * ly0 + t1 * ly1;
+                        }
+                    }
+                    continue;
+                }
+                let (vy0, vy1) = (S::splat(ly0), S::splat(ly1));
+                for q in 0..nb {
+                    let ((a, b), (lx0, lx1)) = (xi[q], xl[q]);
+                    let (p00, p01, p10, p11) = (r0.add(a), r0.add(b), r1.add(a), r1.add(b));
+                    let o = orow.add(q * ld_out);
+                    let (vx0, vx1) = (S::splat(lx0), S::splat(lx1));
+                    let mut ch = 0;
+                    while ch < c {
+                        let n = (c - ch).min(S::LANES);
+                        let t0 = S::add(
+                            S::mul(load_n::<S>(p00.add(ch), n), vx0),
+                            S::mul(load_n::<S>(p01.add(ch), n), vx1),
+                        );
+                        let t1 = S::add(
+                            S::mul(load_n::<S>(p10.add(ch), n), vx0),
+                            S::mul(load_n::<S>(p11.add(ch), n), vx1),
+                        );
+                        store_n::<S>(o.add(ch), S::add(S::mul(t0, vy0), S::mul(t1, vy1)), n);
+                        ch += n;
+                    }
                 }
             }
         }
+        ox0 += nb;
     }
 }
 
