@@ -83,7 +83,7 @@ unsafe fn pixel<S: Simd, const U: usize, const KS: usize>(
                     let (ipx, tpx) = (irow.add(kx * g.ld_in), trow.add(kx * g.c));
                     // KS = 5 keeps one chain: its 25 taps already overlap, and unrolling two
                     // chains of them spills (measured slower).
-                    let chain = if KS != 3 || (ky * KS + kx) % 2 == 0 {
+                    let chain = if KS != 3 || (ky * KS + kx).is_multiple_of(2) {
                         &mut acc
                     } else {
                         &mut odd
