@@ -375,8 +375,10 @@ impl Kernels {
     /// `scale_factor=` for integer factors): source coordinate `(dst + 0.5) * in / out - 0.5`
     /// clamped to `>= 0`, `i0 = min(floor(src), in - 1)`, `i1 = min(i0 + 1, in - 1)`,
     /// `l1 = clamp(src - i0, 0, 1)`, `l0 = 1 - l1`; an axis with `in == out` is copied;
-    /// `out = l0y * (l0x * x00 + l1x * x01) + l1y * (l0x * x10 + l1x * x11)` (PyTorch's NCHW
-    /// kernel order, no FMA: every ISA gives the same bits).
+    /// `out = l0y * (x00 * l0x + x01 * l1x) + l1y * (x10 * l0x + x11 * l1x)`, without FMA, so
+    /// every ISA gives the same bits. Against PyTorch 2.x on the CPU the results agree to about
+    /// one ulp (max abs error 4.8e-7 for values in [-2, 2] on `fixtures/kernels/`): the
+    /// indices and weights are PyTorch's, its rounding order is not reproduced.
     ///
     /// `input`: `h_in x w_in` pixels of `c` channels, stride `ld_in`; output `h_out x w_out`,
     /// rows `rows` computed, `out` starts at output pixel `(rows.start, 0)`, stride `ld_out`.
