@@ -18,7 +18,18 @@
 //! read or write a channel slice of a wider buffer (channel concat without copies: pass
 //! `&mut buf[offset..]` and the wide buffer's `ld`). A "pixels x c with stride ld" buffer needs
 //! at least `(pixels - 1) * ld + c` floats. Every entry point checks lengths and strides and
-//! returns [`KernelError`] instead of panicking; none allocates.
+//! returns [`KernelError`] instead of panicking; none allocates, with one exception: the first
+//! GEMM with `k >= 32` on a thread lets `private-gemm-x86` reserve its thread-local packing
+//! buffer (sized from the L3 cache, virtual memory, once per thread; warm up each worker
+//! thread before counting allocations).
+//!
+//! # GEMM
+//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` through
+//! `private-gemm-x86` (the hand-written micro-kernels behind faer 0.24's `matmul`, called with
+//! this set's instruction set, so the AVX2 set really is AVX2) plus a cache-blocked bias and
+//! activation pass; smaller `k` (stem, the backbone's 16/24-channel 1x1 convs) and `m < 4`
+//! (FC layers) run our own register-tiled kernel (AVX2 6x16, AVX-512 6x64) with the epilogue
+//! fused. Measured on the network's shapes in `benches/kernels.rs`.
 //!
 //! # Threads
 //! Kernels are single-threaded and callable on sub-ranges so a caller can split work:
@@ -54,6 +65,8 @@ mod weights;
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod depthwise;
 #[cfg(target_arch = "x86_64")]
 mod gemm;
 #[cfg(target_arch = "x86_64")]
@@ -388,4 +401,39 @@ pub fn best() -> &'static Kernels {
         );
         k
     })
+}
+
+/// CPU time consumed by the calling thread (Linux `CLOCK_THREAD_CPUTIME_ID`), or `None` where
+/// unavailable. For benches on shared machines: unlike wall time it does not count the time the
+/// thread waits for a core.
+pub fn thread_cpu_time() -> Option<std::time::Duration> {
+    #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+    {
+        #[repr(C)]
+        struct Timespec {
+            tv_sec: i64,
+            tv_nsec: i64,
+        }
+        extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+        let mut ts = Timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime writes one timespec (two i64 on 64-bit Linux) into `ts`.
+        let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        if rc == 0 {
+            return Some(std::time::Duration::new(
+                ts.tv_sec as u64,
+                ts.tv_nsec as u32,
+            ));
+        }
+        None
+    }
+    #[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+    {
+        None
+    }
 }
