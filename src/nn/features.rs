@@ -155,8 +155,13 @@ fn run_block(
     b.project
         .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
     if b.residual {
-        let n = npix * b.project.cout;
-        out[..n].iter_mut().zip(&x[..n]).for_each(|(o, v)| *o += v);
+        let c = b.project.cout;
+        ctx.kernels
+            .add_f32(out, c, x, c, npix, c, crate::kernels::Act::None)
+            .map_err(|source| NnError::Kernel {
+                layer: "residual add",
+                source,
+            })?;
     }
     Ok(())
 }

@@ -274,7 +274,7 @@ impl Head {
         let embed = EmbedBufs {
             a: vec![0.0; n4 * 256],
             b: vec![0.0; n4 * 256],
-            cols: vec![0.0; n4 * 9 * 256],
+            cols: vec![0.0; te_query.te2.scratch_len(shapes[3].h, shapes[3].w)],
             emb: vec![0.0; n4 * EMBED_DIM],
         };
         Self {

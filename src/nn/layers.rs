@@ -6,7 +6,7 @@
 use super::ops::{self, kernel_act, Ctx, Geom};
 use super::weights::{fold_bn, WeightStore};
 use super::{GemmChoice, NnError};
-use crate::kernels::{DepthwiseWeights, PackedWeights};
+use crate::kernels::{Conv3x3Weights, DepthwiseWeights, PackedWeights};
 
 /// Activation functions of the supported networks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,6 +85,8 @@ pub struct Conv2d {
     packed: Option<PackedWeights>,
     /// The kernels' depthwise weights (symmetric padding; "SAME" runs the loop of `ops`).
     dw: Option<DepthwiseWeights>,
+    /// The kernels' dense 3x3 weights (symmetric padding; others use im2col + GEMM).
+    conv3: Option<Conv3x3Weights>,
 }
 
 fn kerr(layer: &'static str) -> impl Fn(crate::kernels::KernelError) -> NnError {
@@ -192,6 +194,9 @@ impl Conv2d {
             ),
             ConvKind::Depthwise => (None, None),
         };
+        let conv3 = (kind == ConvKind::Dense && k == 3 && padding == Padding::Symmetric)
+            .then(|| Conv3x3Weights::from_pytorch(w, cin, cout, Some(&bias)).ok())
+            .flatten();
         Self {
             kind,
             cin,
@@ -204,6 +209,7 @@ impl Conv2d {
             bias,
             packed,
             dw,
+            conv3,
         }
     }
 
@@ -342,7 +348,8 @@ impl Conv2d {
         match self.kind {
             ConvKind::Dense => {
                 let g = self.geom(h, w);
-                g.oh * g.ow * self.k * self.k * self.cin
+                let im2col = g.oh * g.ow * self.k * self.k * self.cin;
+                im2col.max(self.conv3.as_ref().map_or(0, |c| c.scratch_len()))
             }
             _ => 0,
         }
@@ -404,11 +411,29 @@ impl Conv2d {
                     ld_out,
                 ),
             },
-            ConvKind::Dense => {
-                let kk = self.k * self.k * self.cin;
-                ops::im2col(input, ld_in, g, self.cin, scratch);
-                self.gemm(ctx, npix, kk, scratch, kk, out, ld_out)?;
-            }
+            ConvKind::Dense => match (&self.conv3, ctx.gemm) {
+                (Some(c3), GemmChoice::Kernels) => ctx
+                    .kernels
+                    .conv3x3_f32(
+                        input,
+                        h,
+                        w,
+                        ld_in,
+                        c3,
+                        self.stride,
+                        kernel_act(self.act),
+                        out,
+                        ld_out,
+                        0..g.oh,
+                        scratch,
+                    )
+                    .map_err(kerr("conv3x3"))?,
+                _ => {
+                    let kk = self.k * self.k * self.cin;
+                    ops::im2col(input, ld_in, g, self.cin, scratch);
+                    self.gemm(ctx, npix, kk, scratch, kk, out, ld_out)?;
+                }
+            },
         }
         Ok((g.oh, g.ow))
     }
