@@ -95,7 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fake::fill_grid(trav.data_mut(), frame, true);
         trav.send()?;
 
-        if sent % 30 == 0 {
+        if sent.is_multiple_of(30) {
             let mut status = Status {
                 fps: args.rate_hz as f32,
                 stage_count: layout::STAGE_COUNT,

@@ -1,5 +1,6 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
+pub mod bench;
 pub mod c_header;
 pub mod collage;
 pub mod config_cmd;
@@ -7,6 +8,7 @@ pub mod convert;
 pub mod fake_publisher;
 pub mod logging;
 pub mod record;
+pub mod segment;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +38,10 @@ pub enum Command {
     /// Publish synthetic maps with known content on every service (for planners and tests).
     #[command(hide = true)]
     FakePublisher(fake_publisher::Args),
+    /// Segment a query image against a reference texture image with a MOSTS model.
+    Segment(segment::Args),
+    /// Time the network: Siamese, cached query-only and backbone-only forwards.
+    Bench(bench::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -48,5 +54,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Collage(a) => collage::run(a),
         Command::CHeader(a) => c_header::run(a),
         Command::FakePublisher(a) => fake_publisher::run(a),
+        Command::Segment(a) => segment::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }

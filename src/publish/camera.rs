@@ -325,7 +325,7 @@ impl ShmSource {
         let off = h.depth_offset as usize;
         let color_len = cw as usize * ch as usize * 3;
         let depth_len = dw as usize * dh as usize;
-        if off < color_len || off % 8 != 0 || payload.len() != off + depth_len * 2 {
+        if off < color_len || !off.is_multiple_of(8) || payload.len() != off + depth_len * 2 {
             return Err(format!(
                 "payload {} bytes, depth offset {off}, color {cw}x{ch}, depth {dw}x{dh}",
                 payload.len()

@@ -317,7 +317,7 @@ impl<'a> Machine<'a> {
     }
     /// Set key/value pairs on the dict on top of the stack.
     fn set_items(&mut self, items: Vec<Value>, at: usize) -> Res<()> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return bad(at, "SETITEMS with an odd number of items");
         }
         let target = self.top(at)?.clone();
