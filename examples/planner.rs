@@ -15,7 +15,7 @@
 
 use std::time::Duration;
 
-use mosts::client::{grid::Corridor, Client, Wait};
+use mosts::client::{grid::Corridor, Client, GridView, Wait};
 use mosts::publish::PublishConfig;
 
 const CORRIDOR_LENGTH_M: f32 = 1.0;
@@ -119,8 +119,23 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         while client.status.receive()?.is_some() {}
         while let Some(trav) = client.traversability_grid.receive()? {
             let h = trav.header().header;
+            // The obstacle grid of a frame is published before its traversability grid, but it may
+            // still be queued: catch up when the held one is older, and overlay only a grid of the
+            // same frame (a planner must not mix maps of different poses).
+            let held_frame = obstacles
+                .as_ref()
+                .map(|o: &GridView| o.header().header.source_frame_id);
+            if held_frame.is_none_or(|f| f < h.source_frame_id)
+                && client.obstacle_grid.has_samples()?
+            {
+                drop(obstacles.take());
+                obstacles = client.obstacle_grid.latest()?;
+            }
             let map = trav.map();
-            let obstacle_map = obstacles.as_ref().map(|o| o.map());
+            let obstacle_map = obstacles
+                .as_ref()
+                .filter(|o| o.header().header.source_frame_id == h.source_frame_id)
+                .map(|o| o.map());
             let nearest = [
                 map.nearest_occupied_ahead(),
                 obstacle_map.and_then(|m| m.nearest_occupied_ahead()),
