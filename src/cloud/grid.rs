@@ -1,0 +1,237 @@
+//! The 2D obstacle grid in the robot's floor frame (nav_msgs/OccupancyGrid semantics: -1 unknown,
+//! 0 free, 100 occupied), optionally fused over frames with log-odds.
+//!
+//! Frame: origin on the floor below the camera; x forward (the camera's optical axis projected onto
+//! the floor plane), y left, z up along the plane normal. Built from the fitted plane, so it is
+//! level even when the camera tilts and no IMU is present. Cell layout: see
+//! [`super::config::GridConfig`]; `data[row * width + col]`, row along y, col along x.
+//!
+//! Input: depth, ray tables, labels, the plane in the camera frame. Per sampled pixel: obstacle
+//! points with height in `[obstacle_min_height_m, robot_height_m]` are hits, ground points are
+//! floor observations.
+
+use glam::Vec3;
+
+use super::config::GridConfig;
+use super::deproject::RayTables;
+use super::plane::Plane;
+use super::segment::Label;
+
+/// Unknown cell.
+pub const UNKNOWN: i8 = -1;
+/// Free cell.
+pub const FREE: i8 = 0;
+/// Occupied cell.
+pub const OCCUPIED: i8 = 100;
+
+/// An occupancy grid with the buffers of its per-frame update.
+#[derive(Debug, Clone)]
+pub struct OccupancyGrid {
+    /// Cells along x (forward).
+    pub width: u32,
+    /// Cells along y (left).
+    pub height: u32,
+    /// Cell side, metres.
+    pub resolution_m: f32,
+    /// Position of cell (0, 0)'s outer corner in the robot floor frame, metres (x, y).
+    pub origin_m: [f32; 2],
+    /// Cell values, row-major: -1 unknown, 0 free, 100 occupied.
+    pub data: Vec<i8>,
+    hits: Vec<u16>,
+    floor: Vec<u16>,
+    log_odds: Vec<f32>,
+    seen: Vec<bool>,
+}
+
+impl OccupancyGrid {
+    /// An all-unknown grid as configured.
+    pub fn new(cfg: &GridConfig) -> Self {
+        let (w, h) = (cfg.width_cells(), cfg.height_cells());
+        let n = w as usize * h as usize;
+        Self {
+            width: w,
+            height: h,
+            resolution_m: cfg.resolution_m,
+            origin_m: [
+                -(w as f32) * cfg.resolution_m * 0.5,
+                -(h as f32) * cfg.resolution_m * 0.5,
+            ],
+            data: vec![UNKNOWN; n],
+            hits: vec![0; n],
+            floor: vec![0; n],
+            log_odds: vec![0.0; n],
+            seen: vec![false; n],
+        }
+    }
+
+    /// Forget every observation (all cells unknown).
+    pub fn reset(&mut self) {
+        self.data.fill(UNKNOWN);
+        self.log_odds.fill(0.0);
+        self.seen.fill(false);
+    }
+
+    /// The cell holding floor-frame point (x forward, y left), if inside.
+    #[inline]
+    pub fn cell_of(&self, x: f32, y: f32) -> Option<usize> {
+        let inv = 1.0 / self.resolution_m;
+        let c = ((x - self.origin_m[0]) * inv).floor();
+        let r = ((y - self.origin_m[1]) * inv).floor();
+        if c >= 0.0 && r >= 0.0 && c < self.width as f32 && r < self.height as f32 {
+            Some(r as usize * self.width as usize + c as usize)
+        } else {
+            None
+        }
+    }
+
+    /// Value at floor-frame point (x forward, y left); `UNKNOWN` outside.
+    pub fn value_at(&self, x: f32, y: f32) -> i8 {
+        self.cell_of(x, y).map_or(UNKNOWN, |i| self.data[i])
+    }
+
+    /// Number of cells with each value: (unknown, free, occupied).
+    pub fn census(&self) -> (usize, usize, usize) {
+        let mut c = (0, 0, 0);
+        for &v in &self.data {
+            match v {
+                FREE => c.1 += 1,
+                OCCUPIED => c.2 += 1,
+                _ => c.0 += 1,
+            }
+        }
+        c
+    }
+}
+
+/// The floor frame's axes in camera coordinates for `plane` (camera frame): forward, left, up.
+pub fn floor_axes(plane: &Plane) -> (Vec3, Vec3, Vec3) {
+    let up = plane.normal;
+    let mut fwd = Vec3::Z - Vec3::Z.dot(up) * up;
+    if fwd.length_squared() < 1e-6 {
+        // Camera looking straight down: use its "up in the image" (-y) as forward.
+        fwd = -Vec3::Y - (-Vec3::Y).dot(up) * up;
+    }
+    let fwd = fwd.normalize();
+    let left = up.cross(fwd);
+    (fwd, left, up)
+}
+
+/// Inputs of one grid update.
+pub struct GridInput<'a> {
+    /// Depth image, row-major.
+    pub depth: &'a [u16],
+    /// Metres per depth unit.
+    pub scale_m: f32,
+    /// Ray tables of the depth camera.
+    pub rays: &'a RayTables,
+    /// Labels from the classification.
+    pub labels: &'a [u8],
+    /// The floor plane in the camera frame.
+    pub plane: &'a Plane,
+}
+
+/// Update `grid` from one frame. With `cfg.fusion` off the grid holds this frame alone.
+pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput<'_>) {
+    grid.hits.fill(0);
+    grid.floor.fill(0);
+    let (fwd, left, up) = floor_axes(input.plane);
+    let w = input.rays.xn.len();
+    let stride = cfg.stride_px.max(1) as usize;
+    let inv_res = 1.0 / grid.resolution_m;
+    let (ox, oy) = (grid.origin_m[0], grid.origin_m[1]);
+    let (gw, gh) = (grid.width as f32, grid.height as f32);
+    let (hmin, hmax) = (cfg.obstacle_min_height_m, cfg.robot_height_m);
+    let d = input.plane.d;
+    for (v, &yn) in input.rays.yn.iter().enumerate().step_by(stride) {
+        let rf = fwd.y * yn + fwd.z;
+        let rl = left.y * yn + left.z;
+        let ru = up.y * yn + up.z;
+        for u in (0..w).step_by(stride) {
+            let i = v * w + u;
+            let lab = input.labels[i];
+            if lab == Label::NoDepth as u8 {
+                continue;
+            }
+            let z = input.depth[i] as f32 * input.scale_m;
+            let xn = input.rays.xn[u];
+            let x = z * (fwd.x * xn + rf);
+            let y = z * (left.x * xn + rl);
+            let c = ((x - ox) * inv_res).floor();
+            let r = ((y - oy) * inv_res).floor();
+            if !(c >= 0.0 && r >= 0.0 && c < gw && r < gh) {
+                continue;
+            }
+            let cell = r as usize * grid.width as usize + c as usize;
+            if lab == Label::Ground as u8 {
+                grid.floor[cell] = grid.floor[cell].saturating_add(1);
+            } else {
+                let h = z * (up.x * xn + ru) + d;
+                if h >= hmin && h <= hmax {
+                    grid.hits[cell] = grid.hits[cell].saturating_add(1);
+                }
+            }
+        }
+    }
+    let min_hits = cfg.min_hits.min(u16::MAX as u32) as u16;
+    if !cfg.fusion {
+        for ((o, &h), &f) in grid.data.iter_mut().zip(&grid.hits).zip(&grid.floor) {
+            *o = if h >= min_hits {
+                OCCUPIED
+            } else if f > 0 {
+                FREE
+            } else {
+                UNKNOWN
+            };
+        }
+        return;
+    }
+    for i in 0..grid.data.len() {
+        let hit = grid.hits[i] >= min_hits;
+        let seen_floor = grid.floor[i] > 0;
+        if hit || seen_floor {
+            let delta = if hit {
+                cfg.log_odds_hit
+            } else {
+                cfg.log_odds_miss
+            };
+            grid.log_odds[i] = (grid.log_odds[i] + delta).clamp(cfg.log_odds_min, cfg.log_odds_max);
+            grid.seen[i] = true;
+        }
+        let l = grid.log_odds[i];
+        grid.data[i] = if !grid.seen[i] {
+            UNKNOWN
+        } else if l > cfg.occupied_threshold {
+            OCCUPIED
+        } else if l < cfg.free_threshold {
+            FREE
+        } else {
+            UNKNOWN
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axes_are_right_handed_and_level() {
+        let p = Plane {
+            normal: Vec3::new(0.0, -0.9, -0.2).normalize(),
+            d: 0.5,
+        };
+        let (f, l, u) = floor_axes(&p);
+        assert!(f.dot(u).abs() < 1e-6 && l.dot(u).abs() < 1e-6);
+        assert!((f.cross(l) - u).length() < 1e-5);
+        assert!(f.z > 0.9); // forward is roughly the optical axis
+        assert!(l.x < -0.9); // left is the camera's -x
+    }
+
+    #[test]
+    fn robot_is_at_the_centre() {
+        let g = OccupancyGrid::new(&GridConfig::default());
+        assert_eq!((g.width, g.height), (200, 200));
+        assert_eq!(g.cell_of(0.01, 0.01), Some(100 * 200 + 100));
+        assert_eq!(g.cell_of(5.01, 0.0), None);
+    }
+}

@@ -1,0 +1,144 @@
+//! Per-pixel classification of the whole, unfiltered depth image into ground / obstacle /
+//! no-depth with the fitted plane.
+//!
+//! Input: u16 depth, the ray tables, the plane in the camera frame (normal up, `d` = camera height).
+//! Output: one label byte per pixel. A pixel is ground when its point lies within
+//! `t0 + t1 * z` of the plane (the threshold grows with range because depth noise does).
+//!
+//! The height of pixel (u, v) is `z * (nx * xn[u] + ny * yn[v] + nz) + d`: one multiply-add per
+//! pixel after a per-column table, so the row loop vectorises.
+
+use super::deproject::RayTables;
+use super::plane::Plane;
+
+/// Label of a pixel.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Label {
+    /// No depth measurement.
+    NoDepth = 0,
+    /// On the floor plane.
+    Ground = 1,
+    /// Off the plane (above it, or below it by more than the threshold), or any measured pixel
+    /// when no plane was found.
+    Obstacle = 2,
+}
+
+/// Label counts of one image.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LabelCounts {
+    /// Ground pixels.
+    pub ground: usize,
+    /// Obstacle pixels.
+    pub obstacle: usize,
+    /// Pixels without depth.
+    pub no_depth: usize,
+}
+
+/// Threshold of the classification.
+#[derive(Debug, Clone, Copy)]
+pub struct ClassifyParams {
+    /// Metres per depth unit.
+    pub scale_m: f32,
+    /// Threshold at zero range, metres.
+    pub threshold_m: f32,
+    /// Threshold growth per metre of depth.
+    pub threshold_per_m: f32,
+}
+
+/// Label every pixel. `col_term` is scratch of the image width. With `plane = None` every
+/// measured pixel is an obstacle (nothing is known to be drivable).
+pub fn classify(
+    depth: &[u16],
+    rays: &RayTables,
+    plane: Option<&Plane>,
+    params: ClassifyParams,
+    col_term: &mut [f32],
+    labels: &mut [u8],
+) -> LabelCounts {
+    let w = rays.xn.len();
+    let Some(p) = plane else {
+        let mut counts = LabelCounts::default();
+        for (l, &raw) in labels.iter_mut().zip(depth) {
+            *l = if raw == 0 {
+                Label::NoDepth as u8
+            } else {
+                Label::Obstacle as u8
+            };
+            counts.no_depth += (raw == 0) as usize;
+        }
+        counts.obstacle = depth.len() - counts.no_depth;
+        return counts;
+    };
+    for (c, &xn) in col_term.iter_mut().zip(&rays.xn) {
+        *c = p.normal.x * xn;
+    }
+    let (s, t0, t1, d) = (
+        params.scale_m,
+        params.threshold_m,
+        params.threshold_per_m,
+        p.d,
+    );
+    let mut ground = 0usize;
+    let mut no_depth = 0usize;
+    for (v, &yn) in rays.yn.iter().enumerate() {
+        let row_term = p.normal.y * yn + p.normal.z;
+        let drow = &depth[v * w..(v + 1) * w];
+        let lrow = &mut labels[v * w..(v + 1) * w];
+        for ((l, &raw), &c) in lrow.iter_mut().zip(drow).zip(col_term.iter()) {
+            let z = raw as f32 * s;
+            let h = z * (c + row_term) + d;
+            let on_plane = h.abs() < t0 + t1 * z;
+            let valid = raw != 0;
+            // Branch-free select: 0 no depth, 1 ground, 2 obstacle.
+            let lab = (valid as u8) * (2 - on_plane as u8);
+            *l = lab;
+            ground += (lab == 1) as usize;
+            no_depth += (!valid) as usize;
+        }
+    }
+    LabelCounts {
+        ground,
+        obstacle: depth.len() - ground - no_depth,
+        no_depth,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ingest::Intrinsics;
+    use glam::Vec3;
+
+    #[test]
+    fn floor_row_is_ground_box_is_obstacle() {
+        let k = Intrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 1.5,
+            cy: 0.0,
+            width: 4,
+            height: 2,
+        };
+        let rays = RayTables::new(&k);
+        // Row 1 looks down at yn = 0.01: a floor 0.02 m below would be hit at z = 2 m.
+        let plane = Plane {
+            normal: Vec3::new(0.0, -1.0, 0.0),
+            d: 0.02,
+        };
+        let depth = [0u16, 1000, 2000, 3000, 2000, 2000, 0, 1000];
+        let mut labels = [9u8; 8];
+        let mut col = [0f32; 4];
+        let p = ClassifyParams {
+            scale_m: 0.001,
+            threshold_m: 0.005,
+            threshold_per_m: 0.0,
+        };
+        let c = classify(&depth, &rays, Some(&plane), p, &mut col, &mut labels);
+        // Row 0 has yn = 0: points at height d = 0.02 > 0.005 above the floor: obstacles.
+        assert_eq!(&labels[..4], &[0, 2, 2, 2]);
+        // Row 1: z = 2 m is on the floor, z = 1 m is 0.01 m above it.
+        assert_eq!(&labels[4..], &[1, 1, 0, 2]);
+        assert_eq!((c.ground, c.obstacle, c.no_depth), (2, 4, 2));
+    }
+}
