@@ -74,8 +74,9 @@ pub struct GroundConfig {
     pub max_camera_height_m: f32,
     /// Lowest-plane rule: a point more than this below a plane counts as "below it".
     pub below_margin_m: f32,
-    /// Lowest-plane rule: a plane with more than this fraction of the candidates below it is not
-    /// the floor (a table top, a seat) and the search continues among the points below it.
+    /// Lowest-plane rule: a plane with more than this fraction of the candidates (and at least
+    /// `min_plane_inliers`) below it is not the floor (a table top, a seat) and the search
+    /// continues among the points below it.
     pub max_below_fraction: f32,
     /// Prior: largest change of the floor normal from the previous frame, degrees.
     pub prior_max_angle_deg: f32,
@@ -120,7 +121,7 @@ impl Default for GroundConfig {
             min_camera_height_m: 0.1,
             max_camera_height_m: 2.5,
             below_margin_m: 0.08,
-            max_below_fraction: 0.05,
+            max_below_fraction: 0.02,
             prior_max_angle_deg: 10.0,
             prior_max_height_jump_m: 0.15,
             prior_max_age_frames: 10,
@@ -320,7 +321,7 @@ impl Default for GridConfig {
             log_odds_min: -2.0,
             log_odds_max: 3.5,
             occupied_threshold: 0.5,
-            free_threshold: -0.5,
+            free_threshold: -0.3,
         }
     }
 }

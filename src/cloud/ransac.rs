@@ -53,7 +53,7 @@ pub struct RansacParams {
     pub prior_max_jump_m: f32,
     /// Rule 4, metres.
     pub below_margin_m: f32,
-    /// Rule 4, fraction of all candidates.
+    /// Rule 4, fraction of all candidates (at least `min_inliers` points).
     pub max_below_fraction: f32,
     /// Minimum inliers among all candidates for a plane to count.
     pub min_inliers: usize,
@@ -81,7 +81,6 @@ pub struct PlaneSearch {
     seeds: Vec<u32>,
     next_seeds: Vec<u32>,
     eval: Points,
-    cand_eval: Points,
 }
 
 enum Verdict {
@@ -98,7 +97,6 @@ impl PlaneSearch {
             seeds: Vec::with_capacity(max_points),
             next_seeds: Vec::with_capacity(max_points),
             eval: Points::with_capacity(eval_points),
-            cand_eval: Points::with_capacity(eval_points),
         }
     }
 
@@ -118,19 +116,11 @@ impl PlaneSearch {
         let m = params.eval_points.min(self.eval.x.capacity()).max(1);
         self.select_seeds(cands, params.seed_fraction);
         out.seeds = self.seeds.len();
-        // Subset of all candidates for rule 4.
-        self.cand_eval.clear();
-        if n <= m {
-            for i in 0..n {
-                self.cand_eval.push(cands.get(i));
-            }
-        } else {
-            for _ in 0..m {
-                self.cand_eval.push(cands.get(rng.below(n)));
-            }
-        }
-        let cand_eval_n = self.cand_eval.len() as f32;
-        let max_below = (params.max_below_fraction * cand_eval_n).max(1.0) as u32;
+        // Rule 4 counts on all candidates (it runs only for hypotheses that beat the best so far,
+        // a handful per frame): a surface as small as a minimal floor patch below a plane is enough
+        // to reject it.
+        let max_below =
+            ((params.max_below_fraction * n as f32) as u32).max(params.min_inliers as u32);
 
         let plausible = |p: &Plane| -> Verdict {
             if !p.is_valid()
@@ -176,7 +166,7 @@ impl PlaneSearch {
             if let Some(q) = prior {
                 if matches!(plausible(&q), Verdict::Ok) {
                     let score = score(&self.eval, &q, params.threshold_m);
-                    let below = count_below(&self.cand_eval, &q, params.below_margin_m);
+                    let below = count_below(cands, &q, params.below_margin_m);
                     if below <= max_below && score >= min_score {
                         best = Some((q, score));
                         if score as f32 >= 0.3 * self.eval.len() as f32 {
@@ -205,7 +195,7 @@ impl PlaneSearch {
                 if sc < min_score || best.is_some_and(|(_, b)| sc <= b) {
                     continue;
                 }
-                let below = count_below(&self.cand_eval, &p, params.below_margin_m);
+                let below = count_below(cands, &p, params.below_margin_m);
                 if below > max_below {
                     if worst_higher.is_none_or(|(_, b)| sc > b) {
                         worst_higher = Some((p, sc));
