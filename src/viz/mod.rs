@@ -1,2 +1,4 @@
 //! Overlays for people to look at (drawn with tiny-skia): ground masks, grids, segmentation.
 //! Plumbing, not hot path.
+
+pub mod ground;
