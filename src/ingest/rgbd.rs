@@ -202,7 +202,7 @@ fn read_pgm16_le(path: &Path) -> Result<(u32, u32, Vec<u16>), IngestError> {
     if w == 0 || h == 0 || w > 65_536 || h > 65_536 {
         return Err(format_err(path, format!("PGM size {w}x{h} is not usable")));
     }
-    if maxval < 256 || maxval > 65_535 {
+    if !(256..=65_535).contains(&maxval) {
         return Err(format_err(
             path,
             format!("PGM maxval {maxval}: expected 16-bit samples"),
