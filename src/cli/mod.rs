@@ -1,6 +1,7 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
 pub mod config_cmd;
+pub mod ground;
 pub mod logging;
 
 use clap::{Parser, Subcommand};
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the documented default configuration, or check a configuration file.
     Config(config_cmd::Args),
+    /// Run the ground-plane stage on one RGB-D frame: plane, ground mask, masked image, grid.
+    Ground(ground::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -27,5 +30,6 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
+        Command::Ground(a) => ground::run(a),
     }
 }

@@ -105,7 +105,7 @@ impl Default for GroundConfig {
             voxel_x_m: 0.03,
             voxel_y_m: 0.2,
             voxel_z_m: 0.03,
-            outlier_radius_m: 0.05,
+            outlier_radius_m: 0.03,
             outlier_min_neighbors: 2,
             seed_fraction: 0.5,
             ransac_iterations: 200,

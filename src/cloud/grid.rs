@@ -16,6 +16,7 @@ use super::config::GridConfig;
 use super::deproject::RayTables;
 use super::plane::Plane;
 use super::segment::Label;
+use super::voxel::floor_i32;
 
 /// Unknown cell.
 pub const UNKNOWN: i8 = -1;
@@ -139,33 +140,31 @@ pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput
     let stride = cfg.stride_px.max(1) as usize;
     let inv_res = 1.0 / grid.resolution_m;
     let (ox, oy) = (grid.origin_m[0], grid.origin_m[1]);
-    let (gw, gh) = (grid.width as f32, grid.height as f32);
     let (hmin, hmax) = (cfg.obstacle_min_height_m, cfg.robot_height_m);
     let d = input.plane.d;
+    let (gw_i, gh_i) = (grid.width as i32, grid.height as i32);
+    let (fxx, lxx, uxx) = (fwd.x, left.x, up.x);
     for (v, &yn) in input.rays.yn.iter().enumerate().step_by(stride) {
         let rf = fwd.y * yn + fwd.z;
         let rl = left.y * yn + left.z;
         let ru = up.y * yn + up.z;
-        for u in (0..w).step_by(stride) {
-            let i = v * w + u;
-            let lab = input.labels[i];
+        let drow = &input.depth[v * w..(v + 1) * w];
+        let lrow = &input.labels[v * w..(v + 1) * w];
+        for ((&raw, &lab), &xn) in drow.iter().zip(lrow).zip(&input.rays.xn).step_by(stride) {
             if lab == Label::NoDepth as u8 {
                 continue;
             }
-            let z = input.depth[i] as f32 * input.scale_m;
-            let xn = input.rays.xn[u];
-            let x = z * (fwd.x * xn + rf);
-            let y = z * (left.x * xn + rl);
-            let c = ((x - ox) * inv_res).floor();
-            let r = ((y - oy) * inv_res).floor();
-            if !(c >= 0.0 && r >= 0.0 && c < gw && r < gh) {
+            let z = raw as f32 * input.scale_m;
+            let c = floor_i32((z * (fxx * xn + rf) - ox) * inv_res);
+            let r = floor_i32((z * (lxx * xn + rl) - oy) * inv_res);
+            if c < 0 || r < 0 || c >= gw_i || r >= gh_i {
                 continue;
             }
-            let cell = r as usize * grid.width as usize + c as usize;
+            let cell = (r * gw_i + c) as usize;
             if lab == Label::Ground as u8 {
                 grid.floor[cell] = grid.floor[cell].saturating_add(1);
             } else {
-                let h = z * (up.x * xn + ru) + d;
+                let h = z * (uxx * xn + ru) + d;
                 if h >= hmin && h <= hmax {
                     grid.hits[cell] = grid.hits[cell].saturating_add(1);
                 }

@@ -1,8 +1,8 @@
 //! Radius outlier removal on voxel centroids by a voxel-hash neighbour count.
 //!
 //! A voxel survives when at least `min_neighbors` other voxel centroids lie within `radius_m`. The
-//! search visits the voxels within `ceil(radius / voxel size)` cells on each axis, so it is exact
-//! for the radius. It removes isolated returns (reflections, flying pixels at depth edges) and
+//! search visits every voxel cell that can hold a point within the radius (nearest cells first,
+//! stopping at `min_neighbors`), so it is exact for the radius. It removes isolated returns (reflections, flying pixels at depth edges) and
 //! thins vertical structures further: a wall voxel has neighbours along the wall only, a floor
 //! voxel all around.
 
@@ -10,7 +10,7 @@ use super::deproject::Points;
 use super::voxel::VoxelGrid;
 
 /// Neighbour-count parameters.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OutlierParams {
     /// Neighbour radius, metres.
     pub radius_m: f32,
@@ -20,50 +20,92 @@ pub struct OutlierParams {
     pub voxel_m: [f32; 3],
 }
 
-/// Write the centroids of the surviving voxels of `grid` into `out`.
-pub fn remove_outliers(grid: &VoxelGrid, params: OutlierParams, out: &mut Points) {
-    out.clear();
-    let c = &grid.centroids;
-    if params.min_neighbors == 0 {
-        for v in 0..grid.len() {
-            out.push(c.get(v));
-        }
-        return;
-    }
-    let reach = |s: f32| (params.radius_m / s).ceil().max(0.0) as i32;
-    let (rx, ry, rz) = (
-        reach(params.voxel_m[0]),
-        reach(params.voxel_m[1]),
-        reach(params.voxel_m[2]),
-    );
-    let r2 = params.radius_m * params.radius_m;
-    let need = params.min_neighbors;
-    for v in 0..grid.len() {
-        let p = c.get(v);
-        let (ix, iy, iz) = (grid.ix[v], grid.iy[v], grid.iz[v]);
-        // Points in the same voxel as `p` do not count as neighbours: they are one centroid.
-        let mut n = 0u32;
-        'search: for dy in -ry..=ry {
-            for dz in -rz..=rz {
-                for dx in -rx..=rx {
-                    if dx == 0 && dy == 0 && dz == 0 {
-                        continue;
-                    }
-                    if let Some(w) = grid.lookup(ix + dx, iy + dy, iz + dz) {
-                        if (c.get(w) - p).length_squared() <= r2 {
-                            n += 1;
-                            if n >= need {
-                                break 'search;
-                            }
-                        }
-                    }
-                }
+/// The radius outlier filter with its neighbour column offsets (sorted nearest first, so a dense
+/// floor voxel reaches `min_neighbors` after a couple of columns and stops).
+#[derive(Debug, Clone)]
+pub struct OutlierFilter {
+    params: OutlierParams,
+    /// Horizontal (dx, dz) column offsets, the own column first.
+    offsets: Vec<[i32; 2]>,
+    /// Layers within reach vertically.
+    reach_y: i32,
+}
+
+impl OutlierFilter {
+    /// Precompute the column offsets within reach of the radius.
+    pub fn new(params: OutlierParams) -> Self {
+        let reach = |s: f32| (params.radius_m / s).ceil().clamp(0.0, 8.0) as i32;
+        let (rx, rz) = (reach(params.voxel_m[0]), reach(params.voxel_m[2]));
+        let v = params.voxel_m;
+        // Squared distance from a cell to the nearest point of a cell at this offset.
+        let gap = |o: &[i32; 2]| {
+            let d = |a: i32, s: f32| ((a.abs() - 1).max(0) as f32 * s).powi(2);
+            d(o[0], v[0]) + d(o[1], v[2])
+        };
+        let mut offsets = Vec::new();
+        for dz in -rz..=rz {
+            for dx in -rx..=rx {
+                offsets.push([dx, dz]);
             }
         }
-        if n >= need {
-            out.push(p);
+        let r2 = params.radius_m * params.radius_m;
+        offsets.retain(|o| gap(o) <= r2);
+        offsets.sort_by(|a, b| {
+            gap(a)
+                .total_cmp(&gap(b))
+                .then((a[0].abs() + a[1].abs()).cmp(&(b[0].abs() + b[1].abs())))
+        });
+        Self {
+            params,
+            offsets,
+            reach_y: reach(params.voxel_m[1]),
         }
     }
+
+    /// Write the centroids of the surviving voxels of `grid` into `out`.
+    pub fn run(&self, grid: &VoxelGrid, out: &mut Points) {
+        out.clear();
+        let c = &grid.centroids;
+        let need = self.params.min_neighbors;
+        if need == 0 {
+            for v in 0..grid.len() {
+                out.push(c.get(v));
+            }
+            return;
+        }
+        let r2 = self.params.radius_m * self.params.radius_m;
+        for v in 0..grid.len() {
+            let p = c.get(v);
+            let (ix, iy, iz) = (grid.ix[v], grid.iy[v], grid.iz[v]);
+            // Points in the same voxel as `p` do not count: they are one centroid.
+            let mut n = 0u32;
+            'cols: for o in &self.offsets {
+                let mut w = grid.column_head(ix + o[0], iz + o[1]);
+                while w != u32::MAX {
+                    let wi = w as usize;
+                    let dy = grid.iy[wi] - iy;
+                    if dy < -self.reach_y {
+                        break; // sorted by descending layer: the rest is higher up
+                    }
+                    if wi != v && dy <= self.reach_y && (c.get(wi) - p).length_squared() <= r2 {
+                        n += 1;
+                        if n >= need {
+                            break 'cols;
+                        }
+                    }
+                    w = grid.next_in_column(w);
+                }
+            }
+            if n >= need {
+                out.push(p);
+            }
+        }
+    }
+}
+
+/// One-shot form of [`OutlierFilter::run`] (allocates the offsets; tests and tools).
+pub fn remove_outliers(grid: &VoxelGrid, params: OutlierParams, out: &mut Points) {
+    OutlierFilter::new(params).run(grid, out);
 }
 
 #[cfg(test)]
@@ -85,7 +127,7 @@ mod tests {
             }
         }
         pts.push(Vec3::new(2.0, 0.0, 3.0)); // a lone reflection
-        let mut g = VoxelGrid::new(1000, size);
+        let mut g = VoxelGrid::new(1000, size, 5.0);
         g.build(&pts);
         let mut out = Points::with_capacity(1000);
         let params = OutlierParams {

@@ -17,7 +17,7 @@ use super::config::GroundConfig;
 use super::deproject::{deproject_levelled, DeprojectParams, Points, RayTables};
 use super::grid::{update_grid, GridInput, OccupancyGrid};
 use super::mask::{mask_color, Resizer};
-use super::outlier::{remove_outliers, OutlierParams};
+use super::outlier::{OutlierFilter, OutlierParams};
 use super::pca::PcaRefiner;
 use super::plane::Plane;
 use super::ransac::{PlaneSearch, RansacParams, UP};
@@ -191,6 +191,7 @@ pub struct GroundStage {
     attitude: AttitudeFilter,
     points: Points,
     voxels: VoxelGrid,
+    outlier: OutlierFilter,
     candidates: Points,
     search: PlaneSearch,
     pca: PcaRefiner,
@@ -222,7 +223,13 @@ impl GroundStage {
             voxels: VoxelGrid::new(
                 max_points,
                 Vec3::new(cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m),
+                fit_extent_m(&intrinsics, cfg.fit_max_range_m),
             ),
+            outlier: OutlierFilter::new(OutlierParams {
+                radius_m: cfg.outlier_radius_m,
+                min_neighbors: cfg.outlier_min_neighbors,
+                voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
+            }),
             candidates: Points::with_capacity(max_points),
             search: PlaneSearch::new(max_points, eval),
             pca: PcaRefiner::new(),
@@ -331,12 +338,7 @@ impl GroundStage {
         // 3. Voxel grid, 4. outlier removal.
         self.voxels.build(&self.points);
         let t_voxel = Instant::now();
-        let op = OutlierParams {
-            radius_m: cfg.outlier_radius_m,
-            min_neighbors: cfg.outlier_min_neighbors,
-            voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
-        };
-        remove_outliers(&self.voxels, op, &mut self.candidates);
+        self.outlier.run(&self.voxels, &mut self.candidates);
         let t_outlier = Instant::now();
 
         // 5. RANSAC on the lowest candidates, 6. PCA refinement.
@@ -523,6 +525,14 @@ impl GroundStage {
         }
         Ok(())
     }
+}
+
+/// The farthest a point within the fit range can be from the camera: `max_z` times the longest
+/// pixel ray (an image corner), metres.
+pub fn fit_extent_m(k: &Intrinsics, max_z_m: f32) -> f32 {
+    let ax = (k.cx.abs().max((k.width as f32 - k.cx).abs())) / k.fx;
+    let ay = (k.cy.abs().max((k.height as f32 - k.cy).abs())) / k.fy;
+    max_z_m * (1.0 + ax * ax + ay * ay).sqrt()
 }
 
 fn plausible(p: &Plane, rp: &RansacParams, prior: Option<Plane>) -> bool {

@@ -1,43 +1,48 @@
-//! Voxel-grid downsampling with integer voxel keys in a flat, preallocated open-addressing hash.
+//! Voxel-grid downsampling with integer voxel keys, indexed by a dense, preallocated column table.
 //!
 //! Input: points in the levelled frame (metres). Output: one point per occupied voxel, the
-//! centroid of the points in it, plus the voxel's integer coordinates for neighbour lookups.
+//! centroid of the points in it, plus the voxel's integer coordinates and a way to visit the
+//! voxels of a vertical column (for the neighbour search of the outlier filter).
 //!
-//! The hash puts the x index in the low part of the slot number (`slot = mix(iy, iz) + ix`), so the
-//! voxels of one x-row sit in neighbouring slots: a neighbour search over `ix-1..=ix+1` touches one
-//! or two cache lines. Table size is a power of two at least twice the point capacity (load <= 0.5
-//! even when every point has its own voxel); it is cleared per frame only where it was written.
+//! Index: the levelled frame's horizontal plane (x, z) is cut into voxel-sized columns over
+//! `+-extent_m` (the farthest point the fit range allows); each column holds a singly linked list
+//! of its voxels (one per 0.2 m layer that has points) sorted by descending layer, floor first, so
+//! a search for layers `iy-1..=iy+1` stops as soon as it passes them. A lookup is one direct
+//! array read plus a walk of that short list, with no hashing and no probing. This replaced an
+//! open-addressing hash (Fibonacci hashing, 1 MiB table): measured on the synthetic rooms the hash
+//! spent most of its time in cache misses, both here and in the outlier filter's 26-74 lookups per
+//! voxel. The table (u32 per column, about 1 MiB at 3 cm and a 5 m fit range) is cleared per frame
+//! only where it was written. Consecutive points that fall into the same voxel (neighbouring
+//! pixels) skip the lookup altogether.
 
 use glam::Vec3;
 
 use super::deproject::Points;
 
-const EMPTY: u64 = u64::MAX;
-/// Coordinates are stored with this offset in 20-bit fields (+-524288 voxels per axis).
-const OFFSET: i32 = 1 << 19;
-const FIELD_MASK: u64 = (1 << 20) - 1;
-const KEY_BITS: u32 = 60;
-const KEY_MASK: u64 = (1 << KEY_BITS) - 1;
+const NONE: u32 = u32::MAX;
 
-#[inline]
-fn pack(ix: i32, iy: i32, iz: i32) -> u64 {
-    let f = |v: i32| ((v.wrapping_add(OFFSET)) as u32 as u64) & FIELD_MASK;
-    f(ix) | (f(iy) << 20) | (f(iz) << 40)
+/// `x.floor() as i32` without a libm call (baseline x86-64 has no SSE4.1 `roundss`).
+#[inline(always)]
+pub fn floor_i32(x: f32) -> i32 {
+    let i = x as i32;
+    i - (x < i as f32) as i32
 }
 
 /// A voxel grid with room for a fixed number of points, reused frame after frame.
 #[derive(Debug, Clone)]
 pub struct VoxelGrid {
     inv_size: Vec3,
-    mask: usize,
-    /// Slot -> packed voxel key (`EMPTY` marks a free slot); the voxel index is in `slot_voxel`.
-    slot_key: Vec<u64>,
-    slot_voxel: Vec<u32>,
-    voxel_slot: Vec<u32>,
+    /// Columns along x and z; column (cx, cz) covers ix = cx - half, iz = cz - half.
+    cols: i32,
+    half: i32,
+    head: Vec<u32>,
+    next: Vec<u32>,
+    voxel_col: Vec<u32>,
     sum_x: Vec<f32>,
     sum_y: Vec<f32>,
     sum_z: Vec<f32>,
     count: Vec<u32>,
+    max_voxels: usize,
     /// Integer coordinates of each voxel.
     pub ix: Vec<i32>,
     /// See `ix`.
@@ -49,20 +54,24 @@ pub struct VoxelGrid {
 }
 
 impl VoxelGrid {
-    /// A grid for up to `max_points` points per frame with voxel `size` (x, y, z) metres.
-    pub fn new(max_points: usize, size: Vec3) -> Self {
-        let slots = (2 * max_points.max(512)).next_power_of_two();
+    /// A grid for up to `max_points` points per frame with voxel `size` (x, y, z) metres, for
+    /// points within `extent_m` of the origin horizontally (farther points are dropped).
+    pub fn new(max_points: usize, size: Vec3, extent_m: f32) -> Self {
         let n = max_points.max(1);
+        let half = (extent_m / size.x.min(size.z)).ceil().clamp(1.0, 8192.0) as i32;
+        let cols = 2 * half + 1;
         Self {
             inv_size: Vec3::ONE / size,
-            mask: slots - 1,
-            slot_key: vec![EMPTY; slots],
-            slot_voxel: vec![0; slots],
-            voxel_slot: Vec::with_capacity(n),
+            cols,
+            half,
+            head: vec![NONE; cols as usize * cols as usize],
+            next: Vec::with_capacity(n),
+            voxel_col: Vec::with_capacity(n),
             sum_x: Vec::with_capacity(n),
             sum_y: Vec::with_capacity(n),
             sum_z: Vec::with_capacity(n),
             count: Vec::with_capacity(n),
+            max_voxels: n,
             ix: Vec::with_capacity(n),
             iy: Vec::with_capacity(n),
             iz: Vec::with_capacity(n),
@@ -71,28 +80,39 @@ impl VoxelGrid {
     }
 
     #[inline]
-    fn home(&self, ix: i32, iy: i32, iz: i32) -> usize {
-        let h = (iy as u32 as u64)
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add((iz as u32 as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F));
-        ((h >> 32) as usize).wrapping_add(ix as usize) & self.mask
+    fn column(&self, ix: i32, iz: i32) -> Option<usize> {
+        let (cx, cz) = (ix + self.half, iz + self.half);
+        if cx < 0 || cz < 0 || cx >= self.cols || cz >= self.cols {
+            return None;
+        }
+        Some((cz * self.cols + cx) as usize)
+    }
+
+    /// First voxel of column (ix, iz), or `u32::MAX`; continue with [`VoxelGrid::next_in_column`].
+    /// A column's voxels come in descending `iy` (lowest layer, the floor, first).
+    #[inline]
+    pub fn column_head(&self, ix: i32, iz: i32) -> u32 {
+        self.column(ix, iz).map_or(NONE, |c| self.head[c])
+    }
+
+    /// The voxel after `v` in its column, or `u32::MAX`.
+    #[inline]
+    pub fn next_in_column(&self, v: u32) -> u32 {
+        self.next[v as usize]
     }
 
     /// Index of the voxel at integer coordinates, if occupied.
     #[inline]
     pub fn lookup(&self, ix: i32, iy: i32, iz: i32) -> Option<usize> {
-        let key = pack(ix, iy, iz);
-        let mut s = self.home(ix, iy, iz);
-        loop {
-            let k = self.slot_key[s];
-            if k == key {
-                return Some(self.slot_voxel[s] as usize);
+        let mut v = self.column_head(ix, iz);
+        while v != NONE {
+            let vy = self.iy[v as usize];
+            if vy <= iy {
+                return (vy == iy).then_some(v as usize);
             }
-            if k == EMPTY {
-                return None;
-            }
-            s = (s + 1) & self.mask;
+            v = self.next[v as usize];
         }
+        None
     }
 
     /// Number of occupied voxels after [`VoxelGrid::build`].
@@ -106,10 +126,11 @@ impl VoxelGrid {
     }
 
     fn clear(&mut self) {
-        for &s in &self.voxel_slot {
-            self.slot_key[s as usize] = EMPTY;
+        for &c in &self.voxel_col {
+            self.head[c as usize] = NONE;
         }
-        self.voxel_slot.clear();
+        self.next.clear();
+        self.voxel_col.clear();
         self.sum_x.clear();
         self.sum_y.clear();
         self.sum_z.clear();
@@ -120,24 +141,23 @@ impl VoxelGrid {
         self.centroids.clear();
     }
 
-    /// Bin `pts` (at most the `max_points` given to `new`; extra points are ignored) and compute
-    /// the centroids.
+    /// Bin `pts` and compute the centroids. Points outside the column table, or beyond the
+    /// voxel capacity, are dropped.
     pub fn build(&mut self, pts: &Points) {
         self.clear();
-        let cap = self.count.capacity();
-        let n = pts.len().min(cap);
-        let mut last_key = EMPTY;
+        let mut last = (i32::MIN, 0, 0);
         let mut last_voxel = 0usize;
-        for i in 0..n {
-            let (x, y, z) = (pts.x[i], pts.y[i], pts.z[i]);
-            let ix = (x * self.inv_size.x).floor() as i32;
-            let iy = (y * self.inv_size.y).floor() as i32;
-            let iz = (z * self.inv_size.z).floor() as i32;
-            let key = pack(ix, iy, iz);
-            // Neighbouring pixels mostly fall into the same voxel: skip the hash for runs.
-            if key != last_key {
-                last_voxel = self.find_or_insert(key, ix, iy, iz);
-                last_key = key;
+        for ((&x, &y), &z) in pts.x.iter().zip(&pts.y).zip(&pts.z) {
+            let ix = floor_i32(x * self.inv_size.x);
+            let iy = floor_i32(y * self.inv_size.y);
+            let iz = floor_i32(z * self.inv_size.z);
+            // Neighbouring pixels mostly fall into the same voxel: skip the lookup for runs.
+            if (ix, iy, iz) != last {
+                match self.find_or_insert(ix, iy, iz) {
+                    Some(v) => last_voxel = v,
+                    None => continue,
+                }
+                last = (ix, iy, iz);
             }
             self.sum_x[last_voxel] += x;
             self.sum_y[last_voxel] += y;
@@ -155,30 +175,41 @@ impl VoxelGrid {
     }
 
     #[inline]
-    fn find_or_insert(&mut self, key: u64, ix: i32, iy: i32, iz: i32) -> usize {
-        debug_assert!(key & !KEY_MASK == 0);
-        let mut s = self.home(ix, iy, iz);
-        loop {
-            let k = self.slot_key[s];
-            if k == key {
-                return self.slot_voxel[s] as usize;
+    fn find_or_insert(&mut self, ix: i32, iy: i32, iz: i32) -> Option<usize> {
+        let col = self.column(ix, iz)?;
+        // Columns are kept sorted by descending iy (the floor, largest y, first).
+        let mut prev = NONE;
+        let mut v = self.head[col];
+        while v != NONE {
+            let vy = self.iy[v as usize];
+            if vy == iy {
+                return Some(v as usize);
             }
-            if k == EMPTY {
-                let v = self.count.len();
-                self.slot_key[s] = key;
-                self.slot_voxel[s] = v as u32;
-                self.voxel_slot.push(s as u32);
-                self.sum_x.push(0.0);
-                self.sum_y.push(0.0);
-                self.sum_z.push(0.0);
-                self.count.push(0);
-                self.ix.push(ix);
-                self.iy.push(iy);
-                self.iz.push(iz);
-                return v;
+            if vy < iy {
+                break;
             }
-            s = (s + 1) & self.mask;
+            prev = v;
+            v = self.next[v as usize];
         }
+        let n = self.count.len();
+        if n >= self.max_voxels {
+            return None;
+        }
+        self.next.push(v);
+        if prev == NONE {
+            self.head[col] = n as u32;
+        } else {
+            self.next[prev as usize] = n as u32;
+        }
+        self.voxel_col.push(col as u32);
+        self.sum_x.push(0.0);
+        self.sum_y.push(0.0);
+        self.sum_z.push(0.0);
+        self.count.push(0);
+        self.ix.push(ix);
+        self.iy.push(iy);
+        self.iz.push(iz);
+        Some(n)
     }
 
     /// Points that fell into voxel `v`.
@@ -198,9 +229,11 @@ mod tests {
         pts.push(Vec3::new(0.02, 0.15, 1.015));
         pts.push(Vec3::new(-0.01, 0.05, 1.01));
         pts.push(Vec3::new(0.011, 0.05, 1.011));
-        let mut g = VoxelGrid::new(8, Vec3::new(0.03, 0.2, 0.03));
+        pts.push(Vec3::new(0.011, 0.25, 1.011)); // same column, next layer
+        pts.push(Vec3::new(99.0, 0.0, 0.0)); // beyond the extent: dropped
+        let mut g = VoxelGrid::new(8, Vec3::new(0.03, 0.2, 0.03), 5.0);
         g.build(&pts);
-        assert_eq!(g.len(), 2);
+        assert_eq!(g.len(), 3);
         let v = g.lookup(0, 0, 33).expect("occupied");
         assert_eq!(g.points_in(v), 3);
         let c = g.centroids.get(v);
@@ -208,12 +241,20 @@ mod tests {
             (c - Vec3::new(0.0137, 0.0833, 1.012)).length() < 1e-3,
             "{c}"
         );
+        assert!(g.lookup(0, 1, 33).is_some());
         assert!(g.lookup(5, 0, 33).is_none());
-        // Rebuilding clears the old keys.
+        // Rebuilding clears the old voxels.
         pts.clear();
         pts.push(Vec3::new(1.0, 1.0, 1.0));
         g.build(&pts);
         assert_eq!(g.len(), 1);
         assert!(g.lookup(0, 0, 33).is_none());
+    }
+
+    #[test]
+    fn fast_floor_matches_floor() {
+        for x in [-2.5f32, -1.0, -0.3, 0.0, 0.3, 1.0, 2.9999, 1e6, -1e6] {
+            assert_eq!(floor_i32(x), x.floor() as i32, "{x}");
+        }
     }
 }

@@ -1,0 +1,201 @@
+//! Ground-plane stage benches: `ground/frame` (the whole stage, steady state with IMU and prior) at
+//! 848x480 and 640x480 on synthetic rooms, and every step on its own at 848x480.
+//!
+//! Run: `cargo bench --bench ground -- --warm-up-time 1 --measurement-time 3`.
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use glam::Vec3;
+use mosts::cloud::deproject::{deproject_levelled, DeprojectParams, Points, RayTables};
+use mosts::cloud::grid::{update_grid, GridInput, OccupancyGrid};
+use mosts::cloud::mask::{mask_color, Resizer};
+use mosts::cloud::outlier::{OutlierFilter, OutlierParams};
+use mosts::cloud::pca::PcaRefiner;
+use mosts::cloud::ransac::{PlaneSearch, RansacParams};
+use mosts::cloud::segment::{classify, ClassifyParams};
+use mosts::cloud::voxel::VoxelGrid;
+use mosts::cloud::{GroundConfig, GroundOutput, GroundStage};
+use mosts::ingest::attitude::{levelled_from_camera, AttitudeConfig};
+use mosts::ingest::synthetic::{SyntheticCamera, SyntheticConfig, Truth};
+use mosts::ingest::{Frame, RgbImage};
+use mosts::util::rng::Rng;
+
+fn frames(width: u32, n: usize) -> Vec<Frame> {
+    let cfg = SyntheticConfig {
+        seed: 7,
+        width,
+        paced: false,
+        ..SyntheticConfig::default()
+    };
+    let mut cam = SyntheticCamera::new(&cfg).expect("synthetic camera");
+    let mut truth = Truth::default();
+    (0..n)
+        .map(|_| {
+            let mut f = Frame::default();
+            cam.render_into(&mut f, &mut truth).expect("render");
+            f
+        })
+        .collect()
+}
+
+fn bench_frame(c: &mut Criterion) {
+    let mut g = c.benchmark_group("ground");
+    for width in [848u32, 640] {
+        let fs = frames(width, 16);
+        let k = fs[0].intrinsics;
+        let cfg = GroundConfig::default();
+        let mut out = GroundOutput::new(&cfg, &k);
+        let mut stage = GroundStage::new(cfg, AttitudeConfig::default(), k).expect("stage");
+        for f in &fs {
+            stage.process(f, &mut out).expect("warm-up");
+        }
+        g.throughput(Throughput::Elements(1));
+        let mut i = 0usize;
+        g.bench_function(format!("frame/{width}x480"), |b| {
+            b.iter(|| {
+                // Replay the sequence (the prior carries from frame to frame, as on a robot);
+                // the attitude filter sees each frame's IMU samples once per pass.
+                let f = &fs[i % fs.len()];
+                i += 1;
+                stage.process(black_box(f), &mut out).expect("process");
+                black_box(out.counts.inliers)
+            })
+        });
+    }
+    g.finish();
+}
+
+fn bench_steps(c: &mut Criterion) {
+    let fs = frames(848, 2);
+    let f = &fs[1];
+    let k = f.intrinsics;
+    let cfg = GroundConfig::default();
+    // The reference result: plane and levelling from the full stage.
+    let mut out = GroundOutput::new(&cfg, &k);
+    let mut stage = GroundStage::new(cfg.clone(), AttitudeConfig::default(), k).expect("stage");
+    stage.process(&fs[0], &mut out).expect("process");
+    stage.process(f, &mut out).expect("process");
+    let lev = levelled_from_camera(out.gravity);
+    let plane_cam = out.plane.expect("plane");
+    let plane_lev = out.plane_levelled.expect("plane");
+
+    let rays = RayTables::new(&k);
+    let s = cfg.fit_stride_px as usize;
+    let max_points = (k.width as usize).div_ceil(s) * (k.height as usize).div_ceil(s);
+    let dp = DeprojectParams {
+        stride: s,
+        scale_m: f.depth.scale_m,
+        min_z_m: cfg.fit_min_range_m,
+        max_z_m: cfg.fit_max_range_m,
+    };
+    let mut pts = Points::with_capacity(max_points);
+    let mut vox = VoxelGrid::new(
+        max_points,
+        Vec3::new(cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m),
+        mosts::cloud::stage::fit_extent_m(&k, cfg.fit_max_range_m),
+    );
+    let mut cands = Points::with_capacity(max_points);
+    let op = OutlierParams {
+        radius_m: cfg.outlier_radius_m,
+        min_neighbors: cfg.outlier_min_neighbors,
+        voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
+    };
+    let filter = OutlierFilter::new(op);
+    deproject_levelled(&f.depth.data, &rays, dp, lev, &mut pts);
+    vox.build(&pts);
+    filter.run(&vox, &mut cands);
+    println!(
+        "848x480 step inputs: {} points, {} voxels, {} candidates",
+        pts.len(),
+        vox.len(),
+        cands.len()
+    );
+
+    let mut g = c.benchmark_group("ground/step");
+    g.bench_function("deproject", |b| {
+        b.iter(|| deproject_levelled(black_box(&f.depth.data), &rays, dp, lev, &mut pts))
+    });
+    g.bench_function("voxel", |b| b.iter(|| vox.build(black_box(&pts))));
+    g.bench_function("outlier", |b| {
+        b.iter(|| filter.run(black_box(&vox), &mut cands))
+    });
+    let rp = RansacParams {
+        iterations: cfg.ransac_iterations,
+        prior_iterations: cfg.ransac_prior_iterations,
+        max_rounds: cfg.ransac_max_rounds,
+        threshold_m: cfg.ransac_threshold_m,
+        eval_points: cfg.ransac_eval_points as usize,
+        seed_fraction: cfg.seed_fraction,
+        max_tilt_deg: cfg.max_tilt_imu_deg,
+        min_height_m: cfg.min_camera_height_m,
+        max_height_m: cfg.max_camera_height_m,
+        prior_max_angle_deg: cfg.prior_max_angle_deg,
+        prior_max_jump_m: cfg.prior_max_height_jump_m,
+        below_margin_m: cfg.below_margin_m,
+        max_below_fraction: cfg.max_below_fraction,
+        min_inliers: cfg.min_plane_inliers as usize,
+    };
+    let mut search = PlaneSearch::new(max_points, cfg.ransac_eval_points as usize);
+    g.bench_function("ransac_no_prior", |b| {
+        b.iter(|| {
+            let mut rng = Rng::new(1);
+            search.search(black_box(&cands), &rp, None, &mut rng)
+        })
+    });
+    g.bench_function("ransac_prior", |b| {
+        b.iter(|| {
+            let mut rng = Rng::new(1);
+            search.search(black_box(&cands), &rp, Some(plane_lev), &mut rng)
+        })
+    });
+    let mut pca = PcaRefiner::new();
+    g.bench_function("pca", |b| {
+        b.iter(|| pca.refine(black_box(&cands), plane_lev, cfg.ransac_threshold_m, 2))
+    });
+    let cp = ClassifyParams {
+        scale_m: f.depth.scale_m,
+        threshold_m: cfg.ground_threshold_m,
+        threshold_per_m: cfg.ground_threshold_per_m,
+    };
+    let mut col = vec![0f32; k.width as usize];
+    let mut labels = vec![0u8; (k.width * k.height) as usize];
+    g.bench_function("classify", |b| {
+        b.iter(|| {
+            classify(
+                black_box(&f.depth.data),
+                &rays,
+                Some(&plane_cam),
+                cp,
+                &mut col,
+                &mut labels,
+            )
+        })
+    });
+    let mut masked = vec![0u8; labels.len() * 3];
+    g.bench_function("mask", |b| {
+        b.iter(|| mask_color(black_box(&f.color.data), &labels, &mut masked))
+    });
+    let mut resizer = Resizer::new(k.width, k.height, 256, 256, cfg.network_resize);
+    let mut small = RgbImage::new(256, 256);
+    g.bench_function("resize", |b| {
+        b.iter(|| resizer.run(black_box(&masked), &mut small))
+    });
+    let mut grid = OccupancyGrid::new(&cfg.grid);
+    g.bench_function("grid", |b| {
+        b.iter(|| {
+            let gi = GridInput {
+                depth: &f.depth.data,
+                scale_m: f.depth.scale_m,
+                rays: &rays,
+                labels: &labels,
+                plane: &plane_cam,
+            };
+            update_grid(&mut grid, &cfg.grid, black_box(&gi))
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_frame, bench_steps);
+criterion_main!(benches);

@@ -1,0 +1,107 @@
+//! The ground-plane stage allocates nothing per frame after warm-up: a counting global allocator
+//! over many frames (synthetic rooms with IMU, a table scene that triggers the lowest-plane search,
+//! an all-zero depth frame, the prior path, log-odds fusion).
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use common::scene::{cluttered, d455_848, Aabb, Scene};
+use mosts::cloud::{GroundConfig, GroundOutput, GroundStage, GroundStatus};
+use mosts::ingest::attitude::AttitudeConfig;
+use mosts::ingest::synthetic::{SyntheticCamera, SyntheticConfig, Truth};
+use mosts::ingest::Frame;
+
+struct CountingAlloc;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; the counter is a thread-local Cell without destructor.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+fn allocs() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+#[test]
+fn steady_state_allocates_nothing() {
+    // Frames prepared before counting.
+    let scfg = SyntheticConfig {
+        seed: 3,
+        paced: false,
+        ..SyntheticConfig::default()
+    };
+    let mut cam = SyntheticCamera::new(&scfg).expect("camera");
+    let mut frames: Vec<Frame> = Vec::new();
+    let mut truth = Truth::default();
+    for _ in 0..12 {
+        let mut f = Frame::default();
+        cam.render_into(&mut f, &mut truth).expect("render");
+        frames.push(f);
+    }
+    let k = d455_848();
+    let mut table = Scene::new(k, 1.2, 35.0, 2.0);
+    table.boxes.push(Aabb::slab(1.2, 0.0, 1.5, 2.4, 2.2, 0.72));
+    table.wall_z_m = Some(3.5);
+    let mut t = table.render().frame;
+    let mut zero = cluttered(k, 0.5, 10.0, 0.0, 2).render().frame;
+    zero.depth.data.fill(0);
+    // Interleave: the zero frame breaks the plane (prior used), the table frame has no IMU.
+    let mut seq = Vec::new();
+    for (i, f) in frames.into_iter().enumerate() {
+        seq.push(f);
+        if i % 4 == 3 {
+            zero.seq = 100 + i as u64;
+            seq.push(zero.clone());
+        }
+    }
+    t.seq = 999;
+    seq.push(t);
+
+    for fusion in [false, true] {
+        let mut cfg = GroundConfig::default();
+        cfg.grid.fusion = fusion;
+        let mut out = GroundOutput::new(&cfg, &k);
+        let mut stage = GroundStage::new(cfg, AttitudeConfig::default(), k).expect("stage");
+        // Warm-up: one pass.
+        for f in &seq {
+            stage.process(f, &mut out).expect("process");
+        }
+        let mut flags = GroundStatus::OK;
+        let before = allocs();
+        for _ in 0..3 {
+            for f in &seq {
+                stage.process(f, &mut out).expect("process");
+                flags.insert(out.status);
+            }
+        }
+        let n = allocs() - before;
+        assert_eq!(n, 0, "fusion={fusion}: {n} allocations in the steady state");
+        // The frames did exercise the fallback paths.
+        assert!(
+            flags.contains(GroundStatus::PRIOR_USED | GroundStatus::NO_DEPTH),
+            "{flags}"
+        );
+    }
+}
