@@ -22,7 +22,7 @@ pub enum Command {
     /// Print the documented default configuration, or check a configuration file.
     Config(config_cmd::Args),
     /// Run the ground-plane stage on one RGB-D frame: plane, ground mask, masked image, grid.
-    Ground(ground::Args),
+    Ground(Box<ground::Args>),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -30,6 +30,6 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
-        Command::Ground(a) => ground::run(a),
+        Command::Ground(a) => ground::run(*a),
     }
 }
