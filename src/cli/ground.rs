@@ -100,7 +100,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
-    let mut frame = read_pair(&args.color, &args.depth, format, fx, fy, cx, cy)?;
+    // The reader's message already names the file and the OS error; no cause chain needed.
+    let mut frame = read_pair(&args.color, &args.depth, format, fx, fy, cx, cy)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     if frame.depth.data.iter().all(|&v| v == 0) {
         bail!(
             "{}: no valid depth (every pixel is 0), nothing to fit",
