@@ -94,6 +94,7 @@ fn bench_steps(c: &mut Criterion) {
         max_points,
         Vec3::new(cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m),
         mosts::cloud::stage::fit_extent_m(&k, cfg.fit_max_range_m),
+        (k.width as usize).div_ceil(s),
     );
     let mut cands = Points::with_capacity(max_points);
     let op = OutlierParams {

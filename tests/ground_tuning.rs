@@ -28,24 +28,29 @@ fn outlier_and_range_settings() {
         }
         seqs.push(frames);
     }
-    println!("radius_m k max_range_m | mean_err_deg max_err_deg | cand/voxel | mean_ms (total) outlier_ms");
-    for &(r, k, range) in &[
-        (0.0f32, 0u32, 5.0f32),
-        (0.03, 1, 5.0),
-        (0.03, 2, 5.0),
-        (0.03, 3, 5.0),
-        (0.05, 2, 5.0),
-        (0.05, 3, 5.0),
-        (0.05, 4, 5.0),
-        (0.04, 2, 5.0),
-        (0.04, 3, 5.0),
-        (0.05, 2, 4.0),
-        (0.05, 2, 3.5),
+    println!(
+        "radius_m k max_range_m stride | mean_err_deg max_err_deg | cand/voxel | voxels | mean_ms (total) voxel+outlier_ms"
+    );
+    for &(r, k, range, stride) in &[
+        (0.0f32, 0u32, 5.0f32, 2u32),
+        (0.03, 1, 5.0, 2),
+        (0.03, 2, 5.0, 2),
+        (0.03, 3, 5.0, 2),
+        (0.05, 2, 5.0, 2),
+        (0.05, 3, 5.0, 2),
+        (0.04, 2, 5.0, 2),
+        (0.05, 2, 4.0, 2),
+        (0.03, 2, 5.0, 3),
+        (0.03, 2, 5.0, 4),
+        (0.05, 2, 5.0, 3),
+        (0.05, 2, 5.0, 4),
+        (0.05, 1, 5.0, 4),
     ] {
         let cfg = GroundConfig {
             outlier_radius_m: r,
             outlier_min_neighbors: k,
             fit_max_range_m: range,
+            fit_stride_px: stride,
             ..GroundConfig::default()
         };
         let kk = seqs[0][0].0.intrinsics;
@@ -66,15 +71,16 @@ fn outlier_and_range_settings() {
             max_err = max_err.max(e);
             n += 1;
             t_total += out.timings.total_ns;
-            t_outlier += out.timings.outlier_ns;
+            t_outlier += out.timings.outlier_ns + out.timings.voxel_ns;
             cands += out.counts.candidates;
             voxels += out.counts.voxels;
         }
         println!(
-            "{r:.2} {k} {range:.1} | {:.3} {:.3} | {:.3} | {:.2} {:.2}",
+            "{r:.2} {k} {range:.1} {stride} | {:.3} {:.3} | {:.3} | {} | {:.2} {:.2}",
             sum_err / n as f32,
             max_err,
             cands as f64 / voxels as f64,
+            voxels / n,
             t_total as f64 * 1e-6 / n as f64,
             t_outlier as f64 * 1e-6 / n as f64
         );

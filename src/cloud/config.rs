@@ -25,8 +25,11 @@ pub enum ResizeFilter {
 #[serde(deny_unknown_fields, default)]
 pub struct GroundConfig {
     /// Plane fit: use every n-th pixel in x and y. The voxel grid keeps one point per 3 cm cell, so
-    /// sampling every 2nd pixel changes nothing while the pixel spacing stays under the voxel size
-    /// (at 848x480, stride 2 stays under 3 cm up to 6 m). Classification still uses every pixel.
+    /// subsampling changes nothing while the pixel spacing stays under the voxel size (at 848x480,
+    /// fx = 446 px, stride 4 stays under 3 cm up to 3.3 m); farther, the already noisy floor thins
+    /// out. Measured on the synthetic rooms (tests/ground_tuning.rs) stride 4 fits as well as
+    /// stride 2 (mean normal error 0.17 vs 0.21 degrees) at well under half the voxel and outlier
+    /// cost. Classification still uses every pixel.
     pub fit_stride_px: u32,
     /// Plane fit: ignore points closer than this (metres along z).
     pub fit_min_range_m: f32,
@@ -39,6 +42,11 @@ pub struct GroundConfig {
     /// Voxel size along levelled z (forward), metres.
     pub voxel_z_m: f32,
     /// Radius outlier removal: neighbour radius between voxel centroids, metres.
+    ///
+    /// Defaults chosen with tests/ground_tuning.rs (24 synthetic frames, 4 rooms, IMU on): with
+    /// stride 4, r = 0.05 m and k = 1 gave mean / max normal error 0.17 / 0.39 degrees keeping 86%
+    /// of the voxels, at the lowest cost; k = 2 was 0.19 / 0.42 keeping 66%; r = 0.03 m, k = 2
+    /// removed so much (85% of the voxels) that a table-top scene lost its floor.
     pub outlier_radius_m: f32,
     /// Radius outlier removal: a voxel with fewer neighbours than this within the radius is dropped.
     pub outlier_min_neighbors: u32,
@@ -99,14 +107,14 @@ pub struct GroundConfig {
 impl Default for GroundConfig {
     fn default() -> Self {
         Self {
-            fit_stride_px: 2,
+            fit_stride_px: 4,
             fit_min_range_m: 0.2,
             fit_max_range_m: 5.0,
             voxel_x_m: 0.03,
             voxel_y_m: 0.2,
             voxel_z_m: 0.03,
-            outlier_radius_m: 0.03,
-            outlier_min_neighbors: 2,
+            outlier_radius_m: 0.05,
+            outlier_min_neighbors: 1,
             seed_fraction: 0.5,
             ransac_iterations: 200,
             ransac_prior_iterations: 40,

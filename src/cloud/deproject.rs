@@ -18,6 +18,10 @@ pub struct Points {
     pub y: Vec<f32>,
     /// z coordinates, metres.
     pub z: Vec<f32>,
+    /// Sampled image column of each point (`u / stride`), filled by [`deproject_levelled`] so
+    /// that the voxel grid can reuse the voxel of the point one sampled row above; empty when
+    /// the points do not come from an image.
+    pub col: Vec<u16>,
 }
 
 impl Points {
@@ -27,6 +31,7 @@ impl Points {
             x: Vec::with_capacity(n),
             y: Vec::with_capacity(n),
             z: Vec::with_capacity(n),
+            col: Vec::with_capacity(n),
         }
     }
 
@@ -45,6 +50,7 @@ impl Points {
         self.x.clear();
         self.y.clear();
         self.z.clear();
+        self.col.clear();
     }
 
     /// Append a point (callers size the capacity in `new`, so this does not allocate).
@@ -130,6 +136,7 @@ pub fn deproject_levelled(
             let z = raw as f32 * params.scale_m;
             let ray = rays.xn[u] * c0 + base;
             out.push(z * ray);
+            out.col.push((u / stride).min(u16::MAX as usize) as u16);
         }
     }
     any

@@ -127,7 +127,7 @@ mod tests {
             }
         }
         pts.push(Vec3::new(2.0, 0.0, 3.0)); // a lone reflection
-        let mut g = VoxelGrid::new(1000, size, 5.0);
+        let mut g = VoxelGrid::new(1000, size, 5.0, 1);
         g.build(&pts);
         let mut out = Points::with_capacity(1000);
         let params = OutlierParams {

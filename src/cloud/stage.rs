@@ -224,6 +224,7 @@ impl GroundStage {
                 max_points,
                 Vec3::new(cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m),
                 fit_extent_m(&intrinsics, cfg.fit_max_range_m),
+                w.div_ceil(s),
             ),
             outlier: OutlierFilter::new(OutlierParams {
                 radius_m: cfg.outlier_radius_m,

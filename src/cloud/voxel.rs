@@ -43,6 +43,8 @@ pub struct VoxelGrid {
     sum_z: Vec<f32>,
     count: Vec<u32>,
     max_voxels: usize,
+    /// Per sampled image column: the last voxel seen there (`iz`, `iy`, `ix`, index).
+    row_cache: Vec<(i32, i32, i32, u32)>,
     /// Integer coordinates of each voxel.
     pub ix: Vec<i32>,
     /// See `ix`.
@@ -55,8 +57,9 @@ pub struct VoxelGrid {
 
 impl VoxelGrid {
     /// A grid for up to `max_points` points per frame with voxel `size` (x, y, z) metres, for
-    /// points within `extent_m` of the origin horizontally (farther points are dropped).
-    pub fn new(max_points: usize, size: Vec3, extent_m: f32) -> Self {
+    /// points within `extent_m` of the origin horizontally (farther points are dropped), from
+    /// images with up to `max_cols` sampled columns.
+    pub fn new(max_points: usize, size: Vec3, extent_m: f32, max_cols: usize) -> Self {
         let n = max_points.max(1);
         let half = (extent_m / size.x.min(size.z)).ceil().clamp(1.0, 8192.0) as i32;
         let cols = 2 * half + 1;
@@ -72,6 +75,7 @@ impl VoxelGrid {
             sum_z: Vec::with_capacity(n),
             count: Vec::with_capacity(n),
             max_voxels: n,
+            row_cache: vec![(i32::MIN, 0, 0, 0); max_cols.max(1)],
             ix: Vec::with_capacity(n),
             iy: Vec::with_capacity(n),
             iz: Vec::with_capacity(n),
@@ -145,19 +149,36 @@ impl VoxelGrid {
     /// voxel capacity, are dropped.
     pub fn build(&mut self, pts: &Points) {
         self.clear();
+        self.row_cache.fill((i32::MIN, 0, 0, 0));
+        let use_cache = pts.col.len() == pts.len();
         let mut last = (i32::MIN, 0, 0);
         let mut last_voxel = 0usize;
-        for ((&x, &y), &z) in pts.x.iter().zip(&pts.y).zip(&pts.z) {
+        for (i, ((&x, &y), &z)) in pts.x.iter().zip(&pts.y).zip(&pts.z).enumerate() {
             let ix = floor_i32(x * self.inv_size.x);
             let iy = floor_i32(y * self.inv_size.y);
             let iz = floor_i32(z * self.inv_size.z);
-            // Neighbouring pixels mostly fall into the same voxel: skip the lookup for runs.
+            // Neighbouring pixels mostly fall into the same voxel as the previous point or as the
+            // point one sampled row above: skip the lookup for those.
             if (ix, iy, iz) != last {
-                match self.find_or_insert(ix, iy, iz) {
-                    Some(v) => last_voxel = v,
-                    None => continue,
+                let slot = if use_cache {
+                    (pts.col[i] as usize).min(self.row_cache.len() - 1)
+                } else {
+                    0
+                };
+                let c = self.row_cache[slot];
+                if use_cache && (c.0, c.1, c.2) == (iz, iy, ix) {
+                    last_voxel = c.3 as usize;
+                } else {
+                    match self.find_or_insert(ix, iy, iz) {
+                        Some(v) => last_voxel = v,
+                        None => continue,
+                    }
                 }
                 last = (ix, iy, iz);
+            }
+            if use_cache {
+                let slot = (pts.col[i] as usize).min(self.row_cache.len() - 1);
+                self.row_cache[slot] = (iz, iy, ix, last_voxel as u32);
             }
             self.sum_x[last_voxel] += x;
             self.sum_y[last_voxel] += y;
@@ -231,7 +252,7 @@ mod tests {
         pts.push(Vec3::new(0.011, 0.05, 1.011));
         pts.push(Vec3::new(0.011, 0.25, 1.011)); // same column, next layer
         pts.push(Vec3::new(99.0, 0.0, 0.0)); // beyond the extent: dropped
-        let mut g = VoxelGrid::new(8, Vec3::new(0.03, 0.2, 0.03), 5.0);
+        let mut g = VoxelGrid::new(8, Vec3::new(0.03, 0.2, 0.03), 5.0, 1);
         g.build(&pts);
         assert_eq!(g.len(), 3);
         let v = g.lookup(0, 0, 33).expect("occupied");
