@@ -64,17 +64,28 @@ impl OutlierFilter {
 
     /// Write the centroids of the surviving voxels of `grid` into `out`.
     pub fn run(&self, grid: &VoxelGrid, out: &mut Points) {
+        self.run_below(grid, f32::NEG_INFINITY, out);
+    }
+
+    /// Like [`OutlierFilter::run`] for the voxels whose centroid has levelled `y >= min_y` only
+    /// (at or below a height cut; y points down); the others are neither tested nor written.
+    pub fn run_below(&self, grid: &VoxelGrid, min_y: f32, out: &mut Points) {
         out.clear();
         let c = &grid.centroids;
         let need = self.params.min_neighbors;
         if need == 0 {
             for v in 0..grid.len() {
-                out.push(c.get(v));
+                if c.y[v] >= min_y {
+                    out.push(c.get(v));
+                }
             }
             return;
         }
         let r2 = self.params.radius_m * self.params.radius_m;
         for v in 0..grid.len() {
+            if c.y[v] < min_y {
+                continue;
+            }
             let p = c.get(v);
             let (ix, iy, iz) = (grid.ix[v], grid.iy[v], grid.iz[v]);
             // Points in the same voxel as `p` do not count: they are one centroid.

@@ -192,6 +192,7 @@ pub struct GroundStage {
     points: Points,
     voxels: VoxelGrid,
     outlier: OutlierFilter,
+    heights: Vec<f32>,
     candidates: Points,
     search: PlaneSearch,
     pca: PcaRefiner,
@@ -231,6 +232,7 @@ impl GroundStage {
                 min_neighbors: cfg.outlier_min_neighbors,
                 voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
             }),
+            heights: Vec::with_capacity(max_points),
             candidates: Points::with_capacity(max_points),
             search: PlaneSearch::new(max_points, eval),
             pca: PcaRefiner::new(),
@@ -339,7 +341,18 @@ impl GroundStage {
         // 3. Voxel grid, 4. outlier removal.
         self.voxels.build(&self.points);
         let t_voxel = Instant::now();
-        self.outlier.run(&self.voxels, &mut self.candidates);
+        // Outlier removal runs only on the voxels up to two layers above the lowest
+        // `seed_fraction` of all voxels: what lies higher (upper walls, furniture tops, ceiling)
+        // can neither seed RANSAC nor be a floor inlier, and filtering it was most of the stage's
+        // time. The two layers keep the whole noisy floor when it holds most of the voxels (a cut
+        // at the median would keep only its lower half and bias the PCA plane downwards).
+        let cut_y = seed_cut_y(
+            &self.voxels.centroids.y,
+            cfg.seed_fraction,
+            &mut self.heights,
+        ) - 2.0 * cfg.voxel_y_m;
+        self.outlier
+            .run_below(&self.voxels, cut_y, &mut self.candidates);
         let t_outlier = Instant::now();
 
         // 5. RANSAC on the lowest candidates, 6. PCA refinement.
@@ -526,6 +539,20 @@ impl GroundStage {
         }
         Ok(())
     }
+}
+
+/// The levelled `y` at or below which (y points down) the lowest `fraction` of `ys` lie;
+/// `-inf` when empty. `scratch` holds a copy (linear-time selection, not a sort).
+fn seed_cut_y(ys: &[f32], fraction: f32, scratch: &mut Vec<f32>) -> f32 {
+    if ys.is_empty() {
+        return f32::NEG_INFINITY;
+    }
+    scratch.clear();
+    scratch.extend(ys.iter().map(|&y| -y));
+    let n = scratch.len();
+    let k = ((n as f32 * fraction).ceil() as usize).clamp(1, n) - 1;
+    let (_, kth, _) = scratch.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    -*kth
 }
 
 /// The farthest a point within the fit range can be from the camera: `max_z` times the longest
