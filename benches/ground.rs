@@ -118,8 +118,15 @@ fn bench_steps(c: &mut Criterion) {
         b.iter(|| deproject_levelled(black_box(&f.depth.data), &rays, dp, lev, &mut pts))
     });
     g.bench_function("voxel", |b| b.iter(|| vox.build(black_box(&pts))));
-    g.bench_function("outlier", |b| {
+    g.bench_function("outlier_all_voxels", |b| {
         b.iter(|| filter.run(black_box(&vox), &mut cands))
+    });
+    // As in the stage: only the voxels up to two layers above the lowest half.
+    let mut ys: Vec<f32> = vox.centroids.y.iter().map(|&y| -y).collect();
+    let kth = ys.len() / 2;
+    let cut = -*ys.select_nth_unstable_by(kth, |a, b| a.total_cmp(b)).1 - 2.0 * cfg.voxel_y_m;
+    g.bench_function("outlier", |b| {
+        b.iter(|| filter.run_below(black_box(&vox), cut, &mut cands))
     });
     let rp = RansacParams {
         iterations: cfg.ransac_iterations,

@@ -291,8 +291,8 @@ pub struct GridConfig {
     pub obstacle_min_height_m: f32,
     /// Obstacle points end at the robot's height (anything higher cannot be hit), metres.
     pub robot_height_m: f32,
-    /// Use every n-th pixel in x and y for the grid (stride 2 keeps the pixel footprint under one
-    /// 5 cm cell up to 5 m at 848x480).
+    /// Use every n-th pixel in x and y for the grid (stride 3 keeps the pixel spacing under one
+    /// 5 cm cell up to 7.4 m at 848x480, fx = 446 px, and 5.6 m at 640x480: the whole grid).
     pub stride_px: u32,
     /// Single frame: a cell needs this many obstacle points to be occupied.
     pub min_hits: u32,
@@ -321,7 +321,7 @@ impl Default for GridConfig {
             size_y_m: 10.0,
             obstacle_min_height_m: 0.05,
             robot_height_m: 1.8,
-            stride_px: 2,
+            stride_px: 3,
             min_hits: 2,
             fusion: false,
             log_odds_hit: 0.85,

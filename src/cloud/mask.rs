@@ -123,14 +123,24 @@ impl Resizer {
             let trow = &mut self.tmp[y * dw * 3..(y + 1) * dw * 3];
             for x in 0..dw {
                 let s0 = self.tx.start[x] as usize;
-                let n = self.tx.len[x] as usize;
-                let w = &self.tx.weights[x * mt..x * mt + n];
+                let w = &self.tx.weights[x * mt..(x + 1) * mt];
                 let (mut r, mut g, mut b) = (0.0f32, 0.0f32, 0.0f32);
-                for (k, &wk) in w.iter().enumerate() {
-                    let p = &srow[(s0 + k) * 3..(s0 + k) * 3 + 3];
-                    r += wk * p[0] as f32;
-                    g += wk * p[1] as f32;
-                    b += wk * p[2] as f32;
+                if s0 + mt <= sw {
+                    // Fixed trip count (unused taps weigh 0): unrolled, no per-tap bounds checks.
+                    let px = &srow[s0 * 3..(s0 + mt) * 3];
+                    for (p, &wk) in px.chunks_exact(3).zip(w) {
+                        r += wk * p[0] as f32;
+                        g += wk * p[1] as f32;
+                        b += wk * p[2] as f32;
+                    }
+                } else {
+                    let n = self.tx.len[x] as usize;
+                    for (k, &wk) in w[..n].iter().enumerate() {
+                        let p = &srow[(s0 + k) * 3..(s0 + k) * 3 + 3];
+                        r += wk * p[0] as f32;
+                        g += wk * p[1] as f32;
+                        b += wk * p[2] as f32;
+                    }
                 }
                 trow[x * 3] = r;
                 trow[x * 3 + 1] = g;
