@@ -86,10 +86,8 @@ pub struct Resizer {
     dst_h: usize,
     tx: Taps,
     ty: Taps,
-    /// Horizontally resampled rows, f32, `src_h * dst_w * 3`.
+    /// One vertically blended source row, f32, `src_w * 3`.
     tmp: Vec<f32>,
-    /// One destination row being accumulated, f32.
-    acc: Vec<f32>,
 }
 
 impl Resizer {
@@ -108,63 +106,62 @@ impl Resizer {
             dst_h: dh,
             tx: Taps::new(sw, dw, filter),
             ty: Taps::new(sh, dh, filter),
-            tmp: vec![0.0; sh * dw * 3],
-            acc: vec![0.0; dw * 3],
+            tmp: vec![0.0; sw * 3],
         }
     }
 
     /// Resample `src` (RGB8, the source size) into `dst` (RGB8, the destination size).
+    ///
+    /// Vertical pass first, one destination row at a time: the source rows it covers are blended
+    /// into one f32 row (contiguous, vectorises, stays in L1), then the horizontal taps run on that
+    /// row only. Scalar tap work is `dst_h` rows instead of `src_h`.
+    /// A `src` shorter than the source size leaves `dst` black (the stage checks sizes first).
     pub fn run(&mut self, src: &[u8], dst: &mut RgbImage) {
         let (sw, dw) = (self.src_w, self.dst_w);
         dst.reshape(self.dst_w as u32, self.dst_h as u32);
-        let mt = self.tx.max_taps;
-        for y in 0..self.src_h {
-            let srow = &src[y * sw * 3..(y + 1) * sw * 3];
-            let trow = &mut self.tmp[y * dw * 3..(y + 1) * dw * 3];
-            for x in 0..dw {
-                let s0 = self.tx.start[x] as usize;
-                let w = &self.tx.weights[x * mt..(x + 1) * mt];
-                let (mut r, mut g, mut b) = (0.0f32, 0.0f32, 0.0f32);
-                if s0 + mt <= sw {
+        if src.len() < sw * self.src_h * 3 {
+            dst.data.fill(0);
+            return;
+        }
+        let src_len = sw * 3;
+        let (mtx, mty) = (self.tx.max_taps, self.ty.max_taps);
+        for y in 0..self.dst_h {
+            let s0 = self.ty.start[y] as usize;
+            let n = self.ty.len[y] as usize;
+            let wy = &self.ty.weights[y * mty..y * mty + n];
+            let row = &mut self.tmp[..src_len];
+            row.fill(0.0);
+            for (k, &wk) in wy.iter().enumerate() {
+                let srow = &src[(s0 + k) * src_len..(s0 + k + 1) * src_len];
+                for (a, &v) in row.iter_mut().zip(srow) {
+                    *a += wk * v as f32;
+                }
+            }
+            let drow = &mut dst.data[y * dw * 3..(y + 1) * dw * 3];
+            for (x, o) in drow.chunks_exact_mut(3).enumerate() {
+                let x0 = self.tx.start[x] as usize;
+                let w = &self.tx.weights[x * mtx..(x + 1) * mtx];
+                let (mut r, mut g, mut b) = (0.5f32, 0.5f32, 0.5f32);
+                if x0 + mtx <= sw {
                     // Fixed trip count (unused taps weigh 0): unrolled, no per-tap bounds checks.
-                    let px = &srow[s0 * 3..(s0 + mt) * 3];
+                    let px = &row[x0 * 3..(x0 + mtx) * 3];
                     for (p, &wk) in px.chunks_exact(3).zip(w) {
-                        r += wk * p[0] as f32;
-                        g += wk * p[1] as f32;
-                        b += wk * p[2] as f32;
+                        r += wk * p[0];
+                        g += wk * p[1];
+                        b += wk * p[2];
                     }
                 } else {
                     let n = self.tx.len[x] as usize;
                     for (k, &wk) in w[..n].iter().enumerate() {
-                        let p = &srow[(s0 + k) * 3..(s0 + k) * 3 + 3];
-                        r += wk * p[0] as f32;
-                        g += wk * p[1] as f32;
-                        b += wk * p[2] as f32;
+                        let p = &row[(x0 + k) * 3..(x0 + k) * 3 + 3];
+                        r += wk * p[0];
+                        g += wk * p[1];
+                        b += wk * p[2];
                     }
                 }
-                trow[x * 3] = r;
-                trow[x * 3 + 1] = g;
-                trow[x * 3 + 2] = b;
-            }
-        }
-        let mt = self.ty.max_taps;
-        let row_len = dw * 3;
-        for y in 0..self.dst_h {
-            let s0 = self.ty.start[y] as usize;
-            let n = self.ty.len[y] as usize;
-            let w = &self.ty.weights[y * mt..y * mt + n];
-            let drow = &mut dst.data[y * row_len..(y + 1) * row_len];
-            // Accumulate whole source rows (taps outer, columns inner: the inner loop vectorises).
-            let acc = &mut self.acc[..row_len];
-            acc.fill(0.5);
-            for (k, &wk) in w.iter().enumerate() {
-                let src_row = &self.tmp[(s0 + k) * row_len..(s0 + k + 1) * row_len];
-                for (a, &t) in acc.iter_mut().zip(src_row) {
-                    *a += wk * t;
-                }
-            }
-            for (o, &a) in drow.iter_mut().zip(acc.iter()) {
-                *o = a.clamp(0.0, 255.0) as u8;
+                o[0] = r.clamp(0.0, 255.0) as u8;
+                o[1] = g.clamp(0.0, 255.0) as u8;
+                o[2] = b.clamp(0.0, 255.0) as u8;
             }
         }
     }
