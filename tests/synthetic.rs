@@ -387,3 +387,140 @@ fn write_previews() {
         save("truth", &label_rgb);
     }
 }
+
+/// CPU time of this thread in seconds (utime + stime from /proc; Linux only, 10 ms ticks).
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Prints the CPU time per rendered frame (not an assertion: speed lives in the bench). Run with
+/// `cargo test --release --test synthetic -- --ignored --nocapture cpu_time`.
+#[test]
+#[ignore]
+fn cpu_time_per_frame() {
+    for (w, h, objects) in [(848u32, 480u32, true), (640, 480, true), (848, 480, false)] {
+        let mut c = SyntheticConfig {
+            width: w,
+            height: h,
+            ..cfg(1)
+        };
+        if !objects {
+            (c.table_count, c.furniture_count, c.small_object_count) = (0, 0, 0);
+        }
+        let mut cam = SyntheticCamera::new(&c).expect("camera");
+        let (mut frame, mut truth) = (Frame::default(), Truth::default());
+        cam.render_into(&mut frame, &mut truth).expect("warm-up");
+        let n = 90;
+        let t0 = thread_cpu_s().unwrap_or(0.0);
+        for _ in 0..n {
+            cam.render_into(&mut frame, &mut truth).expect("render");
+        }
+        let t1 = thread_cpu_s().unwrap_or(0.0);
+        println!(
+            "{w}x{h}{}: {:.2} ms CPU per frame over {n} frames",
+            if objects { "" } else { " (empty room)" },
+            (t1 - t0) * 1e3 / n as f64
+        );
+    }
+}
+
+/// `$MOSTS_SHARED`, then `<crate>/../shared`, then `/work/shared`.
+fn shared_dir() -> Option<std::path::PathBuf> {
+    let crate_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::env::var_os("MOSTS_SHARED")
+        .map(std::path::PathBuf::from)
+        .into_iter()
+        .chain([crate_dir.join("../shared"), "/work/shared".into()])
+        .find(|p| p.is_dir())
+}
+
+#[test]
+fn image_textures_are_used_and_bad_files_skipped() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let class_dir = tmp.path().join("Checker");
+    std::fs::create_dir_all(&class_dir).expect("mkdir");
+    let mut px = vec![0u8; 32 * 32 * 3];
+    for (i, p) in px.chunks_exact_mut(3).enumerate() {
+        let on = ((i % 32) / 4 + (i / 32) / 4) % 2 == 0;
+        p.copy_from_slice(if on { &[250, 250, 250] } else { &[120, 40, 40] });
+    }
+    image::save_buffer(
+        class_dir.join("a.png"),
+        &px,
+        32,
+        32,
+        image::ExtendedColorType::Rgb8,
+    )
+    .expect("png");
+    std::fs::write(class_dir.join("broken.png"), b"not a png").expect("write");
+    let c = SyntheticConfig {
+        texture_dir: tmp.path().display().to_string(),
+        image_texture_probability: 1.0,
+        ..cfg(2)
+    };
+    let cam = SyntheticCamera::new(&c).expect("camera");
+    assert!(
+        cam.scene().floor_pattern.is_none(),
+        "floor uses the image texture"
+    );
+    let skipped = cam.skipped_textures();
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    assert!(skipped[0].0.ends_with("broken.png"));
+}
+
+/// With the shared texture photos present, render a room with a photographed floor and save it.
+#[test]
+fn shared_photo_floor_preview() {
+    let Some(shared) = shared_dir() else {
+        println!("skipping: no shared/ folder (set MOSTS_SHARED)");
+        return;
+    };
+    let dir = shared.join("textures/ambientcg/WoodFloor");
+    if !dir.is_dir() {
+        println!("skipping: {} absent", dir.display());
+        return;
+    }
+    let c = SyntheticConfig {
+        texture_dir: dir.display().to_string(),
+        image_texture_probability: 1.0,
+        ..cfg(3)
+    };
+    let mut cam = SyntheticCamera::new(&c).expect("camera");
+    assert!(cam.scene().floor_pattern.is_none());
+    let (mut frame, mut truth) = (Frame::default(), Truth::default());
+    cam.render_into(&mut frame, &mut truth).expect("render");
+    let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/synthetic");
+    std::fs::create_dir_all(&out).expect("mkdir");
+    image::save_buffer(
+        out.join("photo_floor_color.png"),
+        &frame.color.data,
+        frame.color.width,
+        frame.color.height,
+        image::ExtendedColorType::Rgb8,
+    )
+    .expect("write preview");
+}
+
+#[test]
+fn paced_stream_delivers_in_order() {
+    let c = SyntheticConfig {
+        paced: true,
+        fps: 200.0,
+        frames: 3,
+        width: 64,
+        height: 48,
+        ..cfg(6)
+    };
+    let mut cam = SyntheticCamera::new(&c).expect("camera");
+    let mut f = Frame::default();
+    let mut stamps = Vec::new();
+    while cam.next_into(&mut f).expect("frame") == Next::Frame {
+        stamps.push(f.capture_ns);
+        assert_eq!(cam.truth().seq, f.seq);
+    }
+    assert_eq!(stamps, vec![1_000_000_000, 1_005_000_000, 1_010_000_000]);
+}

@@ -3,6 +3,7 @@
 pub mod config_cmd;
 pub mod ground;
 pub mod logging;
+pub mod record;
 
 use clap::{Parser, Subcommand};
 
@@ -23,6 +24,8 @@ pub enum Command {
     Config(config_cmd::Args),
     /// Run the ground-plane stage on one RGB-D frame: plane, ground mask, masked image, grid.
     Ground(Box<ground::Args>),
+    /// Record frames (today: the synthetic camera, with ground truth) in the replay format.
+    Record(record::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -31,5 +34,6 @@ pub fn run() -> anyhow::Result<()> {
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
         Command::Ground(a) => ground::run(*a),
+        Command::Record(a) => record::run(a),
     }
 }

@@ -14,12 +14,42 @@ use crate::util::rng::Rng;
 /// One level of a mip chain.
 #[derive(Debug, Clone)]
 struct Level {
-    /// Side length in texels (power of two).
+    /// Side length in texels (power of two, at least 4).
     size: u32,
-    /// log2(size): texel index = (y << shift) | x.
+    /// log2(size).
     shift: u32,
-    /// `size * size` RGB texels.
-    texels: Vec<[u8; 3]>,
+    /// `size * size` texels, RGB in the low three bytes (one aligned load per lookup), stored in
+    /// 4 x 4 blocks of 64 bytes (one cache line) so that perspective-skewed walks over the floor
+    /// touch few lines; see [`Level::index`].
+    texels: Vec<u32>,
+}
+
+impl Level {
+    /// Position of texel (x, y) in the blocked layout.
+    #[inline(always)]
+    fn index(&self, x: u32, y: u32) -> usize {
+        let block = ((y >> 2) << (self.shift - 2)) | (x >> 2);
+        ((block << 4) | ((y & 3) << 2) | (x & 3)) as usize
+    }
+
+    fn from_rows(size: u32, rows: &[u32]) -> Self {
+        let mut l = Self {
+            size,
+            shift: size.trailing_zeros(),
+            texels: vec![0; (size * size) as usize],
+        };
+        for y in 0..size {
+            for x in 0..size {
+                let i = l.index(x, y);
+                l.texels[i] = rows[(y * size + x) as usize];
+            }
+        }
+        l
+    }
+
+    fn at(&self, x: u32, y: u32) -> [u8; 4] {
+        self.texels[self.index(x, y)].to_le_bytes()
+    }
 }
 
 /// A baked, seamlessly tiling texture with its mip chain.
@@ -346,8 +376,10 @@ impl Texture {
     }
 
     /// A texture from an RGB8 image (`width` x `height`, `data` 3 bytes a pixel) that covers
-    /// `tile_m` metres; it is resampled (nearest) to the next power-of-two square.
+    /// `tile_m` metres; it is resampled (nearest) to the next power-of-two square. Pixels missing
+    /// from a too-short `data` read as black.
     pub fn from_rgb8(width: u32, height: u32, data: &[u8], tile_m: f32) -> Self {
+        let (width, height) = (width.max(1), height.max(1));
         let size = width.max(height).next_power_of_two().clamp(4, 2048);
         let mut texels = Vec::with_capacity((size * size) as usize);
         for y in 0..size {
@@ -355,7 +387,8 @@ impl Texture {
             for x in 0..size {
                 let sx = (x as u64 * width as u64 / size as u64) as usize;
                 let i = (sy * width as usize + sx) * 3;
-                texels.push([data[i], data[i + 1], data[i + 2]]);
+                let px = data.get(i..i + 3).unwrap_or(&[0, 0, 0]);
+                texels.push([px[0], px[1], px[2]]);
             }
         }
         Self::from_level0(size, texels, tile_m / size as f32)
@@ -363,13 +396,12 @@ impl Texture {
 
     fn from_level0(size: u32, texels: Vec<[u8; 3]>, texel_m: f32) -> Self {
         let mean_luma = texels.iter().map(|&t| luma(t)).sum::<f32>() / texels.len().max(1) as f32;
-        let mut levels = vec![Level {
-            size,
-            shift: size.trailing_zeros(),
-            texels,
-        }];
+        let pack = |t: [u8; 3]| u32::from_le_bytes([t[0], t[1], t[2], 0]);
+        let rows: Vec<u32> = texels.iter().map(|&t| pack(t)).collect();
+        let mut levels = vec![Level::from_rows(size, &rows)];
+        // Mip levels down to 4 x 4 (the block size).
         while let Some(prev) = levels.last() {
-            if prev.size <= 1 {
+            if prev.size <= 4 {
                 break;
             }
             let s = prev.size / 2;
@@ -378,23 +410,19 @@ impl Texture {
                 for x in 0..s {
                     let mut acc = [0u32; 3];
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let p = prev.texels[(((2 * y + dy) << prev.shift) | (2 * x + dx)) as usize];
+                        let p = prev.at(2 * x + dx, 2 * y + dy);
                         for c in 0..3 {
                             acc[c] += p[c] as u32;
                         }
                     }
-                    t.push([
+                    t.push(pack([
                         ((acc[0] + 2) / 4) as u8,
                         ((acc[1] + 2) / 4) as u8,
                         ((acc[2] + 2) / 4) as u8,
-                    ]);
+                    ]));
                 }
             }
-            levels.push(Level {
-                size: s,
-                shift: s.trailing_zeros(),
-                texels: t,
-            });
+            levels.push(Level::from_rows(s, &t));
         }
         let inv_texel = (0..levels.len())
             .map(|l| 1.0 / ((1u32 << l) as f32 * texel_m))
@@ -414,19 +442,36 @@ impl Texture {
     /// Texel at world coordinates (s, t) metres for a pixel footprint of `footprint_m` metres.
     #[inline]
     pub fn sample(&self, s: f32, t: f32, footprint_m: f32) -> [u8; 3] {
-        let ratio = footprint_m * self.inv_texel[0];
-        // floor(log2(ratio)) from the float's exponent; ratios below 1 use level 0.
-        let lvl = if ratio > 1.0 {
-            (((ratio.to_bits() >> 23) as i32 - 127).max(0) as usize).min(self.levels.len() - 1)
+        let r = footprint_m * self.inv_texel[0];
+        self.sample_sq(s, t, r * r)
+    }
+
+    /// Like [`Self::sample`] with the squared footprint already in level-0 texels
+    /// (`footprint_texels_sq`), which saves the caller a square root.
+    #[inline]
+    pub fn sample_sq(&self, s: f32, t: f32, footprint_texels_sq: f32) -> [u8; 3] {
+        // floor(log2(ratio)) = floor(log2(ratio^2) / 2) from the float's exponent; below 1: level 0.
+        let lvl = if footprint_texels_sq > 1.0 {
+            ((((footprint_texels_sq.to_bits() >> 23) as i32 - 127) >> 1).max(0) as usize)
+                .min(self.levels.len() - 1)
         } else {
             0
         };
         let level = &self.levels[lvl];
         let inv = self.inv_texel[lvl];
-        let mask = level.size as i32 - 1;
-        let x = ifloor(s * inv) & mask;
-        let y = ifloor(t * inv) & mask;
-        level.texels[((y << level.shift) | x) as usize]
+        let mask = level.size - 1;
+        // Truncation equals floor for the non-negative coordinates inside the room; outside it
+        // the pattern is merely mirrored, the index stays in range either way.
+        let x = (s * inv) as i32 as u32 & mask;
+        let y = (t * inv) as i32 as u32 & mask;
+        let [r, g, b, _] = level.at(x, y);
+        [r, g, b]
+    }
+
+    /// Texels per metre at level 0.
+    #[inline]
+    pub fn texels_per_m(&self) -> f32 {
+        self.inv_texel[0]
     }
 }
 
@@ -505,7 +550,7 @@ mod tests {
         let a = Texture::procedural(Pattern::WoodPlanks, 64, 1.0, &mut Rng::new(3));
         let b = Texture::procedural(Pattern::WoodPlanks, 64, 1.0, &mut Rng::new(3));
         assert_eq!(a.levels[0].texels, b.levels[0].texels);
-        assert_eq!(a.levels.last().map(|l| l.size), Some(1));
+        assert_eq!(a.levels.last().map(|l| l.size), Some(4));
         // Sampling one tile period apart gives the same texel.
         assert_eq!(a.sample(0.3, 0.7, 0.0), a.sample(1.3, 2.7, 0.0));
     }
