@@ -6,6 +6,7 @@ pub mod collage;
 pub mod config_cmd;
 pub mod convert;
 pub mod fake_publisher;
+pub mod ground;
 pub mod logging;
 pub mod record;
 pub mod segment;
@@ -29,6 +30,8 @@ pub enum Command {
     Config(config_cmd::Args),
     /// Convert a PyTorch checkpoint (zip or legacy .pth) to safetensors, without Python.
     Convert(convert::Args),
+    /// Run the ground-plane stage on one RGB-D frame: plane, ground mask, masked image, grid.
+    Ground(Box<ground::Args>),
     /// Record frames (today: the synthetic camera, with ground truth) in the replay format.
     Record(record::Args),
     /// Write Perlin or Voronoi training collages (query, reference, label PNGs) from a texture folder.
@@ -50,6 +53,7 @@ pub fn run() -> anyhow::Result<()> {
     match cli.command {
         Command::Config(a) => config_cmd::run(a),
         Command::Convert(a) => convert::run(a),
+        Command::Ground(a) => ground::run(*a),
         Command::Record(a) => record::run(a),
         Command::Collage(a) => collage::run(a),
         Command::CHeader(a) => c_header::run(a),

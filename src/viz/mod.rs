@@ -1,4 +1,5 @@
 //! Overlays for people to look at (drawn with tiny-skia): ground masks, grids, segmentation.
 //! Plumbing, not hot path.
 
+pub mod ground;
 pub mod segment;
