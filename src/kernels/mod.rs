@@ -29,7 +29,14 @@
 //! this set's instruction set, so the AVX2 set really is AVX2) plus a cache-blocked bias and
 //! activation pass; smaller `k` (stem, the backbone's 16/24-channel 1x1 convs) and `m < 4`
 //! (FC layers) run our own register-tiled kernel (AVX2 6x16, AVX-512 6x64) with the epilogue
-//! fused. Measured on the network's shapes in `benches/kernels.rs`.
+//! fused; `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
+//! network's shapes in `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared
+//! machine: see [`thread_cpu_time`]).
+//!
+//! # Numerics
+//! SIMD results match the scalar reference within 1e-4 relative (FMA and summation order
+//! differ; h-sigmoid multiplies by 1/6 where the scalar divides; sigmoid uses a polynomial
+//! `exp`, relative error about 2e-7). Bilinear resize gives the same bits in every set.
 //!
 //! # Threads
 //! Kernels are single-threaded and callable on sub-ranges so a caller can split work:
