@@ -96,21 +96,34 @@ pub(super) fn im2col_row(
     ox: usize,
     dst: &mut [f32],
 ) {
+    let ix0 = (ox * stride) as isize - 1;
     for ky in 0..3 {
         let iy = (oy * stride + ky) as isize - 1;
+        let drow = &mut dst[ky * 3 * cin..(ky + 1) * 3 * cin];
+        if iy < 0 || iy >= h as isize {
+            drow.fill(0.0);
+            continue;
+        }
+        let base = iy as usize * w;
+        if ld_in == cin && ix0 >= 0 && ix0 + 2 < w as isize {
+            // Interior of a dense input: the three taps of this row are contiguous.
+            let i = (base + ix0 as usize) * cin;
+            if cin == 3 {
+                // The RGB stem: a constant-length copy, not a memcpy call.
+                drow[..9].copy_from_slice(&input[i..i + 9]);
+            } else {
+                drow.copy_from_slice(&input[i..i + 3 * cin]);
+            }
+            continue;
+        }
         for kx in 0..3 {
-            let ix = (ox * stride + kx) as isize - 1;
-            let d = &mut dst[(ky * 3 + kx) * cin..(ky * 3 + kx + 1) * cin];
-            if iy < 0 || iy >= h as isize || ix < 0 || ix >= w as isize {
+            let ix = ix0 + kx as isize;
+            let d = &mut drow[kx * cin..(kx + 1) * cin];
+            if ix < 0 || ix >= w as isize {
                 d.fill(0.0);
             } else {
-                let i = (iy as usize * w + ix as usize) * ld_in;
-                if cin == 3 {
-                    // The RGB stem: a constant-length copy, not a memcpy call per tap.
-                    d[..3].copy_from_slice(&input[i..i + 3]);
-                } else {
-                    d.copy_from_slice(&input[i..i + cin]);
-                }
+                let i = (base + ix as usize) * ld_in;
+                d.copy_from_slice(&input[i..i + cin]);
             }
         }
     }

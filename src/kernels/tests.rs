@@ -186,8 +186,10 @@ proptest! {
     }
 
     #[test]
-    fn conv3x3_matches_naive(h in 1usize..9, w in 1usize..9, cin in 1usize..6, cout in 1usize..20, stride in 1usize..3, seed: u64) {
-        let x = data(seed, h * w * cin);
+    fn conv3x3_matches_naive(h in 1usize..9, w in 1usize..9, cin in 1usize..6, cout in 1usize..20, stride in 1usize..3, pad in 0usize..2, seed: u64) {
+        // pad > 0: the input is a channel slice of a wider buffer (pixel stride cin + pad).
+        let ld = cin + pad;
+        let x = data(seed, h * w * ld);
         let wt = data(seed ^ 1, cout * cin * 9);
         let b = data(seed ^ 2, cout);
         let cw = Conv3x3Weights::from_pytorch(&wt, cout, cin, Some(&b)).unwrap();
@@ -198,7 +200,7 @@ proptest! {
             for ci in 0..cin { for ky in 0..3 { for kx in 0..3 {
                 let (iy, ix) = ((oy * stride + ky) as isize - 1, (ox * stride + kx) as isize - 1);
                 if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
-                    s += x[((iy as usize) * w + ix as usize) * cin + ci] as f64
+                    s += x[((iy as usize) * w + ix as usize) * ld + ci] as f64
                         * wt[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
                 }
             }}}
@@ -206,7 +208,7 @@ proptest! {
         }}}
         let mut out = vec![0.0; ho * wo * cout];
         let mut scratch = vec![0.0; cw.scratch_len()];
-        scalar().conv3x3_f32(&x, h, w, cin, &cw, stride, Act::None, &mut out, cout, 0..ho, &mut scratch).unwrap();
+        scalar().conv3x3_f32(&x, h, w, ld, &cw, stride, Act::None, &mut out, cout, 0..ho, &mut scratch).unwrap();
         prop_assert!(max_rel_err(&out, &expect) <= TOL);
     }
 
