@@ -24,12 +24,12 @@
 //! thread before counting allocations).
 //!
 //! # GEMM
-//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` through
-//! `private-gemm-x86` (the hand-written micro-kernels behind faer 0.24's `matmul`, called with
-//! this set's instruction set, so the AVX2 set really is AVX2) plus a cache-blocked bias and
-//! activation pass; smaller `k` (stem, the backbone's 16/24-channel 1x1 convs) and `m < 4`
-//! (FC layers) run our own register-tiled kernel (AVX2 6x16, AVX-512 6x64) with the epilogue
-//! fused; `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
+//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` (and on
+//! AVX-512 `n >= 32`) through `private-gemm-x86` (the hand-written micro-kernels behind faer
+//! 0.24's `matmul`, called with this set's instruction set, so the AVX2 set really is AVX2)
+//! plus a cache-blocked bias and activation pass; the rest (stem, the backbone's 16/24-channel
+//! 1x1 convs, narrow outputs, FC layers with `m < 4`) runs our own register-tiled kernel
+//! (AVX2 6x16, AVX-512 6x64 accumulators) with bias and activation applied in registers; `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
 //! network's shapes in `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared
 //! machine: see [`thread_cpu_time`]).
 //!
