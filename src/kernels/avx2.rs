@@ -3,9 +3,7 @@
 
 use std::arch::x86_64::*;
 
-use super::gemm::{
-    act_code, gemm_external, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_external,
-};
+use super::gemm::{gemm_external, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_external};
 use super::simd::{simd_entry_points, Simd};
 
 /// Marker type of the AVX2 register set.
@@ -148,28 +146,13 @@ pub(super) unsafe fn gemm_own(
     c: &mut [f32],
     ldc: usize,
 ) {
-    let code = act_code(act);
-    // SAFETY: arguments validated by api.rs; gemm_loops passes in-bounds tile pointers. The
-    // closure is defined here, so it is compiled with this function's target features.
+    // SAFETY: arguments validated by api.rs; gemm_loops passes in-bounds tile pointers.
     unsafe {
         gemm_loops::<Avx2>(m, a, lda, w, c, ldc, |t| {
-            // One monomorphised tile family per activation (const generic).
-            macro_rules! tiles {
-                ($a:literal) => {
-                    tile_rows!(
-                        Avx2, 2, $a, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, t.c, ldc,
-                        t.cols, t.first, t.last
-                    )
-                };
-            }
-            match code {
-                0 => tiles!(0),
-                1 => tiles!(1),
-                2 => tiles!(2),
-                3 => tiles!(3),
-                4 => tiles!(4),
-                _ => tiles!(5),
-            }
+            tile_rows!(
+                Avx2, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
+                t.first, t.last
+            )
         })
     }
 }

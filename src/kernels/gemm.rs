@@ -33,19 +33,19 @@ const L2_BUDGET_BYTES: usize = 192 * 1024;
 ///
 /// `a`: the tile's first row at the k block's first column, rows `lda` apart. `b`: the tile's first weight column at the k block's
 /// first row, rows `ldb` apart. `c`: `ROWS` rows of stride `ldc`, `cols`
-/// valid columns. `first`: start from zero (else from `c`); `last`: add `bias` and apply the
-/// activation `act_from_code(ACT)`.
+/// valid columns. `first`: start from zero (else from `c`); `last`: add `bias` and apply `act`.
 // Index loops over the constant tile shape are deliberate: they unroll fully, which keeps the
 // accumulator array in registers.
 #[allow(clippy::needless_range_loop)]
 #[inline(always)]
-pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize, const ACT: u8>(
+pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize>(
     kc: usize,
     a: *const f32,
     lda: usize,
     b: *const f32,
     ldb: usize,
     bias: *const f32,
+    act: Act,
     c: *mut f32,
     ldc: usize,
     cols: usize,
@@ -82,10 +82,8 @@ pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize, cons
                 }
             }
         }
-        // Bias and activation in registers. The activation is the const `ACT` (see
-        // [`act_code`]), so each body holds one activation's code only: with a run-time
-        // `match` the epilogue grew too large to unroll and the accumulators went to memory.
-        let act = act_from_code(ACT);
+        // Bias in registers; the activation in a second pass over the tile (in L1), which
+        // keeps this body small enough for the accumulators to stay in registers.
         for v in 0..NV {
             let col = v * S::LANES;
             if col < cols {
@@ -96,49 +94,38 @@ pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize, cons
                     S::zero()
                 };
                 for r in 0..ROWS {
-                    let x = S::add(acc[r][v], bv);
-                    let x = if last { act_v::<S>(x, act) } else { x };
-                    store_n::<S>(c.add(r * ldc + col), x, n);
+                    store_n::<S>(c.add(r * ldc + col), S::add(acc[r][v], bv), n);
+                }
+            }
+        }
+        if last && act != Act::None {
+            for r in 0..ROWS {
+                let row = c.add(r * ldc);
+                let mut col = 0;
+                while col < cols {
+                    let n = (cols - col).min(S::LANES);
+                    store_n::<S>(
+                        row.add(col),
+                        act_v::<S>(load_n::<S>(row.add(col), n), act),
+                        n,
+                    );
+                    col += n;
                 }
             }
         }
     }
 }
 
-/// The activation as a const generic code for [`gemm_tile`].
-pub(super) const fn act_code(act: Act) -> u8 {
-    match act {
-        Act::None => 0,
-        Act::Relu => 1,
-        Act::Relu6 => 2,
-        Act::HardSwish => 3,
-        Act::HardSigmoid => 4,
-        Act::Sigmoid => 5,
-    }
-}
-
-/// Inverse of [`act_code`].
-pub(super) const fn act_from_code(code: u8) -> Act {
-    match code {
-        1 => Act::Relu,
-        2 => Act::Relu6,
-        3 => Act::HardSwish,
-        4 => Act::HardSigmoid,
-        5 => Act::Sigmoid,
-        _ => Act::None,
-    }
-}
-
 /// Dispatch a tile of `rows <= 6` rows to its monomorphised body.
 macro_rules! tile_rows {
-    ($s:ty, $nv:literal, $act:expr, $rows:expr, $($args:expr),*) => {
+    ($s:ty, $nv:literal, $rows:expr, $($args:expr),*) => {
         match $rows {
-            1 => gemm_tile::<$s, 1, $nv, $act>($($args),*),
-            2 => gemm_tile::<$s, 2, $nv, $act>($($args),*),
-            3 => gemm_tile::<$s, 3, $nv, $act>($($args),*),
-            4 => gemm_tile::<$s, 4, $nv, $act>($($args),*),
-            5 => gemm_tile::<$s, 5, $nv, $act>($($args),*),
-            _ => gemm_tile::<$s, 6, $nv, $act>($($args),*),
+            1 => gemm_tile::<$s, 1, $nv>($($args),*),
+            2 => gemm_tile::<$s, 2, $nv>($($args),*),
+            3 => gemm_tile::<$s, 3, $nv>($($args),*),
+            4 => gemm_tile::<$s, 4, $nv>($($args),*),
+            5 => gemm_tile::<$s, 5, $nv>($($args),*),
+            _ => gemm_tile::<$s, 6, $nv>($($args),*),
         }
     };
 }
