@@ -29,7 +29,9 @@
 //! 0.24's `matmul`, called with this set's instruction set, so the AVX2 set really is AVX2)
 //! plus a cache-blocked bias and activation pass; the rest (stem, the backbone's 16/24-channel
 //! 1x1 convs, narrow outputs, FC layers with `m < 4`) runs our own register-tiled kernel
-//! (AVX2 6x16, AVX-512 6x64 accumulators) with bias and activation applied in registers; `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
+//! (AVX2 6x16, AVX-512 6x64 accumulators), bias added in registers, activation applied over
+//! the finished tile while it is in L1 (a const-generic per-activation tile family measured
+//! slower); `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
 //! network's shapes in `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared
 //! machine: see [`thread_cpu_time`]).
 //!
