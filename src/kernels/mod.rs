@@ -24,12 +24,21 @@
 //! thread before counting allocations).
 //!
 //! # GEMM
-//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` through
-//! `private-gemm-x86` (the hand-written micro-kernels behind faer 0.24's `matmul`, called with
-//! this set's instruction set, so the AVX2 set really is AVX2) plus a cache-blocked bias and
-//! activation pass; smaller `k` (stem, the backbone's 16/24-channel 1x1 convs) and `m < 4`
-//! (FC layers) run our own register-tiled kernel (AVX2 6x16, AVX-512 6x64) with the epilogue
-//! fused. Measured on the network's shapes in `benches/kernels.rs`.
+//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` (and on
+//! AVX-512 `n >= 32`) through `private-gemm-x86` (the hand-written micro-kernels behind faer
+//! 0.24's `matmul`, called with this set's instruction set, so the AVX2 set really is AVX2)
+//! plus a cache-blocked bias and activation pass; the rest (stem, the backbone's 16/24-channel
+//! 1x1 convs, narrow outputs, FC layers with `m < 4`) runs our own register-tiled kernel
+//! (AVX2 6x16, AVX-512 6x64 accumulators), bias added in registers, activation applied over
+//! the finished tile while it is in L1 (a const-generic per-activation tile family measured
+//! slower); `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
+//! network's shapes in `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared
+//! machine: see [`thread_cpu_time`]).
+//!
+//! # Numerics
+//! SIMD results match the scalar reference within 1e-4 relative (FMA and summation order
+//! differ; h-sigmoid multiplies by 1/6 where the scalar divides; sigmoid uses a polynomial
+//! `exp`, relative error about 2e-7). Bilinear resize gives the same bits in every set.
 //!
 //! # Threads
 //! Kernels are single-threaded and callable on sub-ranges so a caller can split work:
