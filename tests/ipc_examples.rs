@@ -4,9 +4,16 @@
 //! swap the reference and see it reported in the published headers.
 //!
 //! `cargo test` builds the examples next to the test binaries (`target/<profile>/examples/`); a
-//! filtered run that did not build them skips, saying so.
+//! filtered run (`--test ipc_examples`) does not build them: it skips when they are missing and
+//! fails when they are older than a source file they were built from (a stale example would test
+//! old code), saying so either way.
+//!
+//! Each test starts the clients only after the fake publisher printed its ready line, i.e. after
+//! its services and its reference subscriber exist: a reference sent before that reaches no
+//! service and is lost (the reference input has no history, on purpose).
 
-use std::path::PathBuf;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 use mosts::publish::{fake, PublishConfig};
@@ -41,36 +48,84 @@ impl Drop for Guard {
     }
 }
 
+/// Source files the binary at `exe` was built from, from cargo's dep-info file next to it
+/// (`<exe>.d`: `target: dep dep ...`, spaces in paths escaped with a backslash).
+fn dep_info_sources(exe: &Path) -> Vec<PathBuf> {
+    let Ok(text) = std::fs::read_to_string(exe.with_extension("d")) else {
+        return Vec::new();
+    };
+    let Some((_, deps)) = text.lines().next().and_then(|l| l.split_once(": ")) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let mut cur = String::new();
+    let mut chars = deps.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '\\' if chars.peek() == Some(&' ') => cur.push(chars.next().unwrap_or(' ')),
+            ' ' => out.push(PathBuf::from(std::mem::take(&mut cur))),
+            c => cur.push(c),
+        }
+    }
+    out.push(PathBuf::from(cur));
+    out.retain(|p| !p.as_os_str().is_empty());
+    out
+}
+
 fn example(name: &str) -> Option<PathBuf> {
     // target/<profile>/deps/<this test> -> target/<profile>/examples/<name>
     let exe = std::env::current_exe().ok()?;
     let path = exe.parent()?.parent()?.join("examples").join(name);
-    if path.exists() {
-        Some(path)
-    } else {
+    if !path.exists() {
         eprintln!(
             "skipping: {} not built (run the whole `cargo test`, or `cargo build --release --examples`)",
             path.display()
         );
-        None
+        return None;
     }
+    // `cargo test --test ipc_examples` does not rebuild the examples: never run one that is
+    // older than its sources (it would test old code and report its bugs as today's).
+    let built = std::fs::metadata(&path)
+        .and_then(|m| m.modified())
+        .expect("example mtime");
+    for src in dep_info_sources(&path) {
+        if let Ok(changed) = std::fs::metadata(&src).and_then(|m| m.modified()) {
+            assert!(
+                changed <= built,
+                "{} is older than {}: stale example; rebuild it (`cargo build --release --examples`) \
+                 or run the whole `cargo test --release`",
+                path.display(),
+                src.display()
+            );
+        }
+    }
+    Some(path)
 }
 
+/// Start `mosts fake-publisher` and return once it printed its ready line (its node, services and
+/// reference subscriber exist); its further output is drained by a thread.
 fn fake_publisher(cfg: &PublishConfig) -> Guard {
-    Guard(
-        Command::new(env!("CARGO_BIN_EXE_mosts"))
-            .args([
-                "fake-publisher",
-                "--prefix",
-                &cfg.prefix,
-                "--root",
-                &cfg.root_path,
-            ])
-            .args(["--rate-hz", "60"])
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("spawn fake-publisher"),
-    )
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args([
+            "fake-publisher",
+            "--prefix",
+            &cfg.prefix,
+            "--root",
+            &cfg.root_path,
+        ])
+        .args(["--rate-hz", "60"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn fake-publisher");
+    let stdout = child.stdout.take().expect("piped stdout");
+    let guard = Guard(child);
+    let mut lines = BufReader::new(stdout).lines();
+    match lines.next() {
+        Some(Ok(l)) if l.starts_with("fake-publisher ready") => {}
+        other => panic!("fake-publisher did not start: {other:?}"),
+    }
+    std::thread::spawn(move || for _ in lines.by_ref() {});
+    guard
 }
 
 fn field<'a>(line: &'a str, key: &str) -> &'a str {
