@@ -221,6 +221,16 @@ pub struct FixedSubscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> 
     port: Subscriber<Ipc, T, ()>,
 }
 
+/// Subscriber buffer size and history request for `qos`, kept within the limits the service was
+/// created with (another process may have created it with other limits).
+fn subscriber_sizes(
+    qos: &ServiceQos,
+    sc: &iceoryx2::service::static_config::publish_subscribe::StaticConfig,
+) -> (usize, usize) {
+    let buffer = qos.buffer_size.min(sc.subscriber_max_buffer_size());
+    (buffer, qos.history_size.min(sc.history_size()).min(buffer))
+}
+
 impl<T, H> SliceSubscriber<T, H>
 where
     T: core::fmt::Debug + ZeroCopySend + Copy + 'static,
@@ -239,13 +249,11 @@ where
             qos,
             services::output_limits(cfg),
         )?;
-        // The service may have been created with other limits: stay within them.
-        let sc = service.static_config();
-        let buffer = qos.buffer_size.min(sc.subscriber_max_buffer_size());
+        let (buffer, history) = subscriber_sizes(qos, service.static_config());
         let port = service
             .subscriber_builder()
             .buffer_size(buffer)
-            .history_request(qos.history_size.min(sc.history_size()).min(buffer))
+            .history_request(history)
             .create()
             .map_err(PublishError::ipc(&name, "create subscriber"))?;
         Ok(Self {
@@ -331,13 +339,11 @@ where
             qos,
             services::output_limits(cfg),
         )?;
-        // The service may have been created with other limits: stay within them.
-        let sc = service.static_config();
-        let buffer = qos.buffer_size.min(sc.subscriber_max_buffer_size());
+        let (buffer, history) = subscriber_sizes(qos, service.static_config());
         let port = service
             .subscriber_builder()
             .buffer_size(buffer)
-            .history_request(qos.history_size.min(sc.history_size()).min(buffer))
+            .history_request(history)
             .create()
             .map_err(PublishError::ipc(&name, "create subscriber"))?;
         Ok(Self {
