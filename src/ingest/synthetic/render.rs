@@ -19,7 +19,7 @@
 use glam::{Mat3A, Vec3, Vec3A};
 
 use super::motion::CameraPose;
-use super::scene::{class, Scene, Shape};
+use super::scene::{class, ray_cylinder_local, Scene, Shape};
 use crate::ingest::Intrinsics;
 use crate::util::rng::Rng;
 
@@ -86,31 +86,7 @@ impl PrimCache {
             let tf = t0.max(t1).min_element();
             return (tn <= tf && tn > 0.0 && tn < t_max).then_some(tn);
         }
-        let (radius, half_len) = (self.radius, self.half_len);
-        let mut best = t_max;
-        let a = ld.x * ld.x + ld.y * ld.y;
-        if a > 1e-12 {
-            let b = lo.x * ld.x + lo.y * ld.y;
-            let c = lo.x * lo.x + lo.y * lo.y - radius * radius;
-            let disc = b * b - a * c;
-            if disc >= 0.0 {
-                let t = (-b - disc.sqrt()) / a;
-                if t > 0.0 && t < best && (lo.z + t * ld.z).abs() <= half_len {
-                    best = t;
-                }
-            }
-        }
-        if ld.z != 0.0 {
-            let cap = if ld.z < 0.0 { half_len } else { -half_len };
-            let t = (cap - lo.z) / ld.z;
-            if t > 0.0 && t < best {
-                let (x, y) = (lo.x + t * ld.x, lo.y + t * ld.y);
-                if x * x + y * y <= radius * radius {
-                    best = t;
-                }
-            }
-        }
-        (best < t_max).then_some(best)
+        ray_cylinder_local(lo.into(), ld.into(), self.radius, self.half_len, t_max)
     }
 }
 

@@ -594,6 +594,43 @@ impl Scene {
     }
 }
 
+/// Nearest hit in (0, t_max) of the ray `lo + t ld` with a capped cylinder around the local z axis
+/// (`radius`, z in [-half_len, half_len]), both in the cylinder's local frame. Shared by the
+/// per-primitive reference path and the renderer's per-frame cache so they cannot disagree.
+#[inline(always)]
+pub(crate) fn ray_cylinder_local(
+    lo: Vec3,
+    ld: Vec3,
+    radius: f32,
+    half_len: f32,
+    t_max: f32,
+) -> Option<f32> {
+    let mut best = t_max;
+    let a = ld.x * ld.x + ld.y * ld.y;
+    if a > 1e-12 {
+        let b = lo.x * ld.x + lo.y * ld.y;
+        let c = lo.x * lo.x + lo.y * lo.y - radius * radius;
+        let disc = b * b - a * c;
+        if disc >= 0.0 {
+            let t = (-b - disc.sqrt()) / a;
+            if t > 0.0 && t < best && (lo.z + t * ld.z).abs() <= half_len {
+                best = t;
+            }
+        }
+    }
+    if ld.z != 0.0 {
+        let cap = if ld.z < 0.0 { half_len } else { -half_len };
+        let t = (cap - lo.z) / ld.z;
+        if t > 0.0 && t < best {
+            let (x, y) = (lo.x + t * ld.x, lo.y + t * ld.y);
+            if x * x + y * y <= radius * radius {
+                best = t;
+            }
+        }
+    }
+    (best < t_max).then_some(best)
+}
+
 impl Primitive {
     /// Ray parameter of the nearest hit in (0, t_max), if any.
     #[inline]
@@ -610,30 +647,7 @@ impl Primitive {
                 (tn <= tf && tn > 0.0 && tn < t_max).then_some(tn)
             }
             Shape::Cylinder { radius, half_len } => {
-                let mut best = t_max;
-                let a = ld.x * ld.x + ld.y * ld.y;
-                if a > 1e-12 {
-                    let b = lo.x * ld.x + lo.y * ld.y;
-                    let c = lo.x * lo.x + lo.y * lo.y - radius * radius;
-                    let disc = b * b - a * c;
-                    if disc >= 0.0 {
-                        let t = (-b - disc.sqrt()) / a;
-                        if t > 0.0 && t < best && (lo.z + t * ld.z).abs() <= half_len {
-                            best = t;
-                        }
-                    }
-                }
-                if ld.z != 0.0 {
-                    let cap = if ld.z < 0.0 { half_len } else { -half_len };
-                    let t = (cap - lo.z) / ld.z;
-                    if t > 0.0 && t < best {
-                        let (x, y) = (lo.x + t * ld.x, lo.y + t * ld.y);
-                        if x * x + y * y <= radius * radius {
-                            best = t;
-                        }
-                    }
-                }
-                (best < t_max).then_some(best)
+                ray_cylinder_local(lo, ld, radius, half_len, t_max)
             }
         }
     }
