@@ -20,6 +20,7 @@ fn main() {
     println!("cargo:rerun-if-changed=src/publish/layout.rs");
     println!("cargo:rerun-if-changed=src/publish/cgen.rs");
     println!("cargo:rerun-if-env-changed=MOSTS_HEADER_DIR");
+    embed_optional_assets();
     let header = cgen::c_header();
     let out_dir = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     std::fs::write(out_dir.join("mosts_payloads.h"), &header).expect("write header to OUT_DIR");
@@ -45,4 +46,21 @@ fn main() {
             }
         }
     }
+}
+
+/// Turn on `cfg(mosts_default_model)` / `cfg(mosts_default_reference)` when the default model and
+/// reference exist in the source tree (`src/assets.rs` embeds them).
+fn embed_optional_assets() {
+    for (cfg, path) in [
+        ("mosts_default_model", "fixtures/models/default.safetensors"),
+        ("mosts_default_reference", "fixtures/references/default.png"),
+    ] {
+        println!("cargo::rustc-check-cfg=cfg({cfg})");
+        if std::path::Path::new(path).is_file() {
+            println!("cargo:rustc-cfg={cfg}");
+        }
+    }
+    // Cargo scans a watched directory for any change, so a model added or replaced later rebuilds.
+    println!("cargo:rerun-if-changed=fixtures/models");
+    println!("cargo:rerun-if-changed=fixtures/references");
 }

@@ -11,12 +11,15 @@
 //! * [`nn`]: the MOSTS network engine (MobileNetV3-Large backbone, MOSTS head, checkpoint loading).
 //! * [`train`]: self-supervised training data (texture datasets, Perlin and Voronoi collages) and
 //!   the DTD-protocol metric.
+//! * [`service`]: the systemd notification protocol; [`assets`]: the embedded default model and
+//!   reference.
 //! * [`publish`] / [`client`]: iceoryx2 payload types, the publishing side and the planner-side API.
 //!
 //! Dependencies point downwards: `kernels` knows nothing of ours, `nn` uses `kernels` only, `cloud`
 //! and `nn` never import each other, and `client` depends only on the payload types.
 #![warn(missing_docs)]
 
+pub mod assets;
 pub mod client;
 pub mod cloud;
 pub mod config;
@@ -24,6 +27,7 @@ pub mod ingest;
 pub mod kernels;
 pub mod nn;
 pub mod publish;
+pub mod service;
 pub mod train;
 pub mod util;
 pub mod viz;
