@@ -11,6 +11,7 @@
 //! * [`nn`]: the MOSTS network engine (MobileNetV3-Large backbone, MOSTS head, checkpoint loading).
 //! * [`train`]: self-supervised training data (texture datasets, Perlin and Voronoi collages) and
 //!   the DTD-protocol metric.
+//! * [`eval`]: texture (DTD protocol) and drivable-area evaluation, the training-free baseline.
 //! * [`publish`] / [`client`]: iceoryx2 payload types, the publishing side and the planner-side API.
 //!
 //! Dependencies point downwards: `kernels` knows nothing of ours, `nn` uses `kernels` only, `cloud`
@@ -20,6 +21,7 @@
 pub mod client;
 pub mod cloud;
 pub mod config;
+pub mod eval;
 pub mod ingest;
 pub mod kernels;
 pub mod nn;

@@ -5,9 +5,12 @@ pub mod c_header;
 pub mod collage;
 pub mod config_cmd;
 pub mod convert;
+pub mod eval_das;
+pub mod eval_textures;
 pub mod fake_publisher;
 pub mod ground;
 pub mod logging;
+pub mod make_das;
 pub mod record;
 pub mod segment;
 
@@ -45,6 +48,12 @@ pub enum Command {
     Segment(segment::Args),
     /// Time the network: Siamese, cached query-only and backbone-only forwards.
     Bench(bench::Args),
+    /// Texture mIoU on held-out classes by the authors' DTD protocol (a model or the baseline).
+    EvalTextures(Box<eval_textures::Args>),
+    /// Drivable-area mIoU over (masked query, reference, label) triples, ISOD-style.
+    EvalDas(eval_das::Args),
+    /// Write a drivable-area evaluation folder from the synthetic camera and the ground stage.
+    MakeDas(make_das::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -60,5 +69,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::FakePublisher(a) => fake_publisher::run(a),
         Command::Segment(a) => segment::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::EvalTextures(a) => eval_textures::run(*a),
+        Command::EvalDas(a) => eval_das::run(a),
+        Command::MakeDas(a) => make_das::run(a),
     }
 }
