@@ -29,8 +29,8 @@ pub struct PredictorArgs {
     /// Baseline features: s32 (stride 32), s16 (stride 16) or both (mean of the two maps).
     #[arg(long, default_value = "s32")]
     pub baseline_features: BaselineFeatures,
-    /// Baseline threshold: otsu (per image), mean (per image) or a fixed cosine value.
-    #[arg(long, default_value = "otsu")]
+    /// Baseline threshold: mean (of each image's map), otsu (per image) or a fixed cosine value.
+    #[arg(long, default_value = "mean")]
     pub baseline_threshold: ThresholdRule,
     /// Evaluate the trivial predictor that marks every pixel as the target.
     #[arg(long)]

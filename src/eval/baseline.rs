@@ -81,9 +81,11 @@ pub enum ThresholdRule {
 }
 
 impl Default for ThresholdRule {
-    /// Otsu per image (the best of the rules measured on ambientCG; see the README).
+    /// The mean of each map: on the ambientCG hold-out set it scored as well as Otsu on Voronoi
+    /// collages and better on Perlin ones, and a fixed value tuned on other classes did not carry
+    /// over to Perlin collages (figures in the README).
     fn default() -> Self {
-        Self::Otsu
+        Self::Mean
     }
 }
 
