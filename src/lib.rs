@@ -11,6 +11,7 @@
 //! * [`nn`]: the MOSTS network engine (MobileNetV3-Large backbone, MOSTS head, checkpoint loading).
 //! * [`train`]: self-supervised training data (texture datasets, Perlin and Voronoi collages) and
 //!   the DTD-protocol metric.
+//! * [`eval`]: texture (DTD protocol) and drivable-area evaluation, the training-free baseline.
 //! * [`service`]: the systemd notification protocol; [`assets`]: the embedded default model and
 //!   reference.
 //! * [`publish`] / [`client`]: iceoryx2 payload types, the publishing side and the planner-side API.
@@ -23,6 +24,7 @@ pub mod assets;
 pub mod client;
 pub mod cloud;
 pub mod config;
+pub mod eval;
 pub mod ingest;
 pub mod kernels;
 pub mod nn;
