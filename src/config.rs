@@ -75,6 +75,8 @@ pub struct Config {
     pub network: crate::nn::NetworkConfig,
     /// iceoryx2 services: prefix, root path, queue sizes.
     pub publish: crate::publish::PublishConfig,
+    /// The threaded pipeline: drops or backpressure, status period, latency windows.
+    pub pipeline: crate::pipeline::PipelineConfig,
 }
 
 impl Config {
@@ -104,6 +106,7 @@ impl Config {
         self.ground.validate()?;
         self.network.validate()?;
         self.publish.validate()?;
+        self.pipeline.validate()?;
         Ok(())
     }
 }

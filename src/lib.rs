@@ -26,6 +26,7 @@ pub mod config;
 pub mod ingest;
 pub mod kernels;
 pub mod nn;
+pub mod pipeline;
 pub mod publish;
 pub mod service;
 pub mod train;

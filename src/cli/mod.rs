@@ -5,10 +5,12 @@ pub mod c_header;
 pub mod collage;
 pub mod config_cmd;
 pub mod convert;
+pub mod demo;
 pub mod fake_publisher;
 pub mod ground;
 pub mod logging;
 pub mod record;
+pub mod run;
 pub mod segment;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +47,10 @@ pub enum Command {
     Segment(segment::Args),
     /// Time the network: Siamese, cached query-only and backbone-only forwards.
     Bench(bench::Args),
+    /// Run the service: source -> ground plane -> network -> iceoryx2, until SIGINT / SIGTERM.
+    Run(run::Args),
+    /// Run the embedded default pipeline for N frames: summary table and overlay / grid PNGs.
+    Demo(demo::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -60,5 +66,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::FakePublisher(a) => fake_publisher::run(a),
         Command::Segment(a) => segment::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Demo(a) => demo::run(a),
     }
 }
