@@ -22,6 +22,7 @@
 
 pub mod birdseye;
 pub mod fusion;
+pub mod looped;
 pub mod slot;
 pub mod stages;
 pub mod stats;
