@@ -7,6 +7,8 @@
 //!   one cell of where the truth plane puts them; true floor cells are observed (free, or occupied
 //!   next to an object) and mostly free; the grid has the obstacle grid's geometry.
 
+#![allow(clippy::needless_range_loop)] // pixel indices address several parallel images
+
 use mosts::cloud::grid::floor_axes;
 use mosts::cloud::{GroundConfig, GroundOutput, GroundStage, Label, OccupancyGrid, Plane};
 use mosts::ingest::attitude::AttitudeConfig;

@@ -168,6 +168,8 @@ pub struct Shared {
     pub source_gaps: AtomicU64,
     /// Input frames rejected (bad size, source errors).
     pub frames_rejected: AtomicU64,
+    /// `layout::FLAG_*` of rejected frames not yet reported on the status service.
+    pub rejected_flags: std::sync::atomic::AtomicU32,
     /// Per-frame publish failures (logged, not fatal).
     pub publish_errors: AtomicU64,
     /// The publisher thread has ended.

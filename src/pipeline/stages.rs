@@ -221,11 +221,13 @@ impl Parts {
         k: &Intrinsics,
     ) -> GroundThread {
         GroundThread {
+            shared: self.shared.clone(),
             output: GroundOutput::new(&cfg.ground, k),
             stage,
             input: self.frames.clone(),
             to_network: self.ground.clone(),
             to_publisher: self.obstacles.clone(),
+            bell: self.bell.clone(),
         }
     }
 
@@ -335,11 +337,13 @@ impl SourceStage {
 
 /// The ground thread.
 pub(super) struct GroundThread {
+    shared: Arc<Shared>,
     stage: GroundStage,
     output: GroundOutput,
     input: Arc<Slot<FramePacket>>,
     to_network: Arc<Slot<GroundPacket>>,
     to_publisher: Arc<Slot<ObstaclePacket>>,
+    bell: Arc<Bell>,
 }
 
 /// Pitch and roll (radians) from a gravity direction in the camera frame (see `ingest::synthetic`:
@@ -377,6 +381,11 @@ impl GroundThread {
                     log::warn!("frame {} rejected: {e} ({rejected} rejected)", f.seq);
                 }
                 pending |= flags | FLAG_INPUT_INVALID;
+                self.shared.frames_rejected.fetch_add(1, Ordering::Relaxed);
+                self.shared
+                    .rejected_flags
+                    .fetch_or(flags | FLAG_INPUT_INVALID, Ordering::Relaxed);
+                self.bell.ring();
                 continue;
             }
             let out = &self.output;
@@ -445,42 +454,51 @@ pub(super) struct NetworkThread {
 }
 
 impl NetworkThread {
+    /// Cache `rp` (embedding computed once); false when the engine rejects it.
+    fn use_reference(&mut self, rp: &RefPacket) -> bool {
+        let r = self
+            .engine
+            .prepare_rgb8(
+                &rp.rgb,
+                rp.width as usize,
+                rp.height as usize,
+                &mut self.ref_buf,
+            )
+            .and_then(|()| self.engine.set_reference(&self.ref_buf));
+        match r {
+            Ok(()) => {
+                self.reference_id = rp.id;
+                self.reference_hash = rp.hash;
+                log::info!(
+                    "reference {} ({}x{}, hash {:016x}) in use",
+                    rp.id,
+                    rp.width,
+                    rp.height,
+                    rp.hash
+                );
+                true
+            }
+            Err(e) => {
+                log::warn!("reference {} rejected: {e}", rp.id);
+                false
+            }
+        }
+    }
+
     pub(super) fn run(mut self) -> Result<(), PipelineError> {
         let mut tp = TravPacket::default();
         let mut rp = RefPacket::default();
         let mut changed = false;
         loop {
-            // A new reference takes effect with the next frame this stage starts.
-            if self.refs.try_take(&mut rp) == Take::Item {
-                let r = self
-                    .engine
-                    .prepare_rgb8(
-                        &rp.rgb,
-                        rp.width as usize,
-                        rp.height as usize,
-                        &mut self.ref_buf,
-                    )
-                    .and_then(|()| self.engine.set_reference(&self.ref_buf));
-                match r {
-                    Ok(()) => {
-                        self.reference_id = rp.id;
-                        self.reference_hash = rp.hash;
-                        changed = true;
-                        log::info!(
-                            "reference {} ({}x{}, hash {:016x}) in use",
-                            rp.id,
-                            rp.width,
-                            rp.height,
-                            rp.hash
-                        );
-                    }
-                    Err(e) => log::warn!("reference {} rejected: {e}", rp.id),
-                }
-            }
             match self.input.take(&mut tp.ground, Duration::from_millis(50)) {
                 Take::Item => {}
                 Take::Empty => continue,
                 Take::Closed => break,
+            }
+            // A reference that arrived before this frame takes effect with it (checked after the
+            // take, so one put while this thread waited is not missed).
+            if self.refs.try_take(&mut rp) == Take::Item {
+                changed |= self.use_reference(&rp);
             }
             let t0 = Instant::now();
             let g = &tp.ground;
@@ -553,6 +571,7 @@ struct Reporter {
     drops_seen: u64,
     last: FrameMeta,
     reference: (u64, u64),
+    rejected_seen: u64,
 }
 
 impl PublisherThread {
@@ -600,6 +619,7 @@ impl PublisherThread {
             drops_seen: 0,
             last: FrameMeta::default(),
             reference: (0, 0),
+            rejected_seen: 0,
         };
         let (mut obstacles_open, mut trav_open) = (true, true);
         let mut idle_since = Instant::now();
@@ -627,6 +647,12 @@ impl PublisherThread {
                 continue;
             }
             self.receive_reference(publisher, &mut rp);
+            let rejected = self.shared.frames_rejected.load(Ordering::Relaxed);
+            if rejected != rep.rejected_seen {
+                // A rejected input frame produces no outputs: report it on the status at once.
+                rep.rejected_seen = rejected;
+                self.report(publisher, &mut rep, false);
+            }
             if idle_since.elapsed() > Duration::from_millis(100) {
                 if let Err(e) = publisher.update_connections() {
                     log::warn!("{e}");
@@ -808,7 +834,8 @@ impl PublisherThread {
         drops[STAGE_PUBLISH as usize] = self.obstacles.drops();
         drops[STAGE_END_TO_END as usize] = drops[..STAGE_END_TO_END as usize].iter().sum();
         let mut header = FrameHeader::new(rep.last.seq, rep.last.capture_ns);
-        header.status_flags = rep.last_flags;
+        header.status_flags =
+            rep.last_flags | self.shared.rejected_flags.swap(0, Ordering::Relaxed);
         header.reference_id = rep.reference.0;
         header.reference_hash = rep.reference.1;
         let prev_fps = self.shared.status.lock().map(|s| s.fps).unwrap_or(0.0);
