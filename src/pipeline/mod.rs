@@ -270,7 +270,7 @@ impl Pipeline {
             return Err(e.into());
         }
         let ground = parts.ground_part(cfg, stage, &k);
-        let network = parts.network_part(cfg, engine, reference, &k);
+        let network = parts.network_part(engine, reference);
         let source_part = parts.source_part(source, first, stop);
         threads.push(("network", spawn("network", move || network.run())?));
         threads.push(("ground", spawn("ground", move || ground.run())?));

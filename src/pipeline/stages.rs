@@ -231,13 +231,7 @@ impl Parts {
         }
     }
 
-    pub(super) fn network_part(
-        &self,
-        _cfg: &Config,
-        engine: Engine,
-        reference: &StartReference,
-        _k: &Intrinsics,
-    ) -> NetworkThread {
+    pub(super) fn network_part(&self, engine: Engine, reference: &StartReference) -> NetworkThread {
         let n = engine.input_size();
         NetworkThread {
             input_buf: vec![0.0; n * n * 3],
