@@ -28,6 +28,7 @@ pub mod eval;
 pub mod ingest;
 pub mod kernels;
 pub mod nn;
+pub mod pipeline;
 pub mod publish;
 pub mod service;
 pub mod train;

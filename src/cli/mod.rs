@@ -5,6 +5,7 @@ pub mod c_header;
 pub mod collage;
 pub mod config_cmd;
 pub mod convert;
+pub mod demo;
 pub mod eval_das;
 pub mod eval_textures;
 pub mod fake_publisher;
@@ -12,6 +13,7 @@ pub mod ground;
 pub mod logging;
 pub mod make_das;
 pub mod record;
+pub mod run;
 pub mod segment;
 
 use clap::{Parser, Subcommand};
@@ -29,6 +31,10 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run the service: source -> ground plane -> network -> iceoryx2, until SIGINT / SIGTERM.
+    Run(run::Args),
+    /// Run the embedded default pipeline for N frames: summary table and overlay / grid PNGs.
+    Demo(demo::Args),
     /// Print the documented default configuration, or check a configuration file.
     Config(config_cmd::Args),
     /// Convert a PyTorch checkpoint (zip or legacy .pth) to safetensors, without Python.
@@ -72,5 +78,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::EvalTextures(a) => eval_textures::run(*a),
         Command::EvalDas(a) => eval_das::run(a),
         Command::MakeDas(a) => make_das::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Demo(a) => demo::run(a),
     }
 }
