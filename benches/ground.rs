@@ -1,5 +1,7 @@
 //! Ground-plane stage benches: `ground/frame` (the whole stage, steady state with IMU and prior) at
-//! 848x480 and 640x480 on synthetic rooms, and every step on its own at 848x480.
+//! 848x480 and 640x480 on synthetic rooms (`/scalar`: the scalar kernel set, for the SIMD
+//! ratio in one run), and every step on its own at 848x480 (the kernel steps once per set).
+//! Before the benches it prints each step's median (ms) from the stage's own timers.
 //!
 //! Run: `cargo bench --bench ground -- --warm-up-time 1 --measurement-time 3`.
 
@@ -15,10 +17,12 @@ use mosts::cloud::pca::PcaRefiner;
 use mosts::cloud::ransac::{PlaneSearch, RansacParams};
 use mosts::cloud::segment::{classify, ClassifyParams};
 use mosts::cloud::voxel::VoxelGrid;
-use mosts::cloud::{GroundConfig, GroundOutput, GroundStage};
+use mosts::cloud::{GroundConfig, GroundOutput, GroundStage, StepTimes};
 use mosts::ingest::attitude::{levelled_from_camera, AttitudeConfig};
 use mosts::ingest::synthetic::{SyntheticCamera, SyntheticConfig, Truth};
 use mosts::ingest::{Frame, RgbImage};
+use mosts::kernels::cloud::{self, CloudKernels};
+use mosts::kernels::Isa;
 use mosts::util::rng::Rng;
 
 fn frames(width: u32, n: usize) -> Vec<Frame> {
@@ -39,6 +43,36 @@ fn frames(width: u32, n: usize) -> Vec<Frame> {
         .collect()
 }
 
+/// The ground-plane kernel sets this CPU runs (scalar first; AVX-512 CPUs run the AVX2 set).
+fn kernel_sets() -> Vec<&'static CloudKernels> {
+    let mut v: Vec<&'static CloudKernels> = Vec::new();
+    for isa in [Isa::Scalar, Isa::Avx2] {
+        if let Some(k) = cloud::for_isa(isa) {
+            v.push(k);
+        }
+    }
+    v
+}
+
+/// Median of each step over `rounds` passes of the sequence, printed in ms.
+fn print_step_medians(label: &str, stage: &mut GroundStage, fs: &[Frame], out: &mut GroundOutput) {
+    let rounds = 20;
+    let mut samples: Vec<[u64; 11]> = Vec::with_capacity(rounds * fs.len());
+    for _ in 0..rounds {
+        for f in fs {
+            stage.process(f, out).expect("process");
+            samples.push(out.timings.as_array());
+        }
+    }
+    let mut line = format!("{label} step medians (ms):");
+    for (j, name) in StepTimes::NAMES.iter().enumerate() {
+        let mut v: Vec<u64> = samples.iter().map(|s| s[j]).collect();
+        v.sort_unstable();
+        line += &format!(" {name}={:.3}", v[v.len() / 2] as f64 * 1e-6);
+    }
+    println!("{line}");
+}
+
 fn bench_frame(c: &mut Criterion) {
     let mut g = c.benchmark_group("ground");
     for width in [848u32, 640] {
@@ -51,17 +85,27 @@ fn bench_frame(c: &mut Criterion) {
             stage.process(f, &mut out).expect("warm-up");
         }
         g.throughput(Throughput::Elements(1));
-        let mut i = 0usize;
-        g.bench_function(format!("frame/{width}x480"), |b| {
-            b.iter(|| {
-                // Replay the sequence (the prior carries from frame to frame, as on a robot);
-                // the attitude filter sees each frame's IMU samples once per pass.
-                let f = &fs[i % fs.len()];
-                i += 1;
-                stage.process(black_box(f), &mut out).expect("process");
-                black_box(out.counts.inliers)
-            })
-        });
+        // `frame/WxH` runs the process-wide kernel set; `frame/WxH/scalar` the scalar one.
+        for (suffix, ks) in [("", cloud::best()), ("/scalar", kernel_sets()[0])] {
+            stage.set_kernels(ks);
+            print_step_medians(
+                &format!("{width}x480 {}", ks.isa()),
+                &mut stage,
+                &fs,
+                &mut out,
+            );
+            let mut i = 0usize;
+            g.bench_function(format!("frame/{width}x480{suffix}"), |b| {
+                b.iter(|| {
+                    // Replay the sequence (the prior carries from frame to frame, as on a
+                    // robot); the attitude filter sees each frame's IMU samples once per pass.
+                    let f = &fs[i % fs.len()];
+                    i += 1;
+                    stage.process(black_box(f), &mut out).expect("process");
+                    black_box(out.counts.inliers)
+                })
+            });
+        }
     }
     g.finish();
 }
@@ -102,7 +146,7 @@ fn bench_steps(c: &mut Criterion) {
         min_neighbors: cfg.outlier_min_neighbors,
         voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
     };
-    let filter = OutlierFilter::new(op);
+    let mut filter = OutlierFilter::with_capacity(op, max_points);
     deproject_levelled(&f.depth.data, &rays, dp, lev, &mut pts);
     vox.build(&pts);
     filter.run(&vox, &mut cands);
@@ -168,27 +212,33 @@ fn bench_steps(c: &mut Criterion) {
     };
     let mut col = vec![0f32; k.width as usize];
     let mut labels = vec![0u8; (k.width * k.height) as usize];
-    g.bench_function("classify", |b| {
-        b.iter(|| {
-            classify(
-                black_box(&f.depth.data),
-                &rays,
-                Some(&plane_cam),
-                cp,
-                &mut col,
-                &mut labels,
-            )
-        })
-    });
     let mut masked = vec![0u8; labels.len() * 3];
-    g.bench_function("mask", |b| {
-        b.iter(|| mask_color(black_box(&f.color.data), &labels, &mut masked))
-    });
     let mut resizer = Resizer::new(k.width, k.height, 256, 256, cfg.network_resize);
     let mut small = RgbImage::new(256, 256);
-    g.bench_function("resize", |b| {
-        b.iter(|| resizer.run(black_box(&masked), &mut small))
-    });
+    // The SIMD steps once per kernel set (`classify/scalar`, `classify/avx2`, ...).
+    for ks in kernel_sets() {
+        let isa = ks.isa();
+        g.bench_function(format!("classify/{isa}"), |b| {
+            b.iter(|| {
+                classify(
+                    ks,
+                    black_box(&f.depth.data),
+                    &rays,
+                    Some(&plane_cam),
+                    cp,
+                    &mut col,
+                    &mut labels,
+                )
+                .expect("classify")
+            })
+        });
+        g.bench_function(format!("mask/{isa}"), |b| {
+            b.iter(|| mask_color(ks, black_box(&f.color.data), &labels, &mut masked))
+        });
+        g.bench_function(format!("resize/{isa}"), |b| {
+            b.iter(|| resizer.run(ks, black_box(&masked), &mut small))
+        });
+    }
     let mut grid = OccupancyGrid::new(&cfg.grid);
     g.bench_function("grid", |b| {
         b.iter(|| {

@@ -6,19 +6,18 @@
 use super::config::ResizeFilter;
 use super::segment::Label;
 use crate::ingest::RgbImage;
+use crate::kernels::cloud::CloudKernels;
+use crate::kernels::KernelError;
 
-/// Copy `color` into `out` with every pixel whose label is not ground set to black.
-pub fn mask_color(color: &[u8], labels: &[u8], out: &mut [u8]) {
-    for ((o, c), &l) in out
-        .chunks_exact_mut(3)
-        .zip(color.chunks_exact(3))
-        .zip(labels)
-    {
-        let keep = (l == Label::Ground as u8) as u8 * 0xff;
-        o[0] = c[0] & keep;
-        o[1] = c[1] & keep;
-        o[2] = c[2] & keep;
-    }
+/// Copy `color` into `out` with every pixel whose label is not ground set to black (the kernel
+/// [`CloudKernels::mask_rgb8`]).
+pub fn mask_color(
+    k: &CloudKernels,
+    color: &[u8],
+    labels: &[u8],
+    out: &mut [u8],
+) -> Result<(), KernelError> {
+    k.mask_rgb8(color, labels, Label::Ground as u8, out)
 }
 
 /// Taps of a 1D resampling: output `i` reads `len[i]` source samples from `start[i]` with weights
@@ -86,7 +85,8 @@ pub struct Resizer {
     dst_h: usize,
     tx: Taps,
     ty: Taps,
-    /// One vertically blended source row, f32, `src_w * 3`.
+    /// One vertically blended source row, f32, `src_w * 3` plus zero padding (the horizontal
+    /// kernel's 4-float loads read one float past a pixel).
     tmp: Vec<f32>,
 }
 
@@ -106,64 +106,45 @@ impl Resizer {
             dst_h: dh,
             tx: Taps::new(sw, dw, filter),
             ty: Taps::new(sh, dh, filter),
-            tmp: vec![0.0; sw * 3],
+            tmp: vec![0.0; sw * 3 + 4],
         }
     }
 
-    /// Resample `src` (RGB8, the source size) into `dst` (RGB8, the destination size).
+    /// Resample `src` (RGB8, the source size) into `dst` (RGB8, the destination size) with the
+    /// kernels `k`.
     ///
     /// Vertical pass first, one destination row at a time: the source rows it covers are blended
-    /// into one f32 row (contiguous, vectorises, stays in L1), then the horizontal taps run on that
-    /// row only. Scalar tap work is `dst_h` rows instead of `src_h`.
+    /// into one f32 row ([`CloudKernels::weighted_rows_u8_f32`]: contiguous, stays in L1), then
+    /// the horizontal taps run on that row only ([`CloudKernels::resample_rgb_f32_u8`]). Tap
+    /// work is `dst_h` rows instead of `src_h`.
     /// A `src` shorter than the source size leaves `dst` black (the stage checks sizes first).
-    pub fn run(&mut self, src: &[u8], dst: &mut RgbImage) {
+    pub fn run(
+        &mut self,
+        k: &CloudKernels,
+        src: &[u8],
+        dst: &mut RgbImage,
+    ) -> Result<(), KernelError> {
         let (sw, dw) = (self.src_w, self.dst_w);
         dst.reshape(self.dst_w as u32, self.dst_h as u32);
         if src.len() < sw * self.src_h * 3 {
             dst.data.fill(0);
-            return;
+            return Ok(());
         }
         let src_len = sw * 3;
         let (mtx, mty) = (self.tx.max_taps, self.ty.max_taps);
-        for y in 0..self.dst_h {
+        for (y, drow) in dst
+            .data
+            .chunks_exact_mut(dw * 3)
+            .enumerate()
+            .take(self.dst_h)
+        {
             let s0 = self.ty.start[y] as usize;
             let n = self.ty.len[y] as usize;
             let wy = &self.ty.weights[y * mty..y * mty + n];
-            let row = &mut self.tmp[..src_len];
-            row.fill(0.0);
-            for (k, &wk) in wy.iter().enumerate() {
-                let srow = &src[(s0 + k) * src_len..(s0 + k + 1) * src_len];
-                for (a, &v) in row.iter_mut().zip(srow) {
-                    *a += wk * v as f32;
-                }
-            }
-            let drow = &mut dst.data[y * dw * 3..(y + 1) * dw * 3];
-            for (x, o) in drow.chunks_exact_mut(3).enumerate() {
-                let x0 = self.tx.start[x] as usize;
-                let w = &self.tx.weights[x * mtx..(x + 1) * mtx];
-                let (mut r, mut g, mut b) = (0.5f32, 0.5f32, 0.5f32);
-                if x0 + mtx <= sw {
-                    // Fixed trip count (unused taps weigh 0): unrolled, no per-tap bounds checks.
-                    let px = &row[x0 * 3..(x0 + mtx) * 3];
-                    for (p, &wk) in px.chunks_exact(3).zip(w) {
-                        r += wk * p[0];
-                        g += wk * p[1];
-                        b += wk * p[2];
-                    }
-                } else {
-                    let n = self.tx.len[x] as usize;
-                    for (k, &wk) in w[..n].iter().enumerate() {
-                        let p = &row[(x0 + k) * 3..(x0 + k) * 3 + 3];
-                        r += wk * p[0];
-                        g += wk * p[1];
-                        b += wk * p[2];
-                    }
-                }
-                o[0] = r.clamp(0.0, 255.0) as u8;
-                o[1] = g.clamp(0.0, 255.0) as u8;
-                o[2] = b.clamp(0.0, 255.0) as u8;
-            }
+            k.weighted_rows_u8_f32(&src[s0 * src_len..], src_len, src_len, wy, &mut self.tmp)?;
+            k.resample_rgb_f32_u8(&self.tmp, sw, &self.tx.start, &self.tx.weights, mtx, drow)?;
         }
+        Ok(())
     }
 }
 
@@ -176,7 +157,8 @@ mod tests {
         let color = [10u8, 20, 30, 40, 50, 60, 70, 80, 90];
         let labels = [1u8, 2, 0];
         let mut out = [7u8; 9];
-        mask_color(&color, &labels, &mut out);
+        let k = crate::kernels::cloud::best();
+        mask_color(k, &color, &labels, &mut out).expect("sizes");
         assert_eq!(out, [10, 20, 30, 0, 0, 0, 0, 0, 0]);
     }
 
@@ -189,18 +171,19 @@ mod tests {
             src[i * 3 + 1] = 77;
             src[i * 3 + 2] = 77;
         }
+        let k = crate::kernels::cloud::best();
         let mut r = Resizer::new(4, 2, 2, 1, ResizeFilter::Area);
         let mut dst = RgbImage::new(2, 1);
-        r.run(&src, &mut dst);
+        r.run(k, &src, &mut dst).expect("sizes");
         assert_eq!(dst.data, vec![50, 77, 77, 125, 77, 77]);
         // Non-integer ratio: a constant image stays constant.
         let src = vec![123u8; 848 * 480 * 3];
         let mut r = Resizer::new(848, 480, 256, 256, ResizeFilter::Area);
         let mut dst = RgbImage::new(256, 256);
-        r.run(&src, &mut dst);
+        r.run(k, &src, &mut dst).expect("sizes");
         assert!(dst.data.iter().all(|&v| v == 123));
         let mut r = Resizer::new(848, 480, 256, 256, ResizeFilter::Bilinear);
-        r.run(&src, &mut dst);
+        r.run(k, &src, &mut dst).expect("sizes");
         assert!(dst.data.iter().all(|&v| v == 123));
     }
 }

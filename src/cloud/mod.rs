@@ -19,6 +19,7 @@ pub mod pca;
 pub mod plane;
 pub mod ransac;
 pub mod segment;
+pub mod select;
 pub mod stage;
 pub mod status;
 pub mod voxel;
@@ -57,4 +58,7 @@ pub enum CloudError {
     /// The configuration is invalid.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    /// A kernel refused its buffers (a sizing bug in the stage, never a sensor condition).
+    #[error(transparent)]
+    Kernel(#[from] crate::kernels::KernelError),
 }

@@ -7,7 +7,7 @@
 //! voxel all around.
 
 use super::deproject::Points;
-use super::voxel::VoxelGrid;
+use super::voxel::{layer_range_mask, VoxelGrid};
 
 /// Neighbour-count parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,9 +29,19 @@ pub struct OutlierFilter {
     offsets: Vec<[i32; 2]>,
     /// Layers within reach vertically.
     reach_y: i32,
+    /// Per voxel: a neighbour already found it (the relation is symmetric), one frame's worth.
+    found: Vec<bool>,
 }
 
 impl OutlierFilter {
+    /// Precompute the column offsets within reach of the radius; room for `max_voxels` voxels
+    /// per frame without allocating (more are still handled, allocating once).
+    pub fn with_capacity(params: OutlierParams, max_voxels: usize) -> Self {
+        let mut f = Self::new(params);
+        f.found.reserve(max_voxels);
+        f
+    }
+
     /// Precompute the column offsets within reach of the radius.
     pub fn new(params: OutlierParams) -> Self {
         let reach = |s: f32| (params.radius_m / s).ceil().clamp(0.0, 8.0) as i32;
@@ -59,17 +69,24 @@ impl OutlierFilter {
             params,
             offsets,
             reach_y: reach(params.voxel_m[1]),
+            found: Vec::new(),
         }
     }
 
     /// Write the centroids of the surviving voxels of `grid` into `out`.
-    pub fn run(&self, grid: &VoxelGrid, out: &mut Points) {
+    pub fn run(&mut self, grid: &VoxelGrid, out: &mut Points) {
         self.run_below(grid, f32::NEG_INFINITY, out);
     }
 
     /// Like [`OutlierFilter::run`] for the voxels whose centroid has levelled `y >= min_y` only
     /// (at or below a height cut; y points down); the others are neither tested nor written.
-    pub fn run_below(&self, grid: &VoxelGrid, min_y: f32, out: &mut Points) {
+    ///
+    /// Two shortcuts, both exact: a column is walked only when its layer mask
+    /// ([`VoxelGrid::column_layers`]) has a voxel within vertical reach; and a voxel that an
+    /// earlier voxel found as its neighbour is known to have one (the relation is symmetric:
+    /// same radius, mirrored offsets, same squared distance), so with `min_neighbors == 1` it
+    /// survives without a search.
+    pub fn run_below(&mut self, grid: &VoxelGrid, min_y: f32, out: &mut Points) {
         out.clear();
         let c = &grid.centroids;
         let need = self.params.min_neighbors;
@@ -81,25 +98,43 @@ impl OutlierFilter {
             }
             return;
         }
+        let mark = need == 1;
+        self.found.clear();
+        if mark {
+            self.found.resize(grid.len(), false);
+        }
         let r2 = self.params.radius_m * self.params.radius_m;
+        let reach = self.reach_y;
         for v in 0..grid.len() {
             if c.y[v] < min_y {
                 continue;
             }
             let p = c.get(v);
+            if mark && self.found[v] {
+                out.push(p);
+                continue;
+            }
             let (ix, iy, iz) = (grid.ix[v], grid.iy[v], grid.iz[v]);
+            let want = layer_range_mask(iy - reach, iy + reach);
             // Points in the same voxel as `p` do not count: they are one centroid.
             let mut n = 0u32;
             'cols: for o in &self.offsets {
-                let mut w = grid.column_head(ix + o[0], iz + o[1]);
+                let (cx, cz) = (ix + o[0], iz + o[1]);
+                if grid.column_layers(cx, cz) & want == 0 {
+                    continue;
+                }
+                let mut w = grid.column_head(cx, cz);
                 while w != u32::MAX {
                     let wi = w as usize;
                     let dy = grid.iy[wi] - iy;
-                    if dy < -self.reach_y {
+                    if dy < -reach {
                         break; // sorted by descending layer: the rest is higher up
                     }
-                    if wi != v && dy <= self.reach_y && (c.get(wi) - p).length_squared() <= r2 {
+                    if wi != v && dy <= reach && (c.get(wi) - p).length_squared() <= r2 {
                         n += 1;
+                        if mark {
+                            self.found[wi] = true;
+                        }
                         if n >= need {
                             break 'cols;
                         }

@@ -77,7 +77,7 @@ pub struct RansacOutcome {
 /// Buffers of the search, sized once.
 #[derive(Debug, Clone)]
 pub struct PlaneSearch {
-    heights: Vec<f32>,
+    heights: Vec<u32>,
     seeds: Vec<u32>,
     next_seeds: Vec<u32>,
     eval: Points,
@@ -225,17 +225,14 @@ impl PlaneSearch {
         out
     }
 
-    /// Seeds: the lowest `fraction` of the candidates by height (largest levelled y). A selection
-    /// (`select_nth_unstable`, linear time) rather than a full sort: only the split matters.
+    /// Seeds: the lowest `fraction` of the candidates by height (largest levelled y). A
+    /// selection ([`super::select::kth_smallest`], linear time) rather than a full sort: only
+    /// the split matters.
     fn select_seeds(&mut self, cands: &Points, fraction: f32) {
         let n = cands.len();
-        self.heights.clear();
-        self.heights.extend(cands.y.iter().map(|&y| -y));
         let k = ((n as f32 * fraction).ceil() as usize).clamp(1, n) - 1;
-        let (_, kth, _) = self
-            .heights
-            .select_nth_unstable_by(k, |a, b| a.total_cmp(b));
-        let cut_y = -*kth;
+        let cut_y = super::select::kth_smallest(cands.y.iter().map(|&y| -y), k, &mut self.heights)
+            .map_or(f32::INFINITY, |h| -h);
         self.seeds.clear();
         for (i, &y) in cands.y.iter().enumerate() {
             if y >= cut_y {

@@ -6,22 +6,27 @@
 //! `t0 + t1 * z` of the plane (the threshold grows with range because depth noise does).
 //!
 //! The height of pixel (u, v) is `z * (nx * xn[u] + ny * yn[v] + nz) + d`: one multiply-add per
-//! pixel after a per-column table, so the row loop vectorises.
+//! pixel after a per-column table; the row loop is the kernel
+//! [`crate::kernels::cloud::CloudKernels::plane_labels_u16`] (AVX2 body, same labels as scalar).
 
 use super::deproject::RayTables;
 use super::plane::Plane;
+use crate::kernels::cloud::{
+    CloudKernels, PlaneLabelParams, LABEL_NO_DEPTH, LABEL_OFF_PLANE, LABEL_ON_PLANE,
+};
+use crate::kernels::KernelError;
 
 /// Label of a pixel.
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Label {
     /// No depth measurement.
-    NoDepth = 0,
+    NoDepth = LABEL_NO_DEPTH,
     /// On the floor plane.
-    Ground = 1,
+    Ground = LABEL_ON_PLANE,
     /// Off the plane (above it, or below it by more than the threshold), or any measured pixel
     /// when no plane was found.
-    Obstacle = 2,
+    Obstacle = LABEL_OFF_PLANE,
 }
 
 /// Label counts of one image.
@@ -46,16 +51,18 @@ pub struct ClassifyParams {
     pub threshold_per_m: f32,
 }
 
-/// Label every pixel. `col_term` is scratch of the image width. With `plane = None` every
-/// measured pixel is an obstacle (nothing is known to be drivable).
+/// Label every pixel with the kernels `k` (the per-row loop is
+/// [`CloudKernels::plane_labels_u16`]). `col_term` is scratch of the image width. With
+/// `plane = None` every measured pixel is an obstacle (nothing is known to be drivable).
 pub fn classify(
+    k: &CloudKernels,
     depth: &[u16],
     rays: &RayTables,
     plane: Option<&Plane>,
     params: ClassifyParams,
     col_term: &mut [f32],
     labels: &mut [u8],
-) -> LabelCounts {
+) -> Result<LabelCounts, KernelError> {
     let w = rays.xn.len();
     let Some(p) = plane else {
         let mut counts = LabelCounts::default();
@@ -68,40 +75,35 @@ pub fn classify(
             counts.no_depth += (raw == 0) as usize;
         }
         counts.obstacle = depth.len() - counts.no_depth;
-        return counts;
+        return Ok(counts);
     };
     for (c, &xn) in col_term.iter_mut().zip(&rays.xn) {
         *c = p.normal.x * xn;
     }
-    let (s, t0, t1, d) = (
-        params.scale_m,
-        params.threshold_m,
-        params.threshold_per_m,
-        p.d,
-    );
     let mut ground = 0usize;
     let mut no_depth = 0usize;
-    for (v, &yn) in rays.yn.iter().enumerate() {
-        let row_term = p.normal.y * yn + p.normal.z;
-        let drow = &depth[v * w..(v + 1) * w];
-        let lrow = &mut labels[v * w..(v + 1) * w];
-        for ((l, &raw), &c) in lrow.iter_mut().zip(drow).zip(col_term.iter()) {
-            let z = raw as f32 * s;
-            let h = z * (c + row_term) + d;
-            let on_plane = h.abs() < t0 + t1 * z;
-            let valid = raw != 0;
-            // Branch-free select: 0 no depth, 1 ground, 2 obstacle.
-            let lab = (valid as u8) * (2 - on_plane as u8);
-            *l = lab;
-            ground += (lab == 1) as usize;
-            no_depth += (!valid) as usize;
-        }
+    for ((&yn, drow), lrow) in rays
+        .yn
+        .iter()
+        .zip(depth.chunks_exact(w))
+        .zip(labels.chunks_exact_mut(w))
+    {
+        let lp = PlaneLabelParams {
+            scale_m: params.scale_m,
+            row_term: p.normal.y * yn + p.normal.z,
+            d: p.d,
+            threshold_m: params.threshold_m,
+            threshold_per_m: params.threshold_per_m,
+        };
+        let (g, n) = k.plane_labels_u16(drow, &col_term[..w], lp, lrow)?;
+        ground += g;
+        no_depth += n;
     }
-    LabelCounts {
+    Ok(LabelCounts {
         ground,
         obstacle: depth.len() - ground - no_depth,
         no_depth,
-    }
+    })
 }
 
 #[cfg(test)]
@@ -127,18 +129,25 @@ mod tests {
             d: 0.02,
         };
         let depth = [0u16, 1000, 2000, 3000, 2000, 2000, 0, 1000];
-        let mut labels = [9u8; 8];
+        let mut labels;
         let mut col = [0f32; 4];
         let p = ClassifyParams {
             scale_m: 0.001,
             threshold_m: 0.005,
             threshold_per_m: 0.0,
         };
-        let c = classify(&depth, &rays, Some(&plane), p, &mut col, &mut labels);
-        // Row 0 has yn = 0: points at height d = 0.02 > 0.005 above the floor: obstacles.
-        assert_eq!(&labels[..4], &[0, 2, 2, 2]);
-        // Row 1: z = 2 m is on the floor, z = 1 m is 0.01 m above it.
-        assert_eq!(&labels[4..], &[1, 1, 0, 2]);
-        assert_eq!((c.ground, c.obstacle, c.no_depth), (2, 4, 2));
+        for isa in crate::kernels::Isa::ALL {
+            let Some(k) = crate::kernels::cloud::for_isa(isa) else {
+                continue;
+            };
+            labels = [9u8; 8];
+            let c =
+                classify(k, &depth, &rays, Some(&plane), p, &mut col, &mut labels).expect("sizes");
+            // Row 0 has yn = 0: points at height d = 0.02 > 0.005 above the floor: obstacles.
+            assert_eq!(&labels[..4], &[0, 2, 2, 2]);
+            // Row 1: z = 2 m is on the floor, z = 1 m is 0.01 m above it.
+            assert_eq!(&labels[4..], &[1, 1, 0, 2]);
+            assert_eq!((c.ground, c.obstacle, c.no_depth), (2, 4, 2));
+        }
     }
 }

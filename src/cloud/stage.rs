@@ -22,6 +22,7 @@ use super::pca::PcaRefiner;
 use super::plane::Plane;
 use super::ransac::{PlaneSearch, RansacParams, UP};
 use super::segment::{classify, ClassifyParams, LabelCounts};
+use super::select;
 use super::status::GroundStatus;
 use super::voxel::VoxelGrid;
 use super::CloudError;
@@ -29,6 +30,7 @@ use crate::ingest::attitude::{
     levelled_from_camera, AttitudeConfig, AttitudeFilter, AttitudeState,
 };
 use crate::ingest::{Frame, Intrinsics, RgbImage};
+use crate::kernels::{self, cloud::CloudKernels};
 use crate::util::rng::Rng;
 
 /// Wall time of each step of one `process` call, nanoseconds.
@@ -192,13 +194,14 @@ pub struct GroundStage {
     points: Points,
     voxels: VoxelGrid,
     outlier: OutlierFilter,
-    heights: Vec<f32>,
+    heights: Vec<u32>,
     candidates: Points,
     search: PlaneSearch,
     pca: PcaRefiner,
     resizer: Resizer,
     col_term: Vec<f32>,
     prior: Option<Prior>,
+    kernels: &'static CloudKernels,
 }
 
 impl GroundStage {
@@ -227,11 +230,14 @@ impl GroundStage {
                 fit_extent_m(&intrinsics, cfg.fit_max_range_m),
                 w.div_ceil(s),
             ),
-            outlier: OutlierFilter::new(OutlierParams {
-                radius_m: cfg.outlier_radius_m,
-                min_neighbors: cfg.outlier_min_neighbors,
-                voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
-            }),
+            outlier: OutlierFilter::with_capacity(
+                OutlierParams {
+                    radius_m: cfg.outlier_radius_m,
+                    min_neighbors: cfg.outlier_min_neighbors,
+                    voxel_m: [cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m],
+                },
+                max_points,
+            ),
             heights: Vec::with_capacity(max_points),
             candidates: Points::with_capacity(max_points),
             search: PlaneSearch::new(max_points, eval),
@@ -245,9 +251,16 @@ impl GroundStage {
             ),
             col_term: vec![0.0; w],
             prior: None,
+            kernels: kernels::cloud::best(),
             cfg,
             intrinsics,
         })
+    }
+
+    /// Use the ground-plane kernels of another instruction set (default: the process-wide
+    /// choice, [`kernels::cloud::best`]; benches and tests compare sets with this).
+    pub fn set_kernels(&mut self, k: &'static CloudKernels) {
+        self.kernels = k;
     }
 
     /// The configuration in use.
@@ -453,22 +466,29 @@ impl GroundStage {
             threshold_per_m: cfg.ground_threshold_per_m,
         };
         out.label_counts = classify(
+            self.kernels,
             &frame.depth.data,
             &self.rays,
             plane_camera.as_ref(),
             cp,
             &mut self.col_term,
             &mut out.labels,
-        );
+        )?;
         if out.label_counts.no_depth == out.labels.len() {
             status.insert(GroundStatus::NO_DEPTH);
         }
         let t_classify = Instant::now();
 
         // 8. Masked images.
-        mask_color(&frame.color.data, &out.labels, &mut out.masked.data);
+        mask_color(
+            self.kernels,
+            &frame.color.data,
+            &out.labels,
+            &mut out.masked.data,
+        )?;
         let t_mask = Instant::now();
-        self.resizer.run(&out.masked.data, &mut out.masked_net);
+        self.resizer
+            .run(self.kernels, &out.masked.data, &mut out.masked_net)?;
         let t_resize = Instant::now();
 
         // 9. Obstacle grid (left as it was when there is no plane and fusion is on).
@@ -542,17 +562,14 @@ impl GroundStage {
 }
 
 /// The levelled `y` at or below which (y points down) the lowest `fraction` of `ys` lie;
-/// `-inf` when empty. `scratch` holds a copy (linear-time selection, not a sort).
-fn seed_cut_y(ys: &[f32], fraction: f32, scratch: &mut Vec<f32>) -> f32 {
+/// `-inf` when empty. `scratch` holds the selection keys (linear-time radix selection).
+fn seed_cut_y(ys: &[f32], fraction: f32, scratch: &mut Vec<u32>) -> f32 {
     if ys.is_empty() {
         return f32::NEG_INFINITY;
     }
-    scratch.clear();
-    scratch.extend(ys.iter().map(|&y| -y));
-    let n = scratch.len();
+    let n = ys.len();
     let k = ((n as f32 * fraction).ceil() as usize).clamp(1, n) - 1;
-    let (_, kth, _) = scratch.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
-    -*kth
+    select::kth_smallest(ys.iter().map(|&y| -y), k, scratch).map_or(f32::NEG_INFINITY, |h| -h)
 }
 
 /// The farthest a point within the fit range can be from the camera: `max_z` times the longest

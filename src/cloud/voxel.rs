@@ -28,6 +28,20 @@ pub fn floor_i32(x: f32) -> i32 {
     i - (x < i as f32) as i32
 }
 
+/// The bit of layer `iy` in a column's layer mask: `iy + 16` clamped to `0..=31` (layers
+/// outside share the end bits, so a mask test may pass spuriously but never fails wrongly).
+#[inline(always)]
+pub fn layer_bit(iy: i32) -> u32 {
+    (iy + 16).clamp(0, 31) as u32
+}
+
+/// The layer-mask bits of layers `lo..=hi` (`lo <= hi`).
+#[inline(always)]
+pub fn layer_range_mask(lo: i32, hi: i32) -> u32 {
+    let (a, b) = (layer_bit(lo), layer_bit(hi));
+    (u32::MAX >> (31 - b)) & (u32::MAX << a)
+}
+
 /// A voxel grid with room for a fixed number of points, reused frame after frame.
 #[derive(Debug, Clone)]
 pub struct VoxelGrid {
@@ -36,6 +50,9 @@ pub struct VoxelGrid {
     cols: i32,
     half: i32,
     head: Vec<u32>,
+    /// Per column: bit [`layer_bit`]`(iy)` set for each occupied layer (a pre-check that lets the
+    /// outlier search skip columns without a voxel in the layers it wants).
+    layers: Vec<u32>,
     next: Vec<u32>,
     voxel_col: Vec<u32>,
     sum_x: Vec<f32>,
@@ -68,6 +85,7 @@ impl VoxelGrid {
             cols,
             half,
             head: vec![NONE; cols as usize * cols as usize],
+            layers: vec![0; cols as usize * cols as usize],
             next: Vec::with_capacity(n),
             voxel_col: Vec::with_capacity(n),
             sum_x: Vec::with_capacity(n),
@@ -97,6 +115,12 @@ impl VoxelGrid {
     #[inline]
     pub fn column_head(&self, ix: i32, iz: i32) -> u32 {
         self.column(ix, iz).map_or(NONE, |c| self.head[c])
+    }
+
+    /// Occupied layers of column (ix, iz) as [`layer_bit`] bits; 0 outside the table.
+    #[inline]
+    pub fn column_layers(&self, ix: i32, iz: i32) -> u32 {
+        self.column(ix, iz).map_or(0, |c| self.layers[c])
     }
 
     /// The voxel after `v` in its column, or `u32::MAX`.
@@ -132,6 +156,7 @@ impl VoxelGrid {
     fn clear(&mut self) {
         for &c in &self.voxel_col {
             self.head[c as usize] = NONE;
+            self.layers[c as usize] = 0;
         }
         self.next.clear();
         self.voxel_col.clear();
@@ -223,6 +248,7 @@ impl VoxelGrid {
             self.next[prev as usize] = n as u32;
         }
         self.voxel_col.push(col as u32);
+        self.layers[col] |= 1 << layer_bit(iy);
         self.sum_x.push(0.0);
         self.sum_y.push(0.0);
         self.sum_z.push(0.0);
@@ -270,6 +296,19 @@ mod tests {
         g.build(&pts);
         assert_eq!(g.len(), 1);
         assert!(g.lookup(0, 0, 33).is_none());
+    }
+
+    #[test]
+    fn layer_masks_cover_their_layers() {
+        for lo in -40..40 {
+            for hi in lo..lo + 4 {
+                let m = layer_range_mask(lo, hi);
+                for iy in lo..=hi {
+                    assert_ne!(m & (1 << layer_bit(iy)), 0, "{lo} {hi} {iy}");
+                }
+            }
+        }
+        assert_eq!(layer_range_mask(-1, 1), 0b111 << 15);
     }
 
     #[test]

@@ -67,6 +67,7 @@
 #![allow(clippy::too_many_arguments)]
 
 mod api;
+pub mod cloud;
 mod scalar;
 mod weights;
 
