@@ -49,10 +49,10 @@ pub struct VoxelGrid {
     /// Columns along x and z; column (cx, cz) covers ix = cx - half, iz = cz - half.
     cols: i32,
     half: i32,
-    head: Vec<u32>,
-    /// Per column: bit [`layer_bit`]`(iy)` set for each occupied layer (a pre-check that lets the
-    /// outlier search skip columns without a voxel in the layers it wants).
-    layers: Vec<u32>,
+    /// Per column: (first voxel, layer mask). The mask has bit [`layer_bit`]`(iy)` set for each
+    /// occupied layer (a pre-check that lets the outlier search skip columns without a voxel in
+    /// the layers it wants); both in one 8-byte entry, so one cache line serves both reads.
+    table: Vec<[u32; 2]>,
     next: Vec<u32>,
     voxel_col: Vec<u32>,
     sum_x: Vec<f32>,
@@ -70,6 +70,20 @@ pub struct VoxelGrid {
     pub iz: Vec<i32>,
     /// Centroid of each voxel, metres, levelled frame.
     pub centroids: Points,
+    /// Centroid, layer and column successor of each voxel packed together (the outlier search
+    /// reads one 20-byte record per visited voxel instead of five arrays).
+    pub nodes: Vec<VoxelNode>,
+}
+
+/// One voxel as the neighbour search reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VoxelNode {
+    /// Centroid (x, y, z), metres, levelled frame (equals `centroids`).
+    pub pos: [f32; 3],
+    /// Layer (integer y coordinate).
+    pub iy: i32,
+    /// The next voxel of the same column (higher up), or `u32::MAX`.
+    pub next: u32,
 }
 
 impl VoxelGrid {
@@ -84,8 +98,7 @@ impl VoxelGrid {
             inv_size: Vec3::ONE / size,
             cols,
             half,
-            head: vec![NONE; cols as usize * cols as usize],
-            layers: vec![0; cols as usize * cols as usize],
+            table: vec![[NONE, 0]; cols as usize * cols as usize],
             next: Vec::with_capacity(n),
             voxel_col: Vec::with_capacity(n),
             sum_x: Vec::with_capacity(n),
@@ -98,11 +111,14 @@ impl VoxelGrid {
             iy: Vec::with_capacity(n),
             iz: Vec::with_capacity(n),
             centroids: Points::with_capacity(n),
+            nodes: Vec::with_capacity(n),
         }
     }
 
+    /// Index of column (ix, iz) in the column table, `None` outside it. Column (ix + dx, iz + dz)
+    /// is at `index + dz * columns() + dx` when both are inside.
     #[inline]
-    fn column(&self, ix: i32, iz: i32) -> Option<usize> {
+    pub fn column(&self, ix: i32, iz: i32) -> Option<usize> {
         let (cx, cz) = (ix + self.half, iz + self.half);
         if cx < 0 || cz < 0 || cx >= self.cols || cz >= self.cols {
             return None;
@@ -114,13 +130,23 @@ impl VoxelGrid {
     /// A column's voxels come in descending `iy` (lowest layer, the floor, first).
     #[inline]
     pub fn column_head(&self, ix: i32, iz: i32) -> u32 {
-        self.column(ix, iz).map_or(NONE, |c| self.head[c])
+        self.column(ix, iz).map_or(NONE, |c| self.table[c][0])
+    }
+
+    /// Columns per row of the column table (along x), and rows (along z).
+    pub fn columns(&self) -> i32 {
+        self.cols
+    }
+
+    /// The column table: per column (first voxel or `u32::MAX`, layer mask).
+    pub fn table(&self) -> &[[u32; 2]] {
+        &self.table
     }
 
     /// Occupied layers of column (ix, iz) as [`layer_bit`] bits; 0 outside the table.
     #[inline]
     pub fn column_layers(&self, ix: i32, iz: i32) -> u32 {
-        self.column(ix, iz).map_or(0, |c| self.layers[c])
+        self.column(ix, iz).map_or(0, |c| self.table[c][1])
     }
 
     /// The voxel after `v` in its column, or `u32::MAX`.
@@ -155,8 +181,7 @@ impl VoxelGrid {
 
     fn clear(&mut self) {
         for &c in &self.voxel_col {
-            self.head[c as usize] = NONE;
-            self.layers[c as usize] = 0;
+            self.table[c as usize] = [NONE, 0];
         }
         self.next.clear();
         self.voxel_col.clear();
@@ -168,6 +193,7 @@ impl VoxelGrid {
         self.iy.clear();
         self.iz.clear();
         self.centroids.clear();
+        self.nodes.clear();
     }
 
     /// Bin `pts` and compute the centroids. Points outside the column table, or beyond the
@@ -212,11 +238,17 @@ impl VoxelGrid {
         }
         for v in 0..self.count.len() {
             let inv = 1.0 / self.count[v] as f32;
-            self.centroids.push(Vec3::new(
+            let c = Vec3::new(
                 self.sum_x[v] * inv,
                 self.sum_y[v] * inv,
                 self.sum_z[v] * inv,
-            ));
+            );
+            self.centroids.push(c);
+            self.nodes.push(VoxelNode {
+                pos: c.to_array(),
+                iy: self.iy[v],
+                next: self.next[v],
+            });
         }
     }
 
@@ -225,7 +257,7 @@ impl VoxelGrid {
         let col = self.column(ix, iz)?;
         // Columns are kept sorted by descending iy (the floor, largest y, first).
         let mut prev = NONE;
-        let mut v = self.head[col];
+        let mut v = self.table[col][0];
         while v != NONE {
             let vy = self.iy[v as usize];
             if vy == iy {
@@ -243,12 +275,12 @@ impl VoxelGrid {
         }
         self.next.push(v);
         if prev == NONE {
-            self.head[col] = n as u32;
+            self.table[col][0] = n as u32;
         } else {
             self.next[prev as usize] = n as u32;
         }
         self.voxel_col.push(col as u32);
-        self.layers[col] |= 1 << layer_bit(iy);
+        self.table[col][1] |= 1 << layer_bit(iy);
         self.sum_x.push(0.0);
         self.sum_y.push(0.0);
         self.sum_z.push(0.0);
