@@ -2,7 +2,7 @@
 //! masking by a label image, and the two passes of a separable RGB8 resize (vertical weighted
 //! sum of u8 rows into f32, horizontal taps of an f32 RGB row into u8).
 //!
-//! Same layout as the network kernels: a scalar reference of each op ([`scalar`]), AVX2 bodies
+//! Same layout as the network kernels: a scalar reference of each op (`scalar.rs`), AVX2 bodies
 //! that do full vector blocks and hand the tail to the scalar code, one table of function
 //! pointers per instruction set. [`best()`] follows the network kernels' choice
 //! ([`super::best()`], so `MOSTS_KERNELS=scalar` forces the scalar path here too); [`for_isa`]
