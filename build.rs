@@ -21,6 +21,7 @@ fn main() {
     println!("cargo:rerun-if-changed=src/publish/cgen.rs");
     println!("cargo:rerun-if-env-changed=MOSTS_HEADER_DIR");
     embed_optional_assets();
+    embed_build_info();
     let header = cgen::c_header();
     let out_dir = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     std::fs::write(out_dir.join("mosts_payloads.h"), &header).expect("write header to OUT_DIR");
@@ -63,4 +64,71 @@ fn embed_optional_assets() {
     // Cargo scans a watched directory for any change, so a model added or replaced later rebuilds.
     println!("cargo:rerun-if-changed=fixtures/models");
     println!("cargo:rerun-if-changed=fixtures/references");
+}
+
+/// Set `MOSTS_GIT_COMMIT` (12 hex digits, `-dirty` when tracked files differ from the commit, or
+/// `unknown` outside git) and `MOSTS_BUILD_INFO` (the commit and which defaults are embedded) for
+/// `mosts --version`. Best effort: a build from a tarball without git works and says `unknown`;
+/// the environment variable `MOSTS_GIT_COMMIT` overrides the detection (packaging).
+fn embed_build_info() {
+    println!("cargo:rerun-if-env-changed=MOSTS_GIT_COMMIT");
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    // Only existing files: cargo re-runs the script on every build for a path that is missing
+    // (a branch ref that lives in packed-refs).
+    let watch = |p: Option<String>| {
+        if let Some(p) = p.filter(|p| std::path::Path::new(p).exists()) {
+            println!("cargo:rerun-if-changed={p}");
+        }
+    };
+    let commit = match std::env::var("MOSTS_GIT_COMMIT") {
+        Ok(c) if !c.is_empty() => c,
+        _ => match git(&["rev-parse", "--short=12", "HEAD"]) {
+            Some(hash) => {
+                // Re-run when HEAD moves (commit, checkout). Not on the index: `git status` in a
+                // shell may rewrite it, and each re-run recompiles the crate.
+                watch(git(&["rev-parse", "--git-path", "HEAD"]));
+                if let Some(r) = git(&["symbolic-ref", "-q", "HEAD"]) {
+                    watch(git(&["rev-parse", "--git-path", &r]));
+                }
+                // ... and when a source compiled into the binary changes, for the dirty flag.
+                for p in ["src", "Cargo.toml", "Cargo.lock", "deploy/mosts.toml"] {
+                    println!("cargo:rerun-if-changed={p}");
+                }
+                // --no-optional-locks: never rewrite the index from a build.
+                let dirty = git(&[
+                    "--no-optional-locks",
+                    "status",
+                    "--porcelain",
+                    "--untracked-files=no",
+                ])
+                .is_some_and(|s| !s.is_empty());
+                if dirty {
+                    format!("{hash}-dirty")
+                } else {
+                    hash
+                }
+            }
+            None => "unknown".to_string(),
+        },
+    };
+    let embedded = |path: &str| {
+        if std::path::Path::new(path).is_file() {
+            "embedded"
+        } else {
+            "none"
+        }
+    };
+    println!("cargo:rustc-env=MOSTS_GIT_COMMIT={commit}");
+    println!(
+        "cargo:rustc-env=MOSTS_BUILD_INFO=commit {commit}, default model {}, default reference {}",
+        embedded("fixtures/models/default.safetensors"),
+        embedded("fixtures/references/default.png"),
+    );
 }

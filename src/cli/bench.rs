@@ -4,16 +4,16 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
-use mosts::nn::{Engine, EngineOptions, GemmChoice, KernelChoice};
+use mosts::nn::{EngineOptions, GemmChoice, KernelChoice};
 use mosts::util::rng::Rng;
 
 /// Arguments of `mosts bench`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Model file (safetensors). Required: no default model is embedded yet.
+    /// Model file (safetensors with the authors' tensor names). Default: the model embedded in
+    /// the binary, when this build has one (`mosts --version` says); otherwise required.
     #[arg(long, value_name = "M.safetensors")]
-    pub model: PathBuf,
+    pub model: Option<PathBuf>,
     /// Intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -62,8 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         gemm: args.gemm,
         max_references: 1,
     };
-    let mut engine = Engine::load_with(&args.model, &options)
-        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let mut engine = super::segment::load_model(args.model.as_deref(), &options)?;
     let n = engine.input_size();
     let mut rng = Rng::new(1);
     let query: Vec<f32> = (0..n * n * 3).map(|_| rng.f32()).collect();

@@ -9,6 +9,7 @@ pub mod fake_publisher;
 pub mod ground;
 pub mod logging;
 pub mod record;
+pub mod reference;
 pub mod segment;
 
 use clap::{Parser, Subcommand};
@@ -16,7 +17,7 @@ use clap::{Parser, Subcommand};
 /// Drivable-area perception for indoor robots: RGB-D ground plane + MOSTS texture segmentation,
 /// published to planners over iceoryx2 shared memory.
 #[derive(Debug, Parser)]
-#[command(name = "mosts", version, about, long_about = None)]
+#[command(name = "mosts", version = mosts::service::VERSION, about, long_about = None)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]
@@ -45,6 +46,8 @@ pub enum Command {
     Segment(segment::Args),
     /// Time the network: Siamese, cached query-only and backbone-only forwards.
     Bench(bench::Args),
+    /// Render a reference floor image (the synthetic room's floor, as the embedded default is made).
+    Reference(reference::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -60,5 +63,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::FakePublisher(a) => fake_publisher::run(a),
         Command::Segment(a) => segment::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Reference(a) => reference::run(a),
     }
 }

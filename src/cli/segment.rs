@@ -1,6 +1,6 @@
 //! `mosts segment`: run the MOSTS network on one query / reference image pair.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mosts::nn::npy::write_npy;
@@ -9,10 +9,10 @@ use mosts::nn::{Engine, EngineOptions, GemmChoice, KernelChoice};
 /// Arguments of `mosts segment`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Model file (safetensors with the authors' tensor names). Required: no default model is
-    /// embedded yet.
+    /// Model file (safetensors with the authors' tensor names). Default: the model embedded in
+    /// the binary, when this build has one (`mosts --version` says); otherwise required.
     #[arg(long, value_name = "M.safetensors")]
-    pub model: PathBuf,
+    pub model: Option<PathBuf>,
     /// Query image (any size; resized bilinearly to the model input).
     #[arg(long, value_name = "Q.png")]
     pub query: PathBuf,
@@ -36,6 +36,16 @@ pub struct Args {
     pub gemm: GemmChoice,
 }
 
+/// The model at `path`, or the embedded default; without either the error says to pass `--model`.
+pub(crate) fn load_model(path: Option<&Path>, options: &EngineOptions) -> anyhow::Result<Engine> {
+    let engine = mosts::assets::load_engine(path, options);
+    match path {
+        Some(p) => engine.with_context(|| format!("loading model {}", p.display())),
+        // The error names the embedded model, or says that there is none and to pass --model.
+        None => Ok(engine?),
+    }
+}
+
 pub(crate) fn load_rgb8(path: &PathBuf) -> anyhow::Result<(Vec<u8>, usize, usize)> {
     let img = image::open(path)
         .with_context(|| format!("reading image {}", path.display()))?
@@ -52,8 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         gemm: args.gemm,
         max_references: 1,
     };
-    let mut engine = Engine::load_with(&args.model, &options)
-        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let mut engine = load_model(args.model.as_deref(), &options)?;
     let n = engine.input_size();
     let (q_rgb, qw, qh) = load_rgb8(&args.query)?;
     let (r_rgb, rw, rh) = load_rgb8(&args.reference)?;
