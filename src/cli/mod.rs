@@ -13,6 +13,7 @@ pub mod ground;
 pub mod logging;
 pub mod make_das;
 pub mod record;
+pub mod reference;
 pub mod run;
 pub mod segment;
 
@@ -21,7 +22,7 @@ use clap::{Parser, Subcommand};
 /// Drivable-area perception for indoor robots: RGB-D ground plane + MOSTS texture segmentation,
 /// published to planners over iceoryx2 shared memory.
 #[derive(Debug, Parser)]
-#[command(name = "mosts", version, about, long_about = None)]
+#[command(name = "mosts", version = mosts::service::VERSION, about, long_about = None)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]
@@ -60,6 +61,8 @@ pub enum Command {
     EvalDas(eval_das::Args),
     /// Write a drivable-area evaluation folder from the synthetic camera and the ground stage.
     MakeDas(make_das::Args),
+    /// Render a reference floor image (the synthetic room's floor, as the embedded default is made).
+    Reference(reference::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -80,5 +83,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::MakeDas(a) => make_das::run(a),
         Command::Run(a) => run::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Reference(a) => reference::run(a),
     }
 }

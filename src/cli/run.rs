@@ -1,7 +1,8 @@
 //! `mosts run`: the service. Builds the pipeline from the configuration, runs until SIGINT /
 //! SIGTERM (or the end of a finite source), then drains and exits 0. Talks to systemd through
-//! `service::Notifier` (no libsystemd): READY=1 once the services exist and the first frame was
-//! published, WATCHDOG=1 at half the watchdog interval only while frames make progress, STATUS=
+//! `service::Notifier` (no libsystemd): READY=1 once the services exist, WATCHDOG=1 at half the
+//! watchdog interval while outputs make progress or no input is arriving (a frame stream with no
+//! outputs is a stall and gets no ping), STATUS=
 //! with FPS / latency / drops every `pipeline.report_interval_s`, STOPPING=1 on shutdown.
 
 use std::path::{Path, PathBuf};
@@ -166,7 +167,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cfg.publish.prefix,
         cfg.publish.root_path
     );
-    let pipeline = match Pipeline::start(&cfg, source, engine, &reference, stop.clone()) {
+    // READY once the services exist (planners can connect); a live source may then stay silent
+    // for a while (camera driver not up yet), which is waiting, not a hang: keep the watchdog fed.
+    let waiting = AtomicBool::new(true);
+    let started = std::thread::scope(|scope| {
+        scope.spawn(|| ping_while(&waiting));
+        let r = Pipeline::start_with(&cfg, source, engine, &reference, stop.clone(), || {
+            log::info!("ready: services up, waiting for the first frame");
+            if let Err(e) = notifier.ready() {
+                log::warn!("sd_notify READY: {e}");
+            }
+        });
+        waiting.store(false, Ordering::Relaxed);
+        r
+    });
+    let pipeline = match started {
         Ok(p) => p,
         Err(mosts::pipeline::PipelineError::NoFrame(name)) if stop.load(Ordering::Relaxed) => {
             log::info!("stopped before the first frame of {name}");
@@ -188,34 +203,55 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The supervising loop: readiness, watchdog, status lines; returns on a stop request or when the
-/// pipeline ended by itself.
+/// Feed the systemd watchdog (its own notifier) until `waiting` turns false.
+fn ping_while(waiting: &AtomicBool) {
+    let mut n = Notifier::from_env();
+    let Some(every) = n.watchdog_interval().map(|d| d / 2) else {
+        return;
+    };
+    let mut last = Instant::now();
+    while waiting.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(20));
+        if last.elapsed() >= every {
+            if let Err(e) = n.watchdog() {
+                log::warn!("sd_notify WATCHDOG: {e}");
+            }
+            last = Instant::now();
+        }
+    }
+}
+
+/// The supervising loop: watchdog, status lines; returns on a stop request or when the pipeline
+/// ended by itself.
 fn supervise(pipeline: &Pipeline, cfg: &Config, stop: &AtomicBool, notifier: &mut Notifier) {
     let tick = Duration::from_millis(50);
     let report_every = Duration::from_secs_f32(cfg.pipeline.report_interval_s);
     let watchdog_every = notifier.watchdog_interval().map(|d| d / 2);
-    let mut ready = false;
+    let mut first_published = false;
     let mut last_report = Instant::now();
     let mut last_ping = Instant::now();
-    let mut progress_at_ping = 0u64;
+    let mut published_at_ping = 0u64;
+    let mut input_at_ping = 0u64;
     while !stop.load(Ordering::Relaxed) && !pipeline.is_finished() {
         std::thread::sleep(tick);
         let published = pipeline.frames_published();
-        if !ready && published > 0 {
-            ready = true;
-            log::info!("ready: services up, first frame published");
-            if let Err(e) = notifier.ready() {
-                log::warn!("sd_notify READY: {e}");
-            }
+        let input = pipeline.shared().frames_in.load(Ordering::Relaxed);
+        if !first_published && published > 0 {
+            first_published = true;
+            log::info!("first frame published");
         }
         if let Some(every) = watchdog_every {
-            // Only while frames make progress: a stalled pipeline lets systemd restart us.
-            if last_ping.elapsed() >= every && published > progress_at_ping {
+            // Alive = outputs made progress, or no input arrived (a silent camera is waiting,
+            // not a hang). Frames coming in but nothing going out is a stall: no ping, and
+            // systemd restarts us.
+            let progressed = published > published_at_ping || input == input_at_ping;
+            if last_ping.elapsed() >= every && progressed {
                 if let Err(e) = notifier.watchdog() {
                     log::warn!("sd_notify WATCHDOG: {e}");
                 }
                 last_ping = Instant::now();
-                progress_at_ping = published;
+                published_at_ping = published;
+                input_at_ping = input;
             }
         }
         if last_report.elapsed() >= report_every {

@@ -203,10 +203,24 @@ impl Pipeline {
     /// [`PipelineError::NoFrame`].
     pub fn start(
         cfg: &Config,
+        source: Box<dyn Source>,
+        engine: Engine,
+        reference: &StartReference,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Self, PipelineError> {
+        Self::start_with(cfg, source, engine, reference, stop, || {})
+    }
+
+    /// [`start`](Self::start), calling `services_ready` once the services exist, before the wait
+    /// for the first frame (a live source may stay silent for a while: `mosts run` tells systemd
+    /// it is ready at that point).
+    pub fn start_with(
+        cfg: &Config,
         mut source: Box<dyn Source>,
         mut engine: Engine,
         reference: &StartReference,
         stop: Arc<AtomicBool>,
+        services_ready: impl FnOnce(),
     ) -> Result<Self, PipelineError> {
         cfg.validate()?;
         let shared = Arc::new(Shared::default());
@@ -226,6 +240,7 @@ impl Pipeline {
             }
             Err(_) => return Err(join_err("publisher", publisher_thread)),
         }
+        services_ready();
         let mut threads = vec![("publisher", publisher_thread)];
         let abort = |threads: Vec<(&'static str, JoinHandle<_>)>, parts: &stages::Parts| {
             parts.close_all();
