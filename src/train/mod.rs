@@ -18,6 +18,7 @@
 pub mod augment;
 pub mod collage;
 pub mod dataset;
+pub mod grad;
 pub mod metrics;
 pub mod perlin;
 
