@@ -19,7 +19,12 @@ pub mod augment;
 pub mod collage;
 pub mod dataset;
 pub mod grad;
+pub mod head;
+#[cfg(test)]
+mod head_tests;
+pub mod loss;
 pub mod metrics;
+pub mod params;
 pub mod perlin;
 
 use std::path::PathBuf;
