@@ -10,6 +10,7 @@ pub mod ground;
 pub mod logging;
 pub mod record;
 pub mod segment;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -45,6 +46,8 @@ pub enum Command {
     Segment(segment::Args),
     /// Time the network: Siamese, cached query-only and backbone-only forwards.
     Bench(bench::Args),
+    /// Train the MOSTS head on a frozen backbone from a texture folder (CPU).
+    Train(Box<train::Args>),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -60,5 +63,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::FakePublisher(a) => fake_publisher::run(a),
         Command::Segment(a) => segment::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Train(a) => train::run(*a),
     }
 }

@@ -29,7 +29,7 @@ fn features(rng: &mut Rng, batch: usize) -> BatchFeatures {
 
 fn labels(batch: usize, n: usize) -> Vec<u8> {
     (0..batch * n * n)
-        .map(|i| (((i % n) < n / 2) ^ ((i / n / 3) % 2 == 0)) as u8)
+        .map(|i| (((i % n) < n / 2) ^ (i / n / 3).is_multiple_of(2)) as u8)
         .collect()
 }
 

@@ -16,16 +16,22 @@
 //! target texture and 0 elsewhere (PNG files written by `mosts collage` store 0/255).
 
 pub mod augment;
+pub mod checkpoint;
 pub mod collage;
 pub mod dataset;
+pub mod frozen;
 pub mod grad;
 pub mod head;
 #[cfg(test)]
 mod head_tests;
+pub mod log;
 pub mod loss;
 pub mod metrics;
+pub mod optim;
 pub mod params;
 pub mod perlin;
+pub mod run;
+pub mod trainer;
 
 use std::path::PathBuf;
 

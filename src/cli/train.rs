@@ -1,0 +1,179 @@
+//! `mosts train`: train the MOSTS head on a frozen backbone from a texture folder (see
+//! `mosts::train::run` for the loop and `mosts::train::checkpoint` for the run directory).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use mosts::train::collage::CollageKind;
+use mosts::train::dataset::fold_classes;
+use mosts::train::optim::{OptimConfig, OptimizerKind};
+use mosts::train::trainer::TrainConfig;
+
+/// Arguments of `mosts train`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Folder of class folders (`<class>/<image>`), or a DTD root holding `images/`.
+    #[arg(long, value_name = "DIR")]
+    pub textures: Option<PathBuf>,
+    /// Classes held out of training (validated on), comma-separated.
+    #[arg(long, value_delimiter = ',', conflicts_with = "fold")]
+    pub holdout: Vec<String>,
+    /// Hold out one of DTD's validation folds: dtd0, dtd1, dtd2 or dtd3.
+    #[arg(long)]
+    pub fold: Option<String>,
+    /// Backbone: mobilenetv3 (random weights unless given), mobilenetv2, efficientnet-lite0.
+    #[arg(long, default_value = "mobilenetv2")]
+    pub backbone: String,
+    /// Backbone weights (`deploy/fetch-backbones.sh` output); absent: random weights from the seed.
+    #[arg(long, value_name = "FILE")]
+    pub backbone_weights: Option<PathBuf>,
+    /// Total training steps (with --resume: the new total).
+    #[arg(long, default_value_t = 1000)]
+    pub steps: u64,
+    /// Run directory: checkpoint/, model.safetensors, train.csv, curves.png, config.json.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Samples per step.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f32,
+    /// Optimiser.
+    #[arg(long, default_value = "adam")]
+    pub optimizer: OptimizerKind,
+    /// L2 weight decay.
+    #[arg(long, default_value_t = 1e-4)]
+    pub weight_decay: f32,
+    /// SGD momentum.
+    #[arg(long, default_value_t = 0.9)]
+    pub momentum: f32,
+    /// Multiply the learning rate by --lr-gamma every this many steps (0 = never).
+    #[arg(long, default_value_t = 0)]
+    pub lr_step: u64,
+    /// Step decay factor.
+    #[arg(long, default_value_t = 0.8)]
+    pub lr_gamma: f32,
+    /// Linear learning-rate warm-up steps.
+    #[arg(long, default_value_t = 0)]
+    pub warmup: u64,
+    /// Training collages: perlin (the paper) or voronoi.
+    #[arg(long, default_value = "perlin")]
+    pub kind: CollageKind,
+    /// Input side in pixels (a multiple of 32, e.g. 256 or 128).
+    #[arg(long, default_value_t = 256)]
+    pub size: usize,
+    /// Threads (data + backbone workers over the batch; GEMM rows in the head).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Continue the run in --out (its stored settings are used; --steps sets the new total).
+    #[arg(long, value_name = "DIR", conflicts_with = "out")]
+    pub resume: Option<PathBuf>,
+    /// Seed of the head's initialisation and the data stream.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// One texture embedding for query and reference (exported under both names).
+    #[arg(long)]
+    pub shared_embedding: bool,
+    /// One texture identity per class folder instead of per image.
+    #[arg(long)]
+    pub class_identities: bool,
+    /// Validate on the held-out classes every this many steps (0 = only at the end).
+    #[arg(long, default_value_t = 500)]
+    pub val_every: u64,
+    /// Validation samples (0 = one per held-out image, the protocol's count).
+    #[arg(long, default_value_t = 200)]
+    pub val_samples: usize,
+    /// Checkpoint (and export the model) every this many steps (0 = only at the end).
+    #[arg(long, default_value_t = 500)]
+    pub checkpoint_every: u64,
+    /// Log a CSV row and a progress line every this many steps.
+    #[arg(long, default_value_t = 10)]
+    pub log_every: u64,
+    /// Downscale texture images whose longer side exceeds this (0 = native size).
+    #[arg(long, default_value_t = 0)]
+    pub max_side: usize,
+    /// No progress lines on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Run `mosts train`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let (out, resume) = match (&a.out, &a.resume) {
+        (_, Some(dir)) => (dir.clone(), true),
+        (Some(dir), None) => (dir.clone(), false),
+        (None, None) => {
+            anyhow::bail!("give --out DIR for a new run or --resume DIR to continue one")
+        }
+    };
+    let holdout = match &a.fold {
+        Some(f) => fold_classes(f)?,
+        None => a.holdout.clone(),
+    };
+    let textures = match (&a.textures, resume) {
+        (Some(t), _) => t.clone(),
+        (None, true) => PathBuf::new(),
+        (None, false) => anyhow::bail!("--textures DIR is required for a new run"),
+    };
+    let cfg = TrainConfig {
+        textures,
+        holdout,
+        identity_mode: !a.class_identities,
+        backbone: a.backbone.clone(),
+        backbone_weights: a.backbone_weights.clone(),
+        steps: a.steps,
+        batch: a.batch,
+        size: a.size,
+        kind: a.kind,
+        threads: a.threads,
+        seed: a.seed,
+        optim: OptimConfig {
+            kind: a.optimizer,
+            lr: a.lr,
+            weight_decay: a.weight_decay,
+            momentum: a.momentum,
+            step_every: a.lr_step,
+            gamma: a.lr_gamma,
+            warmup: a.warmup,
+            ..OptimConfig::default()
+        },
+        shared_embedding: a.shared_embedding,
+        val_every: a.val_every,
+        val_samples: a.val_samples,
+        checkpoint_every: a.checkpoint_every,
+        log_every: a.log_every,
+        max_side: a.max_side,
+        ..TrainConfig::default()
+    };
+    let s = mosts::train::run::run(cfg, &out, resume, !a.quiet)
+        .with_context(|| format!("training into {}", out.display()))?;
+    let t = s.times;
+    let per = |v: f64| v / s.steps.max(1) as f64;
+    println!(
+        "done: {} steps, loss {:.4} -> {:.4}, {:.2} samples/s; per step: data {:.3} s, backbone {:.3} s (thread time), head forward {:.3} s, head backward {:.3} s, optimiser {:.3} s",
+        s.steps,
+        s.first_loss.unwrap_or(f64::NAN),
+        s.last_loss.unwrap_or(f64::NAN),
+        s.samples_per_s,
+        per(t.data_s),
+        per(t.backbone_s),
+        per(t.head_fwd_s),
+        per(t.head_bwd_s),
+        per(t.optim_s)
+    );
+    if let Some(v) = s.last_val {
+        println!("held-out mIoU {:.4} (val loss {:.4})", v.miou, v.loss);
+        for (c, iou) in v.per_class {
+            println!(
+                "  {c}: {}",
+                iou.map(|x| format!("{x:.4}")).unwrap_or("-".into())
+            );
+        }
+    }
+    println!(
+        "model: {}",
+        mosts::train::checkpoint::model_path(&out).display()
+    );
+    Ok(())
+}

@@ -1,0 +1,562 @@
+//! `mosts train`: the training loop of the MOSTS head on a frozen backbone.
+//!
+//! Per step: `batch` samples, sample `i` of step `s` drawn from `Rng::fork(seed, s * batch + i)`
+//! (so the data stream depends on nothing but the seed and the step: resuming needs no RNG state
+//! beyond the step count), collages made and run through the backbone by worker threads
+//! ([`super::frozen::Worker`], one per thread, samples split in contiguous ranges), then the
+//! head's training-mode forward, the Combo loss, the backward and one optimiser step, with the
+//! GEMMs split over the same threads. Every `val_every` steps the held-out classes are evaluated
+//! by the authors' protocol ([`super::metrics::EvalSampler`], Voronoi collages, no augmentation,
+//! fixed seed) in eval mode.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::collage::{CollageConfig, CollageGenerator, CollageKind};
+use super::dataset::{ClassSelection, LabelMode, LoadOptions, TextureSet};
+use super::frozen::{BackboneWeights, SampleOut, Worker};
+use super::head::{BatchFeatures, TrainHead};
+use super::loss::combo_loss;
+use super::metrics::{ConfusionMatrix, EvalSampler};
+use super::optim::{OptimConfig, Optimizer};
+use super::TrainDataError;
+use crate::nn::features::Shape;
+use crate::nn::ops::{Ctx, PAR_MIN_MACS};
+use crate::nn::weights::BackboneKind;
+use crate::nn::{GemmChoice, NnError};
+use crate::util::rng::Rng;
+
+/// Errors of the trainer.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Texture data or collage options.
+    #[error(transparent)]
+    Data(#[from] TrainDataError),
+    /// Backbone or model file.
+    #[error(transparent)]
+    Nn(#[from] NnError),
+    /// Checkpoint reading or writing.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::nn::checkpoint::CheckpointError),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A setting is out of range or inconsistent.
+    #[error("training option {field} = {value}: {expected}")]
+    Config {
+        /// The option.
+        field: &'static str,
+        /// Its value.
+        value: String,
+        /// What is accepted.
+        expected: &'static str,
+    },
+    /// A checkpoint's contents do not fit.
+    #[error("checkpoint {path}: {message}")]
+    BadCheckpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Everything that defines a run (saved in every checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Texture folder (class folders).
+    pub textures: PathBuf,
+    /// Classes held out of training and used for validation.
+    pub holdout: Vec<String>,
+    /// Every image its own texture identity (`true`) or one identity per class folder.
+    pub identity_mode: bool,
+    /// Backbone name (`mobilenetv3-large`, `mobilenetv2`, `efficientnet-lite0`).
+    pub backbone: String,
+    /// Backbone weights file; `None` = random weights from `seed`.
+    pub backbone_weights: Option<PathBuf>,
+    /// Total steps.
+    pub steps: u64,
+    /// Samples per step.
+    pub batch: usize,
+    /// Input side in pixels.
+    pub size: usize,
+    /// Training collages.
+    pub kind: CollageKind,
+    /// Worker and GEMM threads.
+    pub threads: usize,
+    /// Seed of the head's initialisation and of the data stream.
+    pub seed: u64,
+    /// Optimiser and schedule.
+    pub optim: OptimConfig,
+    /// One texture embedding for query and reference.
+    pub shared_embedding: bool,
+    /// Validate every this many steps (0 = never).
+    pub val_every: u64,
+    /// Validation samples (the protocol's one per held-out image when 0).
+    pub val_samples: usize,
+    /// Seed of the validation set.
+    pub val_seed: u64,
+    /// Write a checkpoint every this many steps (0 = only at the end).
+    pub checkpoint_every: u64,
+    /// Downscale texture images whose longer side exceeds this (0 = native size).
+    pub max_side: usize,
+    /// Average the loss over this many steps for the log.
+    pub log_every: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            textures: PathBuf::new(),
+            holdout: Vec::new(),
+            identity_mode: true,
+            backbone: "mobilenetv2".into(),
+            backbone_weights: None,
+            steps: 1000,
+            batch: 8,
+            size: 256,
+            kind: CollageKind::Perlin,
+            threads: 2,
+            seed: 1,
+            optim: OptimConfig::default(),
+            shared_embedding: false,
+            val_every: 500,
+            val_samples: 200,
+            val_seed: 2023,
+            checkpoint_every: 500,
+            max_side: 0,
+            log_every: 10,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Check ranges; returns the backbone kind.
+    pub fn validate(&self) -> Result<BackboneKind, TrainError> {
+        let kind = parse_backbone(&self.backbone).ok_or_else(|| TrainError::Config {
+            field: "backbone",
+            value: self.backbone.clone(),
+            expected: "mobilenetv3 (mobilenetv3-large), mobilenetv2 or efficientnet-lite0",
+        })?;
+        let check = |ok: bool, field: &'static str, value: String, expected: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(TrainError::Config {
+                    field,
+                    value,
+                    expected,
+                })
+            }
+        };
+        check(
+            (1..=256).contains(&self.batch),
+            "batch",
+            self.batch.to_string(),
+            "1..=256",
+        )?;
+        check(
+            self.size >= 64 && self.size % 32 == 0 && self.size <= 1024,
+            "size",
+            self.size.to_string(),
+            "a multiple of 32 in 64..=1024",
+        )?;
+        check(
+            (1..=64).contains(&self.threads),
+            "threads",
+            self.threads.to_string(),
+            "1..=64",
+        )?;
+        check(
+            self.optim.lr > 0.0 && self.optim.lr.is_finite(),
+            "lr",
+            self.optim.lr.to_string(),
+            "a positive number",
+        )?;
+        check(
+            self.log_every >= 1,
+            "log_every",
+            self.log_every.to_string(),
+            "at least 1",
+        )?;
+        Ok(kind)
+    }
+}
+
+/// Parse a backbone name (`mobilenetv3` is accepted for `mobilenetv3-large`).
+pub fn parse_backbone(s: &str) -> Option<BackboneKind> {
+    match s {
+        "mobilenetv3" => Some(BackboneKind::MobileNetV3Large),
+        other => BackboneKind::parse(other),
+    }
+}
+
+/// Seconds spent per part since the last report.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PartTimes {
+    /// Collage generation (summed over worker threads).
+    pub data_s: f64,
+    /// Backbone forwards (summed over worker threads).
+    pub backbone_s: f64,
+    /// Wall time of the data + backbone phase.
+    pub fetch_wall_s: f64,
+    /// Head forward (wall).
+    pub head_fwd_s: f64,
+    /// Loss, head backward (wall).
+    pub head_bwd_s: f64,
+    /// Optimiser (wall).
+    pub optim_s: f64,
+}
+
+/// Result of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// The step just done (0-based).
+    pub step: u64,
+    /// Mean Combo loss over the batch.
+    pub loss: f64,
+    /// Learning rate used.
+    pub lr: f32,
+}
+
+/// Validation result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValReport {
+    /// Mean IoU over the held-out classes (authors' protocol).
+    pub miou: f64,
+    /// Per-class IoU by class name.
+    pub per_class: Vec<(String, Option<f64>)>,
+    /// Mean loss over the validation samples.
+    pub loss: f64,
+}
+
+/// A training run in memory.
+pub struct Trainer {
+    /// The run's settings.
+    pub cfg: TrainConfig,
+    /// The head being trained.
+    pub head: TrainHead,
+    /// Optimiser state.
+    pub opt: Optimizer,
+    /// Next step to run.
+    pub step: u64,
+    /// The frozen backbone's tensors.
+    pub backbone: BackboneWeights,
+    /// Training textures.
+    pub train_set: TextureSet,
+    /// Held-out textures (class mode), when any.
+    pub val_set: Option<TextureSet>,
+    val_sampler: Option<EvalSampler>,
+    workers: Vec<Worker>,
+    ctx: Ctx,
+    feats: BatchFeatures,
+    labels: Vec<u8>,
+    shapes: [Shape; 4],
+    /// Accumulated part times.
+    pub times: PartTimes,
+}
+
+fn load_set(
+    cfg: &TrainConfig,
+    select: ClassSelection,
+    mode: LabelMode,
+) -> Result<TextureSet, TrainError> {
+    let opts = LoadOptions {
+        select,
+        mode,
+        max_side: (cfg.max_side > 0).then_some(cfg.max_side),
+        ..LoadOptions::default()
+    };
+    let set = TextureSet::load(&cfg.textures, &opts)?;
+    for (path, why) in &set.skipped {
+        log::warn!("skipped {}: {why}", path.display());
+    }
+    Ok(set)
+}
+
+impl Trainer {
+    /// Load data and backbone and build a fresh head for `cfg`.
+    pub fn new(cfg: TrainConfig) -> Result<Self, TrainError> {
+        let kind = cfg.validate()?;
+        let backbone = match &cfg.backbone_weights {
+            Some(p) => BackboneWeights::load(kind, p)?,
+            None => BackboneWeights::random(kind, cfg.seed ^ 0xB0B0),
+        };
+        let mode = if cfg.identity_mode {
+            LabelMode::Identity
+        } else {
+            LabelMode::Class
+        };
+        let train_set = load_set(&cfg, ClassSelection::Exclude(cfg.holdout.clone()), mode)?;
+        let val_set = if cfg.holdout.is_empty() {
+            None
+        } else {
+            Some(load_set(
+                &cfg,
+                ClassSelection::Only(cfg.holdout.clone()),
+                LabelMode::Class,
+            )?)
+        };
+        let val_sampler = match &val_set {
+            Some(set) => Some(EvalSampler::new(
+                set,
+                EvalSampler::protocol_config(cfg.size),
+                (cfg.val_samples > 0).then_some(cfg.val_samples),
+                cfg.val_seed,
+            )?),
+            None => None,
+        };
+        let collage = CollageConfig {
+            size: cfg.size,
+            kind: cfg.kind,
+            ..CollageConfig::default()
+        };
+        let generator = CollageGenerator::new(collage)?;
+        let features = backbone.features(cfg.size)?;
+        let shapes = features.feature_shapes();
+        let workers = (0..cfg.threads.min(cfg.batch))
+            .map(|_| Worker::new(generator.clone(), features.clone(), &backbone))
+            .collect();
+        let mut head = TrainHead::new(shapes, cfg.size, cfg.shared_embedding, cfg.seed);
+        head.threads = cfg.threads;
+        let opt = Optimizer::new(cfg.optim.clone(), &head.params);
+        let ctx = Ctx {
+            kernels: crate::kernels::best(),
+            gemm: GemmChoice::Kernels,
+            threads: 1,
+            par_min_macs: PAR_MIN_MACS,
+        };
+        Ok(Self {
+            feats: BatchFeatures::new(cfg.batch, &shapes),
+            labels: vec![0; cfg.batch * cfg.size * cfg.size],
+            cfg,
+            head,
+            opt,
+            step: 0,
+            backbone,
+            train_set,
+            val_set,
+            val_sampler,
+            workers,
+            ctx,
+            shapes,
+            times: PartTimes::default(),
+        })
+    }
+
+    /// Fill the batch buffers: `job(worker, sample index, outputs)` for every sample, samples split
+    /// in contiguous ranges over the workers.
+    fn fetch<F>(&mut self, job: F) -> Result<(), TrainError>
+    where
+        F: Fn(&mut Worker, &Ctx, usize, SampleOut<'_>) -> Result<(), TrainError> + Sync,
+    {
+        fetch(
+            &mut self.workers,
+            &mut self.feats,
+            &mut self.labels,
+            self.shapes,
+            self.cfg.size,
+            self.ctx,
+            job,
+        )
+    }
+
+    /// Run one training step.
+    pub fn train_step(&mut self) -> Result<StepReport, TrainError> {
+        let step = self.step;
+        let b = self.cfg.batch;
+        let seed = self.cfg.seed;
+        let t0 = Instant::now();
+        let (d0, k0) = self.worker_times();
+        fetch(
+            &mut self.workers,
+            &mut self.feats,
+            &mut self.labels,
+            self.shapes,
+            self.cfg.size,
+            self.ctx,
+            |w, ctx, i, out| {
+                let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
+                w.train_sample(ctx, &self.train_set, &mut rng, out)
+            },
+        )?;
+        let (d1, k1) = self.worker_times();
+        self.times.data_s += d1 - d0;
+        self.times.backbone_s += k1 - k0;
+        let t1 = Instant::now();
+        self.times.fetch_wall_s += (t1 - t0).as_secs_f64();
+        let z = self.head.forward(&self.feats, true).to_vec();
+        let t2 = Instant::now();
+        self.times.head_fwd_s += (t2 - t1).as_secs_f64();
+        let npx = self.cfg.size * self.cfg.size;
+        let mut dz = vec![0.0f32; z.len()];
+        let mut loss = 0.0;
+        for s in 0..b {
+            let r = s * npx..(s + 1) * npx;
+            loss += combo_loss(
+                &z[r.clone()],
+                &self.labels[r.clone()],
+                1.0 / b as f32,
+                &mut dz[r],
+            )
+            .total;
+        }
+        loss /= b as f64;
+        self.head.params.zero_grad();
+        self.head.backward(&self.feats, &dz);
+        let t3 = Instant::now();
+        self.times.head_bwd_s += (t3 - t2).as_secs_f64();
+        let lr = self.cfg.optim.lr_at(step);
+        self.opt.step(&mut self.head.params, lr);
+        self.times.optim_s += t3.elapsed().as_secs_f64();
+        self.step += 1;
+        Ok(StepReport { step, loss, lr })
+    }
+
+    fn worker_times(&self) -> (f64, f64) {
+        self.workers
+            .iter()
+            .fold((0.0, 0.0), |(d, k), w| (d + w.data_s, k + w.backbone_s))
+    }
+
+    /// Evaluate the held-out classes (eval-mode BatchNorm); `None` without held-out classes.
+    pub fn validate(&mut self) -> Result<Option<ValReport>, TrainError> {
+        let (Some(mut sampler), Some(set)) = (self.val_sampler.take(), self.val_set.take()) else {
+            return Ok(None);
+        };
+        let result = self.validate_with(&mut sampler, &set);
+        self.val_sampler = Some(sampler);
+        self.val_set = Some(set);
+        result.map(Some)
+    }
+
+    fn validate_with(
+        &mut self,
+        sampler: &mut EvalSampler,
+        set: &TextureSet,
+    ) -> Result<ValReport, TrainError> {
+        let b = self.cfg.batch;
+        let npx = self.cfg.size * self.cfg.size;
+        let total = sampler.len();
+        let mut cm = ConfusionMatrix::new(set.classes.len());
+        let mut prob = vec![0.0f32; b * npx];
+        let mut loss = 0.0;
+        let mut scratch = vec![0.0f32; npx];
+        let samplers: Vec<std::sync::Mutex<EvalSampler>> = (0..self.workers.len())
+            .map(|_| std::sync::Mutex::new(sampler.clone()))
+            .collect();
+        let mut start = 0;
+        while start < total {
+            let classes: Vec<std::sync::Mutex<Option<usize>>> =
+                (0..b).map(|_| std::sync::Mutex::new(None)).collect();
+            let per = b.div_ceil(self.workers.len());
+            self.fetch(|w, ctx, i, out| {
+                // Pad the last batch by repeating its first sample; padding is not counted.
+                let item = if start + i < total { start + i } else { start };
+                let mut s = samplers[i / per].lock().unwrap_or_else(|p| p.into_inner());
+                let class = w.eval_sample(ctx, set, &mut s, item, out)?;
+                if start + i < total {
+                    *classes[i].lock().unwrap_or_else(|p| p.into_inner()) = class;
+                }
+                Ok(())
+            })?;
+            let z = self.head.forward(&self.feats, false);
+            for (s, c) in classes.iter().enumerate() {
+                let Some(class) = *c.lock().unwrap_or_else(|p| p.into_inner()) else {
+                    continue;
+                };
+                let r = s * npx..(s + 1) * npx;
+                loss += combo_loss(&z[r.clone()], &self.labels[r.clone()], 1.0, &mut scratch).total;
+                prob[r.clone()]
+                    .iter_mut()
+                    .zip(&z[r.clone()])
+                    .for_each(|(p, v)| *p = super::grad::sim::sigmoid(*v));
+                cm.add(class, &self.labels[r.clone()], &prob[r])?;
+            }
+            start += b;
+        }
+        let per_class = set
+            .classes
+            .iter()
+            .cloned()
+            .zip(cm.per_class_iou())
+            .collect();
+        Ok(ValReport {
+            miou: cm.miou().unwrap_or(0.0),
+            per_class,
+            loss: loss / total.max(1) as f64,
+        })
+    }
+
+    /// Shapes of the backbone features for one sample.
+    pub fn shapes(&self) -> [Shape; 4] {
+        self.shapes
+    }
+}
+
+/// See [`Trainer::fetch`].
+fn fetch<F>(
+    workers: &mut [Worker],
+    feats: &mut BatchFeatures,
+    labels: &mut [u8],
+    shapes: [Shape; 4],
+    size: usize,
+    ctx: Ctx,
+    job: F,
+) -> Result<(), TrainError>
+where
+    F: Fn(&mut Worker, &Ctx, usize, SampleOut<'_>) -> Result<(), TrainError> + Sync,
+{
+    let b = feats.batch;
+    let t = workers.len();
+    let per = b.div_ceil(t);
+    let lens = shapes.map(|s| s.len());
+    let npx = size * size;
+    let mut outs: Vec<Vec<SampleOut<'_>>> = (0..t).map(|_| Vec::new()).collect();
+    {
+        let [q0, q1, q2, q3] = &mut feats.query;
+        let it = q0
+            .chunks_exact_mut(lens[0])
+            .zip(q1.chunks_exact_mut(lens[1]))
+            .zip(q2.chunks_exact_mut(lens[2]))
+            .zip(q3.chunks_exact_mut(lens[3]))
+            .zip(feats.reference.chunks_exact_mut(lens[3]))
+            .zip(labels.chunks_exact_mut(npx));
+        for (i, (((((a, b1), c), d), r), l)) in it.enumerate() {
+            outs[i / per].push(SampleOut {
+                query: [a, b1, c, d],
+                reference: r,
+                label: l,
+            });
+        }
+    }
+    let job = &job;
+    let results: Vec<Result<(), TrainError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = workers
+            .iter_mut()
+            .zip(outs)
+            .enumerate()
+            .map(|(w, (worker, outs))| {
+                s.spawn(move || {
+                    for (k, out) in outs.into_iter().enumerate() {
+                        job(worker, &ctx, w * per + k, out)?;
+                    }
+                    Ok(())
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    results.into_iter().collect()
+}
