@@ -42,9 +42,13 @@ impl BackboneWeights {
             let data = ws.take(&name, &shape);
             tensors.insert(name, RawTensor { shape, data });
         }
-        // Report missing or mis-shaped tensors (the store collects them).
+        // Report missing or mis-shaped tensors (the store collects them); tensors the backbone
+        // does not read (an ImageNet classifier) are fine.
         let meta = ws.meta.clone();
-        ws.finish()?;
+        match ws.finish() {
+            Ok(_) | Err(NnError::UnexpectedTensors { .. }) => {}
+            Err(e) => return Err(e),
+        }
         if meta.backbone != kind {
             return Err(NnError::Metadata {
                 path: path.to_path_buf(),
@@ -166,6 +170,20 @@ impl Worker {
                 o[c] = (px[c] as f32 / 255.0 - self.mean[c]) / self.std[c];
             }
         }
+    }
+
+    /// Backbone features of one prepared (normalised NHWC) image into `out[i]` (stride 4..32).
+    pub fn features_of(
+        &mut self,
+        ctx: &Ctx,
+        input: &[f32],
+        out: [&mut [f32]; 4],
+    ) -> Result<(), NnError> {
+        self.features.forward(ctx, input)?;
+        for (i, dst) in out.into_iter().enumerate() {
+            dst.copy_from_slice(self.features.feature(i).0);
+        }
+        Ok(())
     }
 
     fn run(&mut self, ctx: &Ctx, out: SampleOut<'_>) -> Result<(), NnError> {

@@ -70,8 +70,8 @@ impl OptimConfig {
     /// Learning rate of step `step` (0-based).
     pub fn lr_at(&self, step: u64) -> f32 {
         let mut lr = self.lr;
-        if self.step_every > 0 {
-            lr *= self.gamma.powi((step / self.step_every) as i32);
+        if let Some(k) = step.checked_div(self.step_every) {
+            lr *= self.gamma.powi(k as i32);
         }
         if self.warmup > 0 && step < self.warmup {
             lr *= (step + 1) as f32 / self.warmup as f32;

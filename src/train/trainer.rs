@@ -164,7 +164,7 @@ impl TrainConfig {
             "1..=256",
         )?;
         check(
-            self.size >= 64 && self.size % 32 == 0 && self.size <= 1024,
+            self.size >= 64 && self.size.is_multiple_of(32) && self.size <= 1024,
             "size",
             self.size.to_string(),
             "a multiple of 32 in 64..=1024",
@@ -494,6 +494,28 @@ impl Trainer {
             per_class,
             loss: loss / total.max(1) as f64,
         })
+    }
+
+    /// Eval-mode probabilities (`size^2`) for one prepared query and reference (normalised NHWC
+    /// floats, as `nn::Engine::prepare_rgb8` makes them).
+    pub fn predict(&mut self, query: &[f32], reference: &[f32]) -> Result<Vec<f32>, TrainError> {
+        let mut f = BatchFeatures::new(1, &self.shapes);
+        let mut r = self.shapes.map(|s| vec![0.0f32; s.len()]);
+        let w = &mut self.workers[0];
+        {
+            let [a, b, c, d] = &mut f.query;
+            w.features_of(&self.ctx, query, [a, b, c, d])?;
+        }
+        {
+            let [a, b, c, d] = &mut r;
+            w.features_of(&self.ctx, reference, [a, b, c, d])?;
+        }
+        f.reference = r[3].clone();
+        let mut head = self.head.clone();
+        head.forward(&f, false);
+        let mut p = vec![0.0; self.cfg.size * self.cfg.size];
+        head.probabilities(&mut p);
+        Ok(p)
     }
 
     /// Shapes of the backbone features for one sample.
