@@ -9,6 +9,18 @@ use mosts::util::rng::Rng;
 
 /// Write `classes` class folders (`c0`, `c1`, ...) of `images` PNGs of `side x side` under `dir`.
 pub fn make_textures(dir: &Path, classes: usize, images: usize, side: u32, seed: u64) {
+    make_textures_with(dir, classes, images, side, seed, 1.0);
+}
+
+/// [`make_textures`] with the stripes' contrast scaled by `contrast` (0 = flat colour + noise).
+pub fn make_textures_with(
+    dir: &Path,
+    classes: usize,
+    images: usize,
+    side: u32,
+    seed: u64,
+    contrast: f32,
+) {
     let mut rng = Rng::new(seed);
     for c in 0..classes {
         let folder = dir.join(format!("c{c}"));
@@ -28,7 +40,7 @@ pub fn make_textures(dir: &Path, classes: usize, images: usize, side: u32, seed:
             let phase = rng.range_f32(0.0, std::f32::consts::TAU);
             let img = image::RgbImage::from_fn(side, side, |x, y| {
                 let u = x as f32 * angle.cos() + y as f32 * angle.sin();
-                let s = 0.5 + 0.5 * (u * std::f32::consts::TAU / period + phase).sin();
+                let s = 0.5 + 0.5 * contrast * (u * std::f32::consts::TAU / period + phase).sin();
                 let n = 0.08 * rng.normal();
                 let px =
                     |k: usize| ((a[k] * s + b[k] * (1.0 - s) + n).clamp(0.0, 1.0) * 255.0) as u8;
