@@ -19,7 +19,8 @@ fn textures(dir: &std::path::Path) {
         for i in 0..2 {
             let base = [rng.f32(), rng.f32(), rng.f32()];
             let img = image::RgbImage::from_fn(320, 320, |_, _| {
-                let px = |k: usize| ((base[k] + 0.2 * rng.normal()).clamp(0.0, 1.0) * 255.0) as u8;
+                let mut px =
+                    |k: usize| ((base[k] + 0.2 * rng.normal()).clamp(0.0, 1.0) * 255.0) as u8;
                 image::Rgb([px(0), px(1), px(2)])
             });
             img.save(folder.join(format!("{i}.png"))).expect("png");
