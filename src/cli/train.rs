@@ -66,7 +66,7 @@ pub struct Args {
     /// Threads (data + backbone workers over the batch; GEMM rows in the head).
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
-    /// Continue the run in --out (its stored settings are used; --steps sets the new total).
+    /// Continue the run in DIR (its stored settings are used; --steps sets the new total).
     #[arg(long, value_name = "DIR", conflicts_with = "out")]
     pub resume: Option<PathBuf>,
     /// Seed of the head's initialisation and the data stream.
