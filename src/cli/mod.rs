@@ -16,6 +16,7 @@ pub mod record;
 pub mod reference;
 pub mod run;
 pub mod segment;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -63,6 +64,8 @@ pub enum Command {
     MakeDas(make_das::Args),
     /// Render a reference floor image (the synthetic room's floor, as the embedded default is made).
     Reference(reference::Args),
+    /// Train the MOSTS head on a frozen backbone from a texture folder (CPU).
+    Train(Box<train::Args>),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -84,5 +87,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Run(a) => run::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Reference(a) => reference::run(a),
+        Command::Train(a) => train::run(*a),
     }
 }
