@@ -115,6 +115,26 @@ fn gemm(c: &mut Criterion) {
         });
     }
     g.finish();
+    // The decoder's skip convs accumulate into the upsampled coarse part.
+    let mut g = c.benchmark_group("kernels/gemm_acc");
+    for &(m, k, n) in &[
+        (4096usize, 24usize, 128usize),
+        (1024, 40, 256),
+        (256, 112, 512),
+    ] {
+        let a = data(1, m * k);
+        let pw = PackedWeights::from_kn(&data(2, k * n), k, n, Some(&data(3, n))).unwrap();
+        let mut out = data(4, m * n);
+        g.throughput(Throughput::Elements((2 * m * k * n) as u64));
+        let shape = format!("{m}x{k}x{n}");
+        for kern in sets(false) {
+            run(&mut g, BenchmarkId::new(kern.isa().name(), &shape), || {
+                kern.gemm_acc_f32(m, black_box(&a), k, &pw, Act::Relu, &mut out, n)
+                    .unwrap()
+            });
+        }
+    }
+    g.finish();
 }
 
 fn depthwise(c: &mut Criterion) {

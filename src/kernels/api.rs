@@ -92,6 +92,30 @@ impl Kernels {
         Ok(())
     }
 
+    /// Accumulating GEMM / 1x1 convolution: `c[p * ldc + j] = act(c[p * ldc + j] + sum_kk
+    /// a[p * lda + kk] * W[kk, j] + bias[j])`, same shapes and strides as
+    /// [`gemm_f32`](Self::gemm_f32) (e.g. the second half of a 1x1 conv over a channel concat
+    /// whose first half is already in `c`).
+    pub fn gemm_acc_f32(
+        &self,
+        m: usize,
+        a: &[f32],
+        lda: usize,
+        w: &PackedWeights,
+        act: Act,
+        c: &mut [f32],
+        ldc: usize,
+    ) -> Result<(), KernelError> {
+        check_buf("gemm_acc a", a.len(), m, w.k, lda)?;
+        check_buf("gemm_acc c", c.len(), m, w.n, ldc)?;
+        if m == 0 {
+            return Ok(());
+        }
+        // SAFETY: lengths and strides checked above.
+        unsafe { (self.gemm_acc)(m, a, lda, w, act, c, ldc) };
+        Ok(())
+    }
+
     /// Fully connected layer on one vector: `out[j] = act(sum_kk x[kk] * W[kk, j] + bias[j])`.
     /// `x.len() >= w.k()`, `out.len() >= w.n()` (a GEMM with `m = 1`).
     pub fn fc_f32(
@@ -125,9 +149,34 @@ impl Kernels {
         ld_out: usize,
         rows: Range<usize>,
     ) -> Result<(), KernelError> {
+        check_buf("depthwise input", input.len(), h * w, weights.c, ld_in)?;
+        self.depthwise_rows_f32(
+            input, 0, h, w, ld_in, weights, stride, act, out, ld_out, rows,
+        )
+    }
+
+    /// [`depthwise_f32`](Self::depthwise_f32) on an input that holds only a band of the image:
+    /// `input` starts at image row `in_row0` and holds every row the output rows `rows` read
+    /// (rows `rows.start * stride - ksize / 2 ..= (rows.end - 1) * stride + ksize / 2`, clipped
+    /// to `0..h`; `h` is still the whole image's height, which decides the zero padding). For
+    /// running a layer in row strips whose input band is computed just before (cache-resident
+    /// intermediate tensors).
+    pub fn depthwise_rows_f32(
+        &self,
+        input: &[f32],
+        in_row0: usize,
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        weights: &DepthwiseWeights,
+        stride: usize,
+        act: Act,
+        out: &mut [f32],
+        ld_out: usize,
+        rows: Range<usize>,
+    ) -> Result<(), KernelError> {
         check_stride(stride)?;
         let c = weights.c;
-        check_buf("depthwise input", input.len(), h * w, c, ld_in)?;
         let (h_out, w_out) = (
             conv_out_size(h, weights.ksize, stride),
             conv_out_size(w, weights.ksize, stride),
@@ -137,8 +186,29 @@ impl Kernels {
         if rows.is_empty() || w_out == 0 {
             return Ok(());
         }
-        // SAFETY: lengths, strides and rows checked above.
-        unsafe { (self.depthwise)(input, h, w, ld_in, weights, stride, act, out, ld_out, rows) };
+        let pad = weights.ksize / 2;
+        let lo = (rows.start * stride).saturating_sub(pad);
+        let hi = ((rows.end - 1) * stride + pad + 1).min(h);
+        if in_row0 > lo {
+            return Err(KernelError::ShapeMismatch {
+                what: "depthwise first input row held (in_row0)",
+                got: in_row0,
+                expected: lo,
+            });
+        }
+        check_buf(
+            "depthwise input band",
+            input.len(),
+            (hi - in_row0) * w,
+            c,
+            ld_in,
+        )?;
+        // SAFETY: lengths, strides, rows and the input band checked above.
+        unsafe {
+            (self.depthwise)(
+                input, in_row0, h, w, ld_in, weights, stride, act, out, ld_out, rows,
+            )
+        };
         Ok(())
     }
 

@@ -91,7 +91,7 @@ simd_entry_points!(Avx512, "avx512f,avx2,fma");
 
 /// GEMM: 6x64 tiles (four panels); 6x48, 6x32, 6x16 for the last panels.
 #[target_feature(enable = "avx512f,avx2,fma")]
-pub(super) unsafe fn gemm(
+unsafe fn gemm_impl(
     m: usize,
     a: &[f32],
     lda: usize,
@@ -99,10 +99,11 @@ pub(super) unsafe fn gemm(
     act: Act,
     c: &mut [f32],
     ldc: usize,
+    accumulate: bool,
 ) {
     if w.n == 1 {
         // SAFETY: arguments validated by api.rs.
-        unsafe { gemv_n1::<Avx512>(m, a, lda, w, act, c, ldc) };
+        unsafe { gemv_n1::<Avx512>(m, a, lda, w, act, c, ldc, accumulate) };
         return;
     }
     if use_external(m, w.k, w.n, Avx512::LANES) {
@@ -117,11 +118,42 @@ pub(super) unsafe fn gemm(
                 act,
                 c,
                 ldc,
+                accumulate,
             )
         };
         return;
     }
-    gemm_own(m, a, lda, w, act, c, ldc)
+    gemm_own(m, a, lda, w, act, c, ldc, accumulate)
+}
+
+/// GEMM (see `gemm_impl`).
+#[target_feature(enable = "avx512f,avx2,fma")]
+pub(super) unsafe fn gemm(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // SAFETY: forwarded contract.
+    unsafe { gemm_impl(m, a, lda, w, act, c, ldc, false) }
+}
+
+/// Accumulating GEMM: `c = act(c + a * W + bias)`.
+#[target_feature(enable = "avx512f,avx2,fma")]
+pub(super) unsafe fn gemm_acc(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // SAFETY: forwarded contract.
+    unsafe { gemm_impl(m, a, lda, w, act, c, ldc, true) }
 }
 
 /// Our own register-tiled GEMM.
@@ -134,10 +166,11 @@ pub(super) unsafe fn gemm_own(
     act: Act,
     c: &mut [f32],
     ldc: usize,
+    accumulate: bool,
 ) {
     // SAFETY: arguments validated by api.rs; gemm_loops passes in-bounds tile pointers.
     unsafe {
-        gemm_loops::<Avx512>(m, a, lda, w, c, ldc, |t| match t.panels {
+        gemm_loops::<Avx512>(m, a, lda, w, c, ldc, accumulate, |t| match t.panels {
             4 => tile_rows!(
                 Avx512, 4, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
                 t.first, t.last

@@ -15,7 +15,13 @@ use super::{conv_out_size, Act, DepthwiseWeights};
 
 /// Taps `t` in `0..ks` with `0 <= o * stride + t - pad < size`, as `(lo, hi)`.
 #[inline(always)]
-fn tap_range(o: usize, stride: usize, pad: usize, ks: usize, size: usize) -> (usize, usize) {
+pub(super) fn tap_range(
+    o: usize,
+    stride: usize,
+    pad: usize,
+    ks: usize,
+    size: usize,
+) -> (usize, usize) {
     let base = o * stride;
     let lo = pad.saturating_sub(base);
     let hi = (size + pad).saturating_sub(base).min(ks);
@@ -26,6 +32,7 @@ fn tap_range(o: usize, stride: usize, pad: usize, ks: usize, size: usize) -> (us
 #[inline(always)]
 pub(super) unsafe fn depthwise<S: Simd>(
     input: &[f32],
+    in_row0: usize,
     h: usize,
     w: usize,
     ld_in: usize,
@@ -39,9 +46,15 @@ pub(super) unsafe fn depthwise<S: Simd>(
     // SAFETY: forwarded contract (arguments validated by api.rs).
     unsafe {
         match wt.ksize {
-            3 => dw::<S, 3>(input, h, w, ld_in, wt, stride, act, out, ld_out, rows),
-            5 => dw::<S, 5>(input, h, w, ld_in, wt, stride, act, out, ld_out, rows),
-            _ => dw::<S, 0>(input, h, w, ld_in, wt, stride, act, out, ld_out, rows),
+            3 => dw::<S, 3>(
+                input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+            ),
+            5 => dw::<S, 5>(
+                input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+            ),
+            _ => dw::<S, 0>(
+                input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+            ),
         }
     }
 }
@@ -166,6 +179,7 @@ unsafe fn row_block<S: Simd, const U: usize, const KS: usize>(
 #[inline(always)]
 unsafe fn dw<S: Simd, const KS: usize>(
     input: &[f32],
+    in_row0: usize,
     h: usize,
     w: usize,
     ld_in: usize,
@@ -183,7 +197,8 @@ unsafe fn dw<S: Simd, const KS: usize>(
     let (ip, op) = (input.as_ptr(), out.as_mut_ptr());
     for oy in rows.clone() {
         let ky = tap_range(oy, stride, pad, ks, h);
-        let iy0 = oy * stride + ky.0 - pad;
+        // Rows are addressed relative to the first row `input` holds.
+        let iy0 = oy * stride + ky.0 - pad - in_row0;
         // SAFETY: out holds rows.len() * w_out pixels (validated); blocks cover 0..c.
         unsafe {
             let orow = op.add((oy - rows.start) * w_out * ld_out);

@@ -159,7 +159,8 @@ pub(super) struct Tile {
     pub last: bool,
 }
 
-/// The loop nest (see the module docs); `tile` runs one tile.
+/// The loop nest (see the module docs); `tile` runs one tile. `accumulate`: the first k block
+/// starts from `c` too (`c += a * W`, then bias and activation).
 #[inline(always)]
 pub(super) unsafe fn gemm_loops<S: Simd>(
     m: usize,
@@ -168,6 +169,7 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
     w: &PackedWeights,
     c: &mut [f32],
     ldc: usize,
+    accumulate: bool,
     mut tile: impl FnMut(&Tile),
 ) {
     let (k, n, np) = (w.k, w.n, w.n_panels());
@@ -201,7 +203,7 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
                             c: cp.add(i * ldc + j * P),
                             cols: (n - j * P).min(panels * P),
                             kc,
-                            first: k0 == 0,
+                            first: k0 == 0 && !accumulate,
                             last: k0 + kc == k,
                         }
                     };
@@ -233,6 +235,7 @@ fn rows_per_chunk(m: usize, n: usize) -> usize {
 
 /// The same product through `private_gemm_x86` (faer's hand-written micro-kernels) with the
 /// given instruction set, then bias + activation over each row chunk while it is in cache.
+/// `accumulate`: the product is added to `c` (its `Accum::Add`).
 #[inline(always)]
 pub(super) unsafe fn gemm_external<S: Simd>(
     instr: private_gemm_x86::InstrSet,
@@ -243,6 +246,7 @@ pub(super) unsafe fn gemm_external<S: Simd>(
     act: Act,
     c: &mut [f32],
     ldc: usize,
+    accumulate: bool,
 ) {
     use private_gemm_x86 as pg;
     let (k, n) = (w.k, w.n);
@@ -269,7 +273,11 @@ pub(super) unsafe fn gemm_external<S: Simd>(
                 std::ptr::null(),
                 std::ptr::null(),
                 pg::DstKind::Full,
-                pg::Accum::Replace,
+                if accumulate {
+                    pg::Accum::Add
+                } else {
+                    pg::Accum::Replace
+                },
                 ap.add(i * lda) as *const (),
                 lda as isize,
                 1,
@@ -298,8 +306,9 @@ pub(super) unsafe fn gemm_external<S: Simd>(
     }
 }
 
-/// `n == 1`: `c[p * ldc] = act(dot(a[p, ..], W[.., 0]) + bias[0])`, four vector accumulators
-/// per row (a 16-column panel would waste 15 of 16 lanes).
+/// `n == 1`: `c[p * ldc] = act(dot(a[p, ..], W[.., 0]) + bias[0])` (plus the old `c` when
+/// `accumulate`), four vector accumulators per row (a 16-column panel would waste 15 of 16
+/// lanes).
 #[inline(always)]
 pub(super) unsafe fn gemv_n1<S: Simd>(
     m: usize,
@@ -309,6 +318,7 @@ pub(super) unsafe fn gemv_n1<S: Simd>(
     act: Act,
     c: &mut [f32],
     ldc: usize,
+    accumulate: bool,
 ) {
     let k = w.k;
     // The single weight column is strided by ldb; gather it once into a contiguous stack copy
@@ -317,7 +327,7 @@ pub(super) unsafe fn gemv_n1<S: Simd>(
     let mut col = [0.0f32; MAX_K];
     if k > MAX_K {
         // SAFETY: forwarded contract; the scalar body is the reference.
-        unsafe { super::scalar::gemm(m, a, lda, w, act, c, ldc) };
+        unsafe { super::scalar::gemm_into(m, a, lda, w, act, c, ldc, accumulate) };
         return;
     }
     for (kk, v) in col[..k].iter_mut().enumerate() {
@@ -347,7 +357,9 @@ pub(super) unsafe fn gemv_n1<S: Simd>(
                 kk += n;
             }
             let sum = S::add(S::add(acc[0], acc[1]), S::add(acc[2], acc[3]));
-            *c.get_unchecked_mut(p * ldc) = act.apply(S::hsum(sum) + w.bias[0]);
+            let o = c.get_unchecked_mut(p * ldc);
+            let old = if accumulate { *o } else { 0.0 };
+            *o = act.apply(old + S::hsum(sum) + w.bias[0]);
         }
     }
 }

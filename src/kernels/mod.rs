@@ -33,7 +33,14 @@
 //! the finished tile while it is in L1 (a const-generic per-activation tile family measured
 //! slower); `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
 //! network's shapes in `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared
-//! machine: see [`thread_cpu_time`]).
+//! machine: see [`thread_cpu_time`]). [`Kernels::gemm_acc_f32`] is the same GEMM adding into
+//! `c` (`c = act(c + a W + bias)`: our tiles start from `c`, the external kernels run with
+//! `Accum::Add`), for a 1x1 conv over a channel concat whose other half is already in `c`.
+//!
+//! # Dense 3x3
+//! `cin <= 4` (the RGB stems) runs a direct SIMD kernel (broadcast input x weight vectors, 8 /
+//! 4 / 2 pixels per step, bias and activation in registers; `conv3x3.rs`); wider inputs run
+//! im2col blocks of [`Conv3x3Weights::CHUNK_PIXELS`] pixels through the GEMM.
 //!
 //! # Numerics
 //! SIMD results match the scalar reference within 1e-4 relative (FMA and summation order
@@ -47,13 +54,17 @@
 //! * Spatial ops ([`Kernels::depthwise_f32`], [`Kernels::conv3x3_f32`],
 //!   [`Kernels::resize_bilinear_f32`]) read the whole input and compute the output rows
 //!   `rows`; their `out` slice starts at output pixel `(rows.start, 0)`.
+//!   [`Kernels::depthwise_rows_f32`] reads only a band of input rows (row-strip fusion).
+//! * [`pool`]: the persistent intra-op thread pool callers split these ranges over (workers
+//!   started once, work handed over without allocation).
 //!
 //! # Ops
 //! | op | method |
 //! |---|---|
 //! | GEMM / 1x1 conv / FC, bias + activation fused | [`Kernels::gemm_f32`], [`Kernels::fc_f32`], weights [`PackedWeights`] |
 //! | dense 3x3 conv, pad 1, stride 1/2 | [`Kernels::conv3x3_f32`], weights [`Conv3x3Weights`] |
-//! | depthwise kxk conv (3, 5), pad k/2, stride 1/2 | [`Kernels::depthwise_f32`], weights [`DepthwiseWeights`] |
+//! | accumulating GEMM `c = act(c + a W + b)` | [`Kernels::gemm_acc_f32`] |
+//! | depthwise kxk conv (3, 5), pad k/2, stride 1/2 | [`Kernels::depthwise_f32`], on an input band [`Kernels::depthwise_rows_f32`], weights [`DepthwiseWeights`] |
 //! | activations, out of place / in place | [`Kernels::act_f32`], [`Kernels::act_inplace_f32`] |
 //! | global average / max pool | [`Kernels::global_avg_pool_f32`], [`Kernels::global_max_pool_f32`], [`Kernels::global_avg_max_pool_f32`] |
 //! | per-channel scale (SE), scale-accumulate | [`Kernels::scale_channels_f32`], [`Kernels::scale_channels_add_f32`] |
@@ -63,10 +74,13 @@
 //! | cosine similarity with a vector | [`Kernels::cosine_similarity_f32`] |
 //!
 //! Output spatial size of the strided ops: [`conv_out_size`].
+//!
+//! [`pool`] holds the persistent intra-op thread pool the network splits these calls over.
 
 #![allow(clippy::too_many_arguments)]
 
 mod api;
+pub mod pool;
 mod scalar;
 mod weights;
 
@@ -74,6 +88,8 @@ mod weights;
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod conv3x3;
 #[cfg(target_arch = "x86_64")]
 mod depthwise;
 #[cfg(target_arch = "x86_64")]
@@ -251,8 +267,10 @@ pub fn conv_out_size(size: usize, ksize: usize, stride: usize) -> usize {
 // Internal entry-point signatures, identical in scalar.rs, avx2.rs, avx512.rs. Arguments are
 // validated by the `Kernels` methods (api.rs) before the call; the SIMD bodies rely on it.
 type GemmFn = unsafe fn(usize, &[f32], usize, &PackedWeights, Act, &mut [f32], usize);
+/// (input, in_row0, h, w, ld_in, weights, stride, act, out, ld_out, rows)
 type DepthwiseFn = unsafe fn(
     &[f32],
+    usize,
     usize,
     usize,
     usize,
@@ -299,6 +317,7 @@ type CosineFn = unsafe fn(&[f32], usize, usize, usize, &[f32], &mut [f32]);
 pub struct Kernels {
     isa: Isa,
     gemm: GemmFn,
+    gemm_acc: GemmFn,
     depthwise: DepthwiseFn,
     conv3x3: Conv3x3Fn,
     act: ActFn,
@@ -322,6 +341,7 @@ macro_rules! kernel_table {
         Kernels {
             isa: $isa,
             gemm: $m::gemm,
+            gemm_acc: $m::gemm_acc,
             depthwise: $m::depthwise,
             conv3x3: $m::conv3x3,
             act: $m::act,

@@ -21,6 +21,35 @@ pub(super) unsafe fn gemm(
     c: &mut [f32],
     ldc: usize,
 ) {
+    // SAFETY: same contract.
+    unsafe { gemm_into(m, a, lda, w, act, c, ldc, false) }
+}
+
+/// Reference accumulating GEMM: `c = act(c + a * W + bias)`.
+pub(super) unsafe fn gemm_acc(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // SAFETY: same contract.
+    unsafe { gemm_into(m, a, lda, w, act, c, ldc, true) }
+}
+
+/// The reference GEMM body; `accumulate` adds the old `c` before the bias.
+pub(super) unsafe fn gemm_into(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
     let (k, ldb) = (w.k, w.ldb);
     for pj in 0..w.n_panels() {
         let cols = (w.n - pj * P).min(P);
@@ -35,7 +64,8 @@ pub(super) unsafe fn gemm(
             }
             let out = &mut c[p * ldc + pj * P..p * ldc + pj * P + cols];
             for (j, o) in out.iter_mut().enumerate() {
-                *o = act.apply(acc[j] + w.bias[pj * P + j]);
+                let old = if accumulate { *o } else { 0.0 };
+                *o = act.apply(old + acc[j] + w.bias[pj * P + j]);
             }
         }
     }
@@ -44,6 +74,7 @@ pub(super) unsafe fn gemm(
 /// Reference depthwise convolution (taps in `ky`, `kx` order, bias added last).
 pub(super) unsafe fn depthwise(
     input: &[f32],
+    in_row0: usize,
     h: usize,
     w: usize,
     ld_in: usize,
@@ -72,7 +103,7 @@ pub(super) unsafe fn depthwise(
                         if ix < 0 || ix >= w as isize {
                             continue;
                         }
-                        let i = (iy as usize * w + ix as usize) * ld_in + ch;
+                        let i = ((iy as usize - in_row0) * w + ix as usize) * ld_in + ch;
                         s += input[i] * wt.taps[(ky * ks + kx) * c + ch];
                     }
                 }

@@ -489,6 +489,7 @@ macro_rules! simd_entry_points {
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn depthwise(
             input: &[f32],
+            in_row0: usize,
             h: usize,
             w: usize,
             ld_in: usize,
@@ -502,7 +503,7 @@ macro_rules! simd_entry_points {
             // SAFETY: arguments validated by api.rs; features enabled on this function.
             unsafe {
                 super::depthwise::depthwise::<$s>(
-                    input, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+                    input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
                 )
             }
         }
@@ -521,6 +522,14 @@ macro_rules! simd_entry_points {
             rows: Range<usize>,
             scratch: &mut [f32],
         ) {
+            if wt.cin <= super::conv3x3::MAX_CIN {
+                // SAFETY: arguments validated by api.rs.
+                return unsafe {
+                    super::conv3x3::conv3x3_direct::<$s>(
+                        input, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+                    )
+                };
+            }
             // SAFETY: arguments validated by api.rs; this ISA's gemm has the same contract.
             unsafe {
                 super::scalar::conv3x3_with(

@@ -186,6 +186,21 @@ proptest! {
     }
 
     #[test]
+    fn gemm_acc_matches_naive(m in 1usize..20, k in 1usize..70, n in 1usize..50, seed: u64, ai in 0usize..6) {
+        let a = data(seed, m * k);
+        let w = data(seed ^ 1, n * k);
+        let b = data(seed ^ 2, n);
+        let c0 = data(seed ^ 3, m * n);
+        let act = ACTS[ai];
+        let pw = PackedWeights::from_out_in(&w, n, k, Some(&b)).unwrap();
+        let plain = naive_gemm(m, k, n, &a, &w, &b, Act::None);
+        let expect: Vec<f32> = plain.iter().zip(&c0).map(|(p, c)| act.apply(p + c)).collect();
+        let mut c = c0.clone();
+        scalar().gemm_acc_f32(m, &a, k, &pw, act, &mut c, n).unwrap();
+        prop_assert!(max_rel_err(&c, &expect) <= TOL);
+    }
+
+    #[test]
     fn conv3x3_matches_naive(h in 1usize..9, w in 1usize..9, cin in 1usize..6, cout in 1usize..20, stride in 1usize..3, pad in 0usize..2, seed: u64) {
         // pad > 0: the input is a channel slice of a wider buffer (pixel stride cin + pad).
         let ld = cin + pad;
@@ -256,6 +271,20 @@ proptest! {
     }
 
     #[test]
+    fn simd_gemm_acc(m in 1usize..40, k in 1usize..300, n in 1usize..100, pad_a in 0usize..3, pad_c in 0usize..20, seed: u64, ai in 0usize..6) {
+        let (lda, ldc) = (k + pad_a, n + pad_c);
+        let a = data(seed, m * lda);
+        let c0 = data(seed ^ 3, m * ldc);
+        let pw = PackedWeights::from_kn(&data(seed ^ 1, k * n), k, n, Some(&data(seed ^ 2, n))).unwrap();
+        let act = ACTS[ai];
+        against_scalar!(|kern: &Kernels| {
+            let mut c = c0.clone();
+            kern.gemm_acc_f32(m, &a, lda, &pw, act, &mut c, ldc).unwrap();
+            c
+        });
+    }
+
+    #[test]
     fn simd_depthwise(h in 1usize..13, w in 1usize..21, c in 1usize..70, k5: bool, stride in 1usize..3, pad in 0usize..5, split in 0usize..13, seed: u64, ai in 0usize..6) {
         let ks = if k5 { 5 } else { 3 };
         let (ld_in, ld_out) = (c + pad, c + 2 * pad);
@@ -273,6 +302,33 @@ proptest! {
         });
     }
 
+    /// An input band (only the rows an output row range reads) gives the same bits as the
+    /// whole image, in every set.
+    #[test]
+    fn depthwise_band_equals_whole(h in 1usize..14, w in 1usize..9, c in 1usize..40, k5: bool, stride in 1usize..3, a in 0usize..14, b in 0usize..14, seed: u64, ai in 0usize..6) {
+        let ks = if k5 { 5 } else { 3 };
+        let x = data(seed, h * w * c);
+        let dw = DepthwiseWeights::from_pytorch(&data(seed ^ 1, c * ks * ks), c, ks, Some(&data(seed ^ 2, c))).unwrap();
+        let (ho, wo) = (conv_out_size(h, ks, stride), conv_out_size(w, ks, stride));
+        let (r0, r1) = (a.min(b).min(ho), a.max(b).min(ho));
+        let act = ACTS[ai];
+        for kern in std::iter::once(scalar()).chain(simd_sets()) {
+            let mut whole = vec![0.0f32; (r1 - r0) * wo * c];
+            kern.depthwise_f32(&x, h, w, c, &dw, stride, act, &mut whole, c, r0..r1).unwrap();
+            let pad = ks / 2;
+            let lo = (r0 * stride).saturating_sub(pad).min(h);
+            let hi = if r1 > r0 { ((r1 - 1) * stride + pad + 1).min(h) } else { lo };
+            let band = &x[lo * w * c..hi * w * c];
+            let mut got = vec![0.0f32; (r1 - r0) * wo * c];
+            kern.depthwise_rows_f32(band, lo, h, w, c, &dw, stride, act, &mut got, c, r0..r1).unwrap();
+            prop_assert_eq!(&got, &whole, "{}", kern.isa());
+            if r1 > r0 && lo < h {
+                // A band that starts too late is an error, not a wrong answer.
+                prop_assert!(kern.depthwise_rows_f32(&x[(lo + 1) * w * c..], lo + 1, h, w, c, &dw, stride, act, &mut got, c, r0..r1).is_err());
+            }
+        }
+    }
+
     #[test]
     fn simd_conv3x3(h in 1usize..12, w in 1usize..12, cin in 1usize..20, cout in 1usize..40, stride in 1usize..3, seed: u64, ai in 0usize..6) {
         let x = data(seed, h * w * cin);
@@ -283,6 +339,26 @@ proptest! {
             let mut out = vec![0.0f32; ho * wo * cout];
             let mut scratch = vec![0.0; cw.scratch_len()];
             kern.conv3x3_f32(&x, h, w, cin, &cw, stride, act, &mut out, cout, 0..ho, &mut scratch).unwrap();
+            out
+        });
+    }
+
+    /// The direct kernel of few input channels (the stems): wide rows (pixel tiles and
+    /// borders), channel slices of wider buffers, and row ranges.
+    #[test]
+    fn simd_conv3x3_small_cin(h in 1usize..10, w in 1usize..40, cin in 1usize..5, cout in 1usize..70, stride in 1usize..3, pad in 0usize..3, split in 0usize..6, seed: u64, ai in 0usize..6) {
+        let (ld_in, ld_out) = (cin + pad, cout + 2 * pad);
+        let x = data(seed, h * w * ld_in);
+        let cw = Conv3x3Weights::from_pytorch(&data(seed ^ 1, cout * cin * 9), cout, cin, Some(&data(seed ^ 2, cout))).unwrap();
+        let (ho, wo) = (conv_out_size(h, 3, stride), conv_out_size(w, 3, stride));
+        let split = split.min(ho);
+        let act = ACTS[ai];
+        against_scalar!(|kern: &Kernels| {
+            let mut out = vec![7.5f32; ho * wo * ld_out];
+            let mut scratch = vec![0.0; cw.scratch_len()];
+            let (top, bottom) = out.split_at_mut(split * wo * ld_out);
+            kern.conv3x3_f32(&x, h, w, ld_in, &cw, stride, act, top, ld_out, 0..split, &mut scratch).unwrap();
+            kern.conv3x3_f32(&x, h, w, ld_in, &cw, stride, act, bottom, ld_out, split..ho, &mut scratch).unwrap();
             out
         });
     }
@@ -347,6 +423,9 @@ fn simd_gemm_network_shapes() {
         (5, 2100, 1),
         (3, 37, 1),
         (300, 16, 24),
+        (4096, 24, 128),
+        (1024, 40, 256),
+        (256, 112, 512),
     ] {
         let a = data(m as u64, m * k);
         let pw = PackedWeights::from_kn(&data(7, k * n), k, n, Some(&data(8, n))).unwrap();
@@ -354,11 +433,21 @@ fn simd_gemm_network_shapes() {
         scalar()
             .gemm_f32(m, &a, k, &pw, Act::Relu, &mut reference, n)
             .unwrap();
+        let c0 = data(9, m * n);
+        let mut reference_acc = c0.clone();
+        scalar()
+            .gemm_acc_f32(m, &a, k, &pw, Act::Relu, &mut reference_acc, n)
+            .unwrap();
         for kern in simd_sets() {
             let mut c = vec![0.0; m * n];
             kern.gemm_f32(m, &a, k, &pw, Act::Relu, &mut c, n).unwrap();
             let err = max_rel_err(&c, &reference);
             assert!(err <= TOL, "{} {m}x{k}x{n}: {err}", kern.isa());
+            let mut c = c0.clone();
+            kern.gemm_acc_f32(m, &a, k, &pw, Act::Relu, &mut c, n)
+                .unwrap();
+            let err = max_rel_err(&c, &reference_acc);
+            assert!(err <= TOL, "{} accumulate {m}x{k}x{n}: {err}", kern.isa());
         }
     }
 }
