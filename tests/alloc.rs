@@ -1,6 +1,7 @@
 //! The steady state allocates nothing: a counting global allocator wraps the system one, and
 //! Siamese, cached (one and several references) and backbone-only forwards run after warm-up
-//! while allocations are counted. Uses a seeded random model, so it needs no shared data.
+//! while allocations are counted, with 1, 2 and 3 intra-op threads (the persistent pool hands
+//! work over without allocating). Uses a seeded random model, so it needs no shared data.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -39,25 +40,33 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-#[test]
-fn forwards_allocate_nothing_after_warm_up() {
+/// Steady-state forwards of an engine with `threads` intra-op threads; returns the number of
+/// allocations counted. The counter is global, so the two thread counts run in one test, one
+/// after the other (the pool's workers are idle between forwards).
+fn count_steady_state_allocations(threads: usize) -> usize {
     let meta = ModelMeta {
         input_size: 128,
         ..ModelMeta::default()
     };
     let options = EngineOptions {
         max_references: 2,
+        threads,
         ..EngineOptions::default()
     };
     let mut engine = Engine::from_store(random_store(&meta, 5), &options).expect("random model");
     let n = engine.input_size();
     let q: Vec<f32> = (0..n * n * 3).map(|i| (i % 255) as f32 / 255.0).collect();
     let r: Vec<f32> = (0..n * n * 3).map(|i| (i % 97) as f32 / 97.0).collect();
-    // Warm-up (lazy initialisation in dependencies, thread-locals).
-    engine.forward(&q, &r).expect("siamese");
-    engine.set_references(&[&r, &q]).expect("two references");
-    engine.forward_query(&q).expect("cached");
+    // Warm-up (lazy initialisation in dependencies, thread-locals of the caller and of every
+    // worker: the first GEMM with k >= 32 on a thread reserves its packing buffer).
+    for _ in 0..2 {
+        engine.forward(&q, &r).expect("siamese");
+        engine.set_references(&[&r, &q]).expect("two references");
+        engine.forward_query(&q).expect("cached");
+        engine.forward_backbone(&q).expect("backbone");
+    }
 
+    ALLOCS.store(0, Ordering::SeqCst);
     COUNTING.store(true, Ordering::SeqCst);
     for _ in 0..3 {
         engine.forward(&q, &r).expect("siamese");
@@ -67,9 +76,17 @@ fn forwards_allocate_nothing_after_warm_up() {
         engine.forward_backbone(&q).expect("backbone");
     }
     COUNTING.store(false, Ordering::SeqCst);
-    let n_alloc = ALLOCS.load(Ordering::SeqCst);
-    assert_eq!(
-        n_alloc, 0,
-        "{n_alloc} allocations during steady-state forwards"
-    );
+    ALLOCS.load(Ordering::SeqCst)
+}
+
+#[test]
+fn forwards_allocate_nothing_after_warm_up() {
+    // 3 threads: the Siamese forward splits them 1 + 2, so nested splits run too.
+    for threads in [1, 2, 3] {
+        let n_alloc = count_steady_state_allocations(threads);
+        assert_eq!(
+            n_alloc, 0,
+            "{n_alloc} allocations during steady-state forwards with {threads} threads"
+        );
+    }
 }

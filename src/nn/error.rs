@@ -6,6 +6,14 @@ use std::path::PathBuf;
 /// Errors from loading a model, reading images or arrays, or running the network.
 #[derive(Debug, thiserror::Error)]
 pub enum NnError {
+    /// The intra-op worker threads could not be started.
+    #[error("cannot start {threads} intra-op threads: {source}")]
+    Threads {
+        /// Threads asked for.
+        threads: usize,
+        /// The OS error.
+        source: std::io::Error,
+    },
     /// A file could not be read or written.
     #[error("cannot access {path}: {source}")]
     Io {

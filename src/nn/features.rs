@@ -4,6 +4,7 @@
 
 use super::backbone::{BackboneDesc, InvertedResidual, Unit};
 use super::ops::{self, Ctx};
+use super::profile;
 use super::NnError;
 
 /// Spatial size and channels of an NHWC map.
@@ -97,10 +98,12 @@ impl Features {
             };
             match &self.desc.units[i] {
                 Unit::Conv(conv) => {
+                    let _t = profile::span(i * 5);
                     conv.forward(ctx, x, xs.h, xs.w, xs.c, out, conv.cout, &mut self.scratch)?;
                 }
                 Unit::Block(b) => run_block(
                     ctx,
+                    i * 5,
                     b,
                     x,
                     xs,
@@ -126,9 +129,71 @@ impl Features {
     }
 }
 
+/// Expanded tensors of at least this size run expand + depthwise in row strips.
+const FUSE_MIN_BYTES: usize = 768 * 1024;
+/// Target size of the band of expanded rows one strip holds (stays in L2 while the
+/// depthwise conv reads it).
+const BAND_BYTES: usize = 256 * 1024;
+
+/// Expand 1x1 and depthwise of block `b` in strips of output rows: the expanded rows a strip
+/// reads are computed into a band at the start of `expanded` (rows shared with the next strip
+/// are moved to its front, not recomputed), then the depthwise conv reads the band while it is
+/// in cache. Same arithmetic as the two whole-tensor passes. Returns the output size.
+#[allow(clippy::too_many_arguments)]
+fn expand_depthwise_in_strips(
+    ctx: &Ctx,
+    b: &InvertedResidual,
+    conv: &super::layers::Conv2d,
+    x: &[f32],
+    xs: Shape,
+    band: &mut [f32],
+    out: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<(usize, usize), NnError> {
+    let hidden = b.dw.cout;
+    let g = b.dw.geom(xs.h, xs.w);
+    let (ks, s, pad) = (b.dw.k, b.dw.stride, b.dw.k / 2);
+    let row = xs.w * hidden;
+    let band_rows = (BAND_BYTES / (4 * row)).max(ks);
+    let strip = ((band_rows - ks) / s + 1).max(1);
+    let (mut b0, mut b1) = (0usize, 0usize);
+    let mut o0 = 0;
+    while o0 < g.oh {
+        let o1 = (o0 + strip).min(g.oh);
+        let lo = (o0 * s).saturating_sub(pad).min(xs.h);
+        let hi = ((o1 - 1) * s + pad + 1).min(xs.h);
+        if lo >= b1 {
+            (b0, b1) = (lo, lo);
+        } else if lo > b0 {
+            band.copy_within((lo - b0) * row..(b1 - b0) * row, 0);
+            b0 = lo;
+        }
+        if hi > b1 {
+            let xin = &x[b1 * xs.w * xs.c..];
+            let dst = &mut band[(b1 - b0) * row..];
+            conv.forward(ctx, xin, hi - b1, xs.w, xs.c, dst, hidden, scratch)?;
+            b1 = hi;
+        }
+        b.dw.forward_depthwise_band(
+            ctx,
+            &band[..(b1 - b0) * row],
+            b0,
+            xs.h,
+            xs.w,
+            hidden,
+            &mut out[o0 * g.ow * hidden..],
+            hidden,
+            o0..o1,
+        )?;
+        o0 = o1;
+    }
+    Ok((g.oh, g.ow))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn run_block(
     ctx: &Ctx,
+    slot: usize,
     b: &InvertedResidual,
     x: &[f32],
     xs: Shape,
@@ -138,20 +203,40 @@ fn run_block(
     scratch: &mut [f32],
 ) -> Result<(), NnError> {
     let hidden = b.dw.cout;
-    let e: &[f32] = match &b.expand {
+    let t = profile::span(slot + 1);
+    let (oh, ow) = match &b.expand {
+        Some(conv)
+            if b.dw.supports_depthwise_band()
+                && xs.npix() * hidden * 4 >= FUSE_MIN_BYTES
+                && xs.c == conv.cin =>
+        {
+            // Profiled as one step (slot + 1): the two passes interleave.
+            let r = expand_depthwise_in_strips(ctx, b, conv, x, xs, expanded, depthwise, scratch);
+            drop(t);
+            r?
+        }
         Some(conv) => {
             conv.forward(ctx, x, xs.h, xs.w, xs.c, expanded, hidden, scratch)?;
-            expanded
+            drop(t);
+            let _t = profile::span(slot + 2);
+            b.dw.forward(
+                ctx, expanded, xs.h, xs.w, hidden, depthwise, hidden, scratch,
+            )?
         }
-        None => x,
+        None => {
+            drop(t);
+            let _t = profile::span(slot + 2);
+            b.dw.forward(ctx, x, xs.h, xs.w, hidden, depthwise, hidden, scratch)?
+        }
     };
-    let (oh, ow) =
-        b.dw.forward(ctx, e, xs.h, xs.w, hidden, depthwise, hidden, scratch)?;
     let npix = oh * ow;
+    let t = profile::span(slot + 3);
     match &b.se {
         Some(se) => se.forward(ctx, depthwise, npix, hidden, scratch, b.post_se_act)?,
         None => ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act),
     }
+    drop(t);
+    let _t = profile::span(slot + 4);
     b.project
         .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
     if b.residual {

@@ -14,6 +14,7 @@
 use super::features::Shape;
 use super::layers::{transpose, Act, Conv2d, ConvKind, ConvSpec, Padding};
 use super::ops::{self, Ctx};
+use super::profile::{self, HEAD_BASE};
 use super::weights::{fold_bn, WeightStore};
 use super::NnError;
 
@@ -159,8 +160,7 @@ impl DecoderStep {
         }
     }
 
-    /// `x` at `xs`, `skip` at twice the size; `low` scratch at `xs` with `cout` channels, `tmp`
-    /// scratch at `ss` with `cout` channels.
+    /// `x` at `xs`, `skip` at twice the size; `low` scratch at `xs` with `cout` channels.
     #[allow(clippy::too_many_arguments)]
     fn forward(
         &self,
@@ -171,7 +171,6 @@ impl DecoderStep {
         ss: Shape,
         low: &mut [f32],
         out: &mut [f32],
-        tmp: &mut [f32],
     ) -> Result<(), NnError> {
         let cout = self.wide.cout;
         self.wide
@@ -183,7 +182,7 @@ impl DecoderStep {
                 source,
             })?;
         self.skip
-            .forward_accumulate(ctx, skip, ss.npix(), ss.c, out, cout, tmp)
+            .forward_accumulate(ctx, skip, ss.npix(), ss.c, out, cout, &mut [])
     }
 }
 
@@ -216,7 +215,6 @@ pub struct Head {
     d32: Vec<f32>,
     d64: Vec<f32>,
     logits: Vec<f32>,
-    tmp: Vec<f32>,
 }
 
 impl Head {
@@ -303,12 +301,6 @@ impl Head {
             d32: vec![0.0; shapes[1].npix() * 256],
             d64: vec![0.0; shapes[0].npix() * 128],
             logits: vec![0.0; shapes[0].npix()],
-            tmp: vec![
-                0.0;
-                (shapes[0].npix() * 128)
-                    .max(shapes[1].npix() * 256)
-                    .max(shapes[2].npix() * 512)
-            ],
         }
     }
 
@@ -326,7 +318,10 @@ impl Head {
         r: &mut [f32],
     ) -> Result<(), NnError> {
         let s = self.shapes[3];
+        let t = profile::span(HEAD_BASE + 10);
         self.te_ref.forward(ctx, feat4, s, &mut self.embed)?;
+        drop(t);
+        let _t = profile::span(HEAD_BASE + 11);
         ops::global_avg(&self.embed.emb, s.npix(), EMBED_DIM, EMBED_DIM, r);
         Ok(())
     }
@@ -343,7 +338,10 @@ impl Head {
     ) -> Result<(), NnError> {
         let [s1, s2, s3, s4] = self.shapes;
         let n4 = s4.npix();
+        let t = profile::span(HEAD_BASE);
         self.te_query.forward(ctx, feats[3], s4, &mut self.embed)?;
+        drop(t);
+        let t = profile::span(HEAD_BASE + 1);
         let emb = &self.embed.emb;
         // Similarity: max over references.
         self.sim.fill(f32::NEG_INFINITY);
@@ -355,6 +353,8 @@ impl Head {
                 .for_each(|(m, v)| *m = m.max(*v));
         }
         // Local grouping input: group g rows [g*n4, (g+1)*n4) = [emb_g * sim, emb_g].
+        drop(t);
+        let t = profile::span(HEAD_BASE + 2);
         let w2 = 2 * GROUP;
         for g in 0..GROUPS {
             for p in 0..n4 {
@@ -366,6 +366,8 @@ impl Head {
                 plain.copy_from_slice(src);
             }
         }
+        drop(t);
+        let t = profile::span(HEAD_BASE + 3);
         for g in 0..GROUPS {
             let span = g * n4 * w2..(g + 1) * n4 * w2;
             self.group_dw.forward(
@@ -379,6 +381,8 @@ impl Head {
                 &mut [],
             )?;
         }
+        drop(t);
+        let t = profile::span(HEAD_BASE + 4);
         // One GEMM for the 4 groups (shared weights).
         self.group_pw.forward(
             ctx,
@@ -390,6 +394,8 @@ impl Head {
             EMBED_DIM,
             &mut [],
         )?;
+        drop(t);
+        let t = profile::span(HEAD_BASE + 5);
         // Shared channel attention per group, summed.
         self.grouped.fill(0.0);
         let (pools, hidden) = self.ca.split_at_mut(4 * EMBED_DIM);
@@ -416,6 +422,8 @@ impl Head {
                 }
             }
         }
+        drop(t);
+        let t = profile::span(HEAD_BASE + 6);
         // Decoder.
         let g4 = Shape { c: EMBED_DIM, ..s4 };
         self.dec2.forward(
@@ -426,8 +434,9 @@ impl Head {
             s3,
             &mut self.low,
             &mut self.d16,
-            &mut self.tmp,
         )?;
+        drop(t);
+        let t = profile::span(HEAD_BASE + 7);
         let d16s = Shape { c: 512, ..s3 };
         self.dec3.forward(
             ctx,
@@ -437,8 +446,9 @@ impl Head {
             s2,
             &mut self.low,
             &mut self.d32,
-            &mut self.tmp,
         )?;
+        drop(t);
+        let t = profile::span(HEAD_BASE + 8);
         let d32s = Shape { c: 256, ..s2 };
         self.dec4.forward(
             ctx,
@@ -448,8 +458,9 @@ impl Head {
             s1,
             &mut self.low,
             &mut self.d64,
-            &mut self.tmp,
         )?;
+        drop(t);
+        let _t = profile::span(HEAD_BASE + 9);
         self.out_conv.forward(
             ctx,
             &self.d64,

@@ -195,7 +195,7 @@ impl Conv2d {
             ConvKind::Depthwise => (None, None),
         };
         let conv3 = (kind == ConvKind::Dense && k == 3 && padding == Padding::Symmetric)
-            .then(|| Conv3x3Weights::from_pytorch(w, cin, cout, Some(&bias)).ok())
+            .then(|| Conv3x3Weights::from_pytorch(w, cout, cin, Some(&bias)).ok())
             .flatten();
         Self {
             kind,
@@ -257,8 +257,9 @@ impl Conv2d {
         }
     }
 
-    /// Pointwise only: `out = act(out + W x + b)` (decoder skip branch). `tmp` holds `npix x cout`
-    /// floats for the kernels' GEMM, which does not accumulate.
+    /// Pointwise only: `out = act(out + W x + b)` (decoder skip branch), through the kernels'
+    /// accumulating GEMM (split over threads like [`forward`](Self::forward)). `tmp` is no
+    /// longer used (the GEMM accumulates into `out`); it is kept so callers need not change.
     #[allow(clippy::too_many_arguments)]
     pub fn forward_accumulate(
         &self,
@@ -268,31 +269,26 @@ impl Conv2d {
         ld_in: usize,
         out: &mut [f32],
         ld_out: usize,
-        tmp: &mut [f32],
+        _tmp: &mut [f32],
     ) -> Result<(), NnError> {
         match (&self.packed, ctx.gemm) {
             (Some(p), GemmChoice::Kernels) => {
-                let k = ctx.kernels;
-                k.gemm_f32(
-                    npix,
-                    input,
-                    ld_in,
-                    p,
-                    kernel_act(Act::Identity),
-                    tmp,
-                    self.cout,
-                )
-                .map_err(kerr("gemm (accumulate)"))?;
-                k.add_f32(
-                    out,
-                    ld_out,
-                    tmp,
-                    self.cout,
-                    npix,
-                    self.cout,
-                    kernel_act(self.act),
-                )
-                .map_err(kerr("add"))
+                let err = std::sync::Mutex::new(None);
+                let act = kernel_act(self.act);
+                let macs = npix * self.cin * self.cout;
+                ops::par_rows(ctx, npix, ld_out, macs, out, |rows, out| {
+                    let a = &input[rows.start * ld_in..];
+                    if let Err(e) =
+                        ctx.kernels
+                            .gemm_acc_f32(rows.len(), a, ld_in, p, act, out, ld_out)
+                    {
+                        *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                    }
+                });
+                match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+                    Some(e) => Err(kerr("gemm (accumulate)")(e)),
+                    None => Ok(()),
+                }
             }
             _ => {
                 ops::gemm(
@@ -309,6 +305,71 @@ impl Conv2d {
                 ops::bias_act(out, npix, ld_out, &self.bias, self.act);
                 Ok(())
             }
+        }
+    }
+
+    /// Whether [`forward_depthwise_band`](Self::forward_depthwise_band) can run this layer (a
+    /// depthwise conv with symmetric padding, on the kernels' weights).
+    pub fn supports_depthwise_band(&self) -> bool {
+        self.kind == ConvKind::Depthwise && self.dw.is_some()
+    }
+
+    /// Depthwise only: output rows `rows` of an `h x w` input of which `band` holds the rows
+    /// from `in_row0` on (every row those outputs read; see `Kernels::depthwise_rows_f32`).
+    /// `out` starts at output row `rows.start`, pixel stride `ld_out`. Split over threads by
+    /// rows. For running a block in row strips so the expanded tensor stays in cache.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_depthwise_band(
+        &self,
+        ctx: &Ctx,
+        band: &[f32],
+        in_row0: usize,
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        out: &mut [f32],
+        ld_out: usize,
+        rows: std::ops::Range<usize>,
+    ) -> Result<(), NnError> {
+        let Some(dw) = self
+            .dw
+            .as_ref()
+            .filter(|_| self.kind == ConvKind::Depthwise)
+        else {
+            return Err(NnError::Kernel {
+                layer: "depthwise band",
+                source: crate::kernels::KernelError::ShapeMismatch {
+                    what: "depthwise band on a layer without kernel depthwise weights (k)",
+                    got: self.k,
+                    expected: 3,
+                },
+            });
+        };
+        let g = self.geom(h, w);
+        let err = std::sync::Mutex::new(None);
+        let macs = rows.len() * g.ow * self.cout * self.k * self.k * 8;
+        let act = kernel_act(self.act);
+        ops::par_rows(ctx, rows.len(), g.ow * ld_out, macs, out, |r, out| {
+            let r = rows.start + r.start..rows.start + r.end;
+            if let Err(e) = ctx.kernels.depthwise_rows_f32(
+                band,
+                in_row0,
+                h,
+                w,
+                ld_in,
+                dw,
+                self.stride,
+                act,
+                out,
+                ld_out,
+                r,
+            ) {
+                *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+            }
+        });
+        match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            Some(e) => Err(kerr("depthwise band")(e)),
+            None => Ok(()),
         }
     }
 
@@ -412,22 +473,50 @@ impl Conv2d {
                 ),
             },
             ConvKind::Dense => match (&self.conv3, ctx.gemm) {
-                (Some(c3), GemmChoice::Kernels) => ctx
-                    .kernels
-                    .conv3x3_f32(
-                        input,
-                        h,
-                        w,
-                        ld_in,
-                        c3,
-                        self.stride,
-                        kernel_act(self.act),
+                (Some(c3), GemmChoice::Kernels) => {
+                    // One scratch block per task: rows split over as many tasks as fit.
+                    let per = c3.scratch_len().max(1);
+                    let max_tasks = scratch.len() / per;
+                    let blocks: [std::sync::Mutex<Option<&mut [f32]>>;
+                        crate::kernels::pool::MAX_TASKS] =
+                        std::array::from_fn(|_| std::sync::Mutex::new(None));
+                    for (slot, block) in blocks.iter().zip(scratch.chunks_mut(per)) {
+                        *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(block);
+                    }
+                    let err = std::sync::Mutex::new(None);
+                    let macs = npix * 9 * self.cin * self.cout;
+                    let act = kernel_act(self.act);
+                    ops::par_rows_indexed(
+                        ctx,
+                        g.oh,
+                        g.ow * ld_out,
+                        macs,
+                        max_tasks.max(1),
                         out,
-                        ld_out,
-                        0..g.oh,
-                        scratch,
-                    )
-                    .map_err(kerr("conv3x3"))?,
+                        |i, rows, out| {
+                            let mut block = blocks[i].lock().unwrap_or_else(|p| p.into_inner());
+                            let scratch = block.as_deref_mut().unwrap_or_default();
+                            if let Err(e) = ctx.kernels.conv3x3_f32(
+                                input,
+                                h,
+                                w,
+                                ld_in,
+                                c3,
+                                self.stride,
+                                act,
+                                out,
+                                ld_out,
+                                rows,
+                                scratch,
+                            ) {
+                                *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                            }
+                        },
+                    );
+                    if let Some(e) = err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+                        return Err(kerr("conv3x3")(e));
+                    }
+                }
                 _ => {
                     let kk = self.k * self.k * self.cin;
                     ops::im2col(input, ld_in, g, self.cin, scratch);

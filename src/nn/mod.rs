@@ -12,6 +12,7 @@ pub mod layers;
 pub mod model;
 pub mod npy;
 pub mod ops;
+pub mod profile;
 pub mod weights;
 
 pub use error::NnError;

@@ -18,6 +18,7 @@ use super::head::{Head, EMBED_DIM};
 use super::ops::{self, Ctx};
 use super::weights::{FileKind, ModelMeta, WeightStore};
 use super::{EngineOptions, NnError};
+use crate::kernels::pool::{self, ThreadPool};
 
 /// The network with its buffers.
 #[derive(Debug, Clone)]
@@ -34,6 +35,8 @@ pub struct Engine {
     prob: Vec<f32>,
     ctx: Ctx,
     threads: usize,
+    /// The intra-op workers (`threads - 1`), started once here.
+    pool: ThreadPool,
 }
 
 impl Engine {
@@ -71,6 +74,9 @@ impl Engine {
         let head = Head::load(&mut ws, features.feature_shapes(), meta.input_size);
         ws.finish()?;
         let max_refs = max_references.max(1);
+        let threads = options.threads.clamp(1, super::MAX_THREADS);
+        let pool =
+            ThreadPool::new(threads).map_err(|source| NnError::Threads { threads, source })?;
         Ok(Self {
             prob: vec![0.0; meta.input_size * meta.input_size],
             meta,
@@ -83,10 +89,11 @@ impl Engine {
             ctx: Ctx {
                 kernels,
                 gemm: options.gemm,
-                threads: options.threads.clamp(1, super::MAX_THREADS),
-                par_min_macs: ops::PAR_MIN_MACS,
+                threads,
+                par_min_macs: ops::POOL_MIN_MACS,
             },
-            threads: options.threads.max(1),
+            threads,
+            pool,
         })
     }
 
@@ -130,7 +137,8 @@ impl Engine {
     /// Run the backbone alone on an input (features readable with [`feature`](Self::feature)).
     pub fn forward_backbone(&mut self, x: &[f32]) -> Result<(), NnError> {
         self.check_input("image", x)?;
-        self.features.forward(&self.ctx, x)
+        let (features, ctx) = (&mut self.features, &self.ctx);
+        self.pool.install(|| features.forward(ctx, x))
     }
 
     /// The pooled reference embedding of `reference` into `out` (`EMBED_DIM` floats).
@@ -140,9 +148,11 @@ impl Engine {
         out: &mut [f32],
     ) -> Result<(), NnError> {
         self.check_input("reference", reference)?;
-        self.features.forward(&self.ctx, reference)?;
-        let (f4, _) = self.features.feature(3);
-        self.head.reference_embedding(&self.ctx, f4, out)
+        let (features, head, ctx) = (&mut self.features, &mut self.head, &self.ctx);
+        self.pool.install(|| {
+            features.forward(ctx, reference)?;
+            head.reference_embedding(ctx, features.feature(3).0, out)
+        })
     }
 
     /// Cache one reference (replaces any others).
@@ -203,16 +213,19 @@ impl Engine {
         if self.n_refs == 0 {
             return Err(NnError::NoReference);
         }
-        self.features.forward(&self.ctx, query)?;
-        let feats = [0, 1, 2, 3].map(|i| self.features.feature(i).0);
-        let refs = &self.refs[..self.n_refs * EMBED_DIM];
-        self.head.forward(&self.ctx, feats, refs, &mut self.prob)?;
+        let (features, head, ctx) = (&mut self.features, &mut self.head, &self.ctx);
+        let (refs, prob) = (&self.refs[..self.n_refs * EMBED_DIM], &mut self.prob);
+        self.pool.install(|| {
+            features.forward(ctx, query)?;
+            let feats = [0, 1, 2, 3].map(|i| features.feature(i).0);
+            head.forward(ctx, feats, refs, prob)
+        })?;
         Ok(&self.prob)
     }
 
     /// The paper's Siamese forward: reference and query each call. Replaces cached references.
-    /// With 2+ threads the two backbones run concurrently (half the threads each), then the head
-    /// uses all threads.
+    /// With 2+ threads the query backbone and the reference branch (backbone and embedding) run
+    /// concurrently on the two halves of the pool, then the head uses all threads.
     pub fn forward(&mut self, query: &[f32], reference: &[f32]) -> Result<&[f32], NnError> {
         self.check_input("query", query)?;
         self.check_input("reference", reference)?;
@@ -220,30 +233,31 @@ impl Engine {
             self.set_reference(reference)?;
             return self.forward_query(query);
         };
-        let half = Ctx {
+        let half_a = Ctx {
             threads: (self.ctx.threads / 2).max(1),
             ..self.ctx
         };
-        let (fq, head) = (&mut self.features, &mut self.head);
-        let r = &mut self.refs[..EMBED_DIM];
-        let (rq, rr) = std::thread::scope(|s| {
-            let branch = s.spawn(|| {
-                features_ref.forward(&half, reference)?;
-                head.reference_embedding(&half, features_ref.feature(3).0, r)
-            });
-            let rq = fq.forward(&half, query);
-            let rr = branch
-                .join()
-                .unwrap_or_else(|e| std::panic::resume_unwind(e));
-            (rq, rr)
-        });
+        let half_b = Ctx {
+            threads: (self.ctx.threads - self.ctx.threads / 2).max(1),
+            ..self.ctx
+        };
+        let (fq, head, ctx) = (&mut self.features, &mut self.head, &self.ctx);
+        let (refs, prob) = (&mut self.refs[..EMBED_DIM], &mut self.prob);
         self.n_refs = 0;
-        rq?;
-        rr?;
+        self.pool.install(|| {
+            let (rq, rr) = pool::join(
+                || fq.forward(&half_a, query),
+                || {
+                    features_ref.forward(&half_b, reference)?;
+                    head.reference_embedding(&half_b, features_ref.feature(3).0, refs)
+                },
+            );
+            rq?;
+            rr?;
+            let feats = [0, 1, 2, 3].map(|i| fq.feature(i).0);
+            head.forward(ctx, feats, refs, prob)
+        })?;
         self.n_refs = 1;
-        let feats = [0, 1, 2, 3].map(|i| self.features.feature(i).0);
-        self.head
-            .forward(&self.ctx, feats, &self.refs[..EMBED_DIM], &mut self.prob)?;
         Ok(&self.prob)
     }
 
@@ -296,6 +310,14 @@ impl Engine {
             }
         }
         Ok(())
+    }
+}
+
+impl Drop for Engine {
+    fn drop(&mut self) {
+        if super::profile::enabled() {
+            eprint!("{}", super::profile::report());
+        }
     }
 }
 

@@ -26,14 +26,21 @@ pub struct Ctx {
     pub par_min_macs: usize,
 }
 
-/// Smallest multiply-accumulate count worth splitting over threads (a scoped thread costs tens of
-/// microseconds to start).
+/// Smallest multiply-accumulate count worth splitting over scoped threads (the fallback when no
+/// pool is installed: a scoped thread costs tens of microseconds to start).
 pub const PAR_MIN_MACS: usize = 4 << 20;
+
+/// Smallest multiply-accumulate count worth splitting over the engine's persistent pool (a
+/// hand-over costs a few microseconds while the workers spin; this is about 15 us of work).
+pub const POOL_MIN_MACS: usize = 1 << 19;
 
 /// Run `f(rows, out_chunk)` over `rows` split into up to `threads` contiguous ranges, each with
 /// the slice of `out` that starts at row `r0` (`row_stride` floats per row); the calling thread
 /// takes the first range. With one thread, or `work_macs` under `ctx.par_min_macs`, runs inline.
-/// Scoped threads allocate their stacks: the zero-allocation guarantee holds for one thread.
+///
+/// Inside [`kernels::pool::ThreadPool::install`] (the engine's forwards) the ranges run on the
+/// installed pool, at most its size, and nothing is allocated; outside it (a `Ctx` built by
+/// hand with `threads > 1`) scoped threads are started, which allocates.
 pub fn par_rows<F>(
     ctx: &Ctx,
     rows: usize,
@@ -44,38 +51,80 @@ pub fn par_rows<F>(
 ) where
     F: Fn(std::ops::Range<usize>, &mut [f32]) + Sync,
 {
-    let t = ctx.threads.min(rows).max(1);
+    par_rows_indexed(
+        ctx,
+        rows,
+        row_stride,
+        work_macs,
+        usize::MAX,
+        out,
+        |_, r, o| f(r, o),
+    );
+}
+
+/// One task's rows and output slice, taken by the task that runs it.
+type RowChunk<'a> = std::sync::Mutex<Option<(std::ops::Range<usize>, &'a mut [f32])>>;
+
+/// [`par_rows`] with the task index (`0..tasks`, `tasks <= max_tasks`) passed first, e.g. to
+/// pick a per-task scratch buffer.
+pub fn par_rows_indexed<F>(
+    ctx: &Ctx,
+    rows: usize,
+    row_stride: usize,
+    work_macs: usize,
+    max_tasks: usize,
+    out: &mut [f32],
+    f: F,
+) where
+    F: Fn(usize, std::ops::Range<usize>, &mut [f32]) + Sync,
+{
+    use crate::kernels::pool;
+    use std::sync::Mutex;
+    let team = pool::current_threads();
+    let limit = team
+        .unwrap_or(ctx.threads)
+        .min(rows)
+        .min(max_tasks)
+        .min(pool::MAX_TASKS);
+    let t = ctx.threads.min(limit).max(1);
     if t == 1 || work_macs < ctx.par_min_macs {
-        f(0..rows, out);
+        f(0, 0..rows, out);
         return;
     }
     let per = rows.div_ceil(t);
+    let chunks: [RowChunk<'_>; pool::MAX_TASKS] = std::array::from_fn(|_| Mutex::new(None));
+    let mut rest = out;
+    let (mut r0, mut n) = (0, 0);
+    while r0 < rows {
+        let r1 = (r0 + per).min(rows);
+        let take = if r1 == rows {
+            rest.len()
+        } else {
+            (r1 - r0) * row_stride
+        };
+        let cut = take.min(rest.len());
+        let (head, tail) = std::mem::take(&mut rest).split_at_mut(cut);
+        *chunks[n].lock().unwrap_or_else(|p| p.into_inner()) = Some((r0..r1, head));
+        rest = tail;
+        r0 = r1;
+        n += 1;
+    }
+    let task = |i: usize| {
+        let chunk = chunks[i].lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some((range, out)) = chunk {
+            f(i, range, out);
+        }
+    };
+    if team.is_some() {
+        pool::run(n, &task);
+        return;
+    }
     std::thread::scope(|s| {
-        let mut rest = out;
-        let mut chunks = Vec::new();
-        let mut r0 = 0;
-        while r0 < rows {
-            let r1 = (r0 + per).min(rows);
-            let take = if r1 == rows {
-                rest.len()
-            } else {
-                (r1 - r0) * row_stride
-            };
-            let cut = take.min(rest.len());
-            let (head, tail) = std::mem::take(&mut rest).split_at_mut(cut);
-            chunks.push((r0..r1, head));
-            rest = tail;
-            r0 = r1;
+        for i in 1..n {
+            let task = &task;
+            s.spawn(move || task(i));
         }
-        let mut it = chunks.into_iter();
-        let first = it.next();
-        for (range, chunk) in it {
-            let f = &f;
-            s.spawn(move || f(range, chunk));
-        }
-        if let Some((range, chunk)) = first {
-            f(range, chunk);
-        }
+        task(0);
     });
 }
 
