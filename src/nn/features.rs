@@ -129,8 +129,12 @@ impl Features {
     }
 }
 
-/// Expanded tensors of at least this size run expand + depthwise in row strips.
-const FUSE_MIN_BYTES: usize = 768 * 1024;
+/// Expanded tensors of at least this size (the L2 of the development VM) run expand +
+/// depthwise in row strips. Measured with `MOSTS_PROFILE` (minimum CPU time per call, 256x256,
+/// AVX-512): MobileNetV3's 128x128x64 block 540 us fused vs 1070 us in two passes; its
+/// 64x64x72 and 32x32x240 blocks (about 1 MB) gain nothing (-40 to +20 us), so they stay
+/// unfused.
+const FUSE_MIN_BYTES: usize = 2 << 20;
 /// Target size of the band of expanded rows one strip holds (stays in L2 while the
 /// depthwise conv reads it).
 const BAND_BYTES: usize = 256 * 1024;
