@@ -90,7 +90,7 @@ impl Engine {
                 kernels,
                 gemm: options.gemm,
                 threads,
-                par_min_macs: ops::POOL_MIN_MACS,
+                par_min_macs: par_min_macs(),
             },
             threads,
             pool,
@@ -318,6 +318,19 @@ impl Drop for Engine {
         if super::profile::enabled() {
             eprint!("{}", super::profile::report());
         }
+    }
+}
+
+/// The smallest layer (multiply-accumulates) split over the pool: `MOSTS_PAR_MIN_MACS` if set
+/// to a number (for tuning on a target machine), else [`ops::POOL_MIN_MACS`]. Read at build.
+fn par_min_macs() -> usize {
+    match std::env::var("MOSTS_PAR_MIN_MACS").map(|v| v.trim().parse::<usize>()) {
+        Ok(Ok(n)) => n,
+        Ok(Err(e)) => {
+            log::warn!("MOSTS_PAR_MIN_MACS: {e}; using {}", ops::POOL_MIN_MACS);
+            ops::POOL_MIN_MACS
+        }
+        Err(_) => ops::POOL_MIN_MACS,
     }
 }
 

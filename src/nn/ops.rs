@@ -30,9 +30,12 @@ pub struct Ctx {
 /// pool is installed: a scoped thread costs tens of microseconds to start).
 pub const PAR_MIN_MACS: usize = 4 << 20;
 
-/// Smallest multiply-accumulate count worth splitting over the engine's persistent pool (a
-/// hand-over costs a few microseconds while the workers spin; this is about 15 us of work).
-pub const POOL_MIN_MACS: usize = 1 << 19;
+/// Smallest multiply-accumulate count worth splitting over the engine's persistent pool (about
+/// 60 us of work; a hand-over costs a few microseconds while the workers spin, but far more when
+/// the machine is oversubscribed). Measured on the 2-core VM while other builds ran, 2 threads:
+/// 512 K gave the slowest query-only forward, 2 M and 4 M the fastest, 8 M was slower again.
+/// `MOSTS_PAR_MIN_MACS` overrides it (read when an engine is built).
+pub const POOL_MIN_MACS: usize = 2 << 20;
 
 /// Run `f(rows, out_chunk)` over `rows` split into up to `threads` contiguous ranges, each with
 /// the slice of `out` that starts at row `r0` (`row_stride` floats per row); the calling thread
