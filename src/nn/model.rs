@@ -363,26 +363,32 @@ pub fn random_store(meta: &ModelMeta, seed: u64) -> WeightStore {
     let mut rng = crate::util::rng::Rng::new(seed);
     let mut tensors = std::collections::BTreeMap::new();
     for (name, shape) in expected_tensors(meta) {
-        let count: usize = shape.iter().product();
-        let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
-        let data: Vec<f32> = (0..count)
-            .map(|_| {
-                if name.ends_with("running_var") {
-                    rng.range_f32(0.5, 2.0)
-                } else if name.ends_with("running_mean")
-                    || (shape.len() == 1 && name.ends_with("bias"))
-                {
-                    0.1 * rng.normal()
-                } else if shape.len() == 1 {
-                    1.0 + 0.25 * rng.normal()
-                } else if shape.len() == 2 {
-                    rng.normal() / (fan_in as f32).sqrt()
-                } else {
-                    rng.normal() * (1.5 / fan_in as f32).sqrt()
-                }
-            })
-            .collect();
+        let data = random_tensor(&name, &shape, &mut rng);
         tensors.insert(name, super::weights::RawTensor { shape, data });
     }
     WeightStore::from_tensors(tensors, meta.clone(), Path::new("<random>"))
+}
+
+/// Random values for one tensor named as in a checkpoint: BN running variance in [0.5, 2),
+/// running means and biases small, BN scales near 1, weights scaled by their fan-in (He-like), so
+/// activations stay finite through a whole random network (tests, benches, parity-style fixtures).
+pub fn random_tensor(name: &str, shape: &[usize], rng: &mut crate::util::rng::Rng) -> Vec<f32> {
+    let count: usize = shape.iter().product();
+    let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
+    (0..count)
+        .map(|_| {
+            if name.ends_with("running_var") {
+                rng.range_f32(0.5, 2.0)
+            } else if name.ends_with("running_mean") || (shape.len() == 1 && name.ends_with("bias"))
+            {
+                0.1 * rng.normal()
+            } else if shape.len() == 1 {
+                1.0 + 0.25 * rng.normal()
+            } else if shape.len() == 2 {
+                rng.normal() / (fan_in as f32).sqrt()
+            } else {
+                rng.normal() * (1.5 / fan_in as f32).sqrt()
+            }
+        })
+        .collect()
 }

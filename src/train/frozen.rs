@@ -72,25 +72,7 @@ impl BackboneWeights {
         let mut rng = Rng::new(seed);
         let mut tensors = BTreeMap::new();
         for (name, shape) in expected_backbone_tensors(kind, "") {
-            let count: usize = shape.iter().product();
-            let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
-            let data = (0..count)
-                .map(|_| {
-                    if name.ends_with("running_var") {
-                        rng.range_f32(0.5, 2.0)
-                    } else if name.ends_with("running_mean")
-                        || (shape.len() == 1 && name.ends_with("bias"))
-                    {
-                        0.1 * rng.normal()
-                    } else if shape.len() == 1 {
-                        1.0 + 0.25 * rng.normal()
-                    } else if shape.len() == 2 {
-                        rng.normal() / (fan_in as f32).sqrt()
-                    } else {
-                        rng.normal() * (1.5 / fan_in as f32).sqrt()
-                    }
-                })
-                .collect();
+            let data = crate::nn::model::random_tensor(&name, &shape, &mut rng);
             tensors.insert(name, RawTensor { shape, data });
         }
         Self {
