@@ -215,15 +215,10 @@ pub fn render_synthetic_reference(
         pitch_rad: std::f32::consts::FRAC_PI_2,
         roll_rad: 0.0,
     };
+    // Looking straight down there is no stereo occlusion shadow to model.
     let sensor = SensorModel {
-        min_range_m: cfg.min_range_m,
-        max_range_m: cfg.max_range_m,
-        noise_k: cfg.depth_rms_frac_at_4m * 4.0 / 16.0,
-        cos_grazing: cfg.grazing_angle_deg.to_radians().cos(),
-        dark_luma: cfg.dark_luma,
-        dark_dropout: cfg.dark_dropout,
-        depth_scale_m: cfg.depth_scale_m,
         baseline_m: 0.0,
+        ..SensorModel::from_config(cfg)
     };
     let n = (size_px * size_px) as usize;
     let mut color = vec![0u8; n * 3];

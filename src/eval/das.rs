@@ -63,21 +63,14 @@ pub struct DasDataset {
 }
 
 fn sorted_dir(dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
-    let rd = std::fs::read_dir(dir).map_err(|e| EvalError::Read {
+    use crate::train::TrainDataError;
+    crate::train::dataset::sorted_entries(dir).map_err(|e| EvalError::Read {
         path: dir.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let mut v: Vec<PathBuf> = rd
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| !n.starts_with('.'))
-        })
-        .collect();
-    v.sort();
-    Ok(v)
+        message: match e {
+            TrainDataError::Io { source, .. } => source.to_string(),
+            other => other.to_string(),
+        },
+    })
 }
 
 impl DasDataset {

@@ -223,7 +223,8 @@ fn is_image_file(p: &Path) -> bool {
     }
 }
 
-fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, TrainDataError> {
+/// The entries of `dir` (hidden ones skipped), sorted by path.
+pub(crate) fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, TrainDataError> {
     let rd = std::fs::read_dir(dir).map_err(|source| TrainDataError::Io {
         path: dir.to_path_buf(),
         source,

@@ -401,16 +401,7 @@ impl SyntheticCamera {
         let scene = Scene::generate(cfg, cfg.seed, &images);
         let trajectory = Trajectory::new(cfg, &scene, cfg.seed);
         let intrinsics = cfg.intrinsics();
-        let sensor = SensorModel {
-            min_range_m: cfg.min_range_m,
-            max_range_m: cfg.max_range_m,
-            noise_k: cfg.depth_rms_frac_at_4m * 4.0 / 16.0,
-            cos_grazing: cfg.grazing_angle_deg.to_radians().cos(),
-            dark_luma: cfg.dark_luma,
-            dark_dropout: cfg.dark_dropout,
-            depth_scale_m: cfg.depth_scale_m,
-            baseline_m: cfg.stereo_baseline_m,
-        };
+        let sensor = SensorModel::from_config(cfg);
         let mut truth = Truth::default();
         truth.reshape(cfg.width, cfg.height);
         Ok(Self {

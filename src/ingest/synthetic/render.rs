@@ -49,6 +49,23 @@ pub struct SensorModel {
     pub baseline_m: f32,
 }
 
+impl SensorModel {
+    /// The D455-like sensor model of a synthetic-camera configuration.
+    pub fn from_config(cfg: &super::SyntheticConfig) -> Self {
+        Self {
+            min_range_m: cfg.min_range_m,
+            max_range_m: cfg.max_range_m,
+            // 2 % RMS at 4 m, growing with the square of the distance.
+            noise_k: cfg.depth_rms_frac_at_4m * 4.0 / 16.0,
+            cos_grazing: cfg.grazing_angle_deg.to_radians().cos(),
+            dark_luma: cfg.dark_luma,
+            dark_dropout: cfg.dark_dropout,
+            depth_scale_m: cfg.depth_scale_m,
+            baseline_m: cfg.stereo_baseline_m,
+        }
+    }
+}
+
 /// Output buffers of one render (all `width * height` long, colour 3 bytes a pixel).
 pub struct Targets<'a> {
     /// RGB8 colour.
