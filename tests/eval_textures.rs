@@ -280,11 +280,16 @@ fn cli_reports_unreadable_images_and_missing_classes() {
         .output()
         .expect("runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
-    assert!(
-        stderr.contains("no embedded default model in this build; pass --model"),
-        "{stderr}"
-    );
+    if mosts::assets::default_model().is_none() {
+        assert!(!out.status.success());
+        assert!(
+            stderr.contains("no embedded default model in this build; pass --model"),
+            "{stderr}"
+        );
+    } else {
+        // The embedded model evaluates the two classes.
+        assert!(out.status.success(), "{stderr}");
+    }
 }
 
 #[test]

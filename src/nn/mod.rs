@@ -101,7 +101,7 @@ pub struct NetworkConfig {
     pub gemm: GemmChoice,
     /// Intra-op threads of the network stage.
     pub threads: usize,
-    /// Model file (safetensors, authors' names). Absent: none (no default model is embedded yet).
+    /// Model file (safetensors, authors' names). Absent: the embedded default.
     pub model_path: Option<PathBuf>,
     /// Reference images of the drivable floor texture(s), cached at start (cached mode).
     pub reference_paths: Vec<PathBuf>,
