@@ -243,18 +243,22 @@ fn cli_make_das_then_eval_das() {
     );
     assert!(dir.join("synthetic_0003/query/000001.png").is_file());
 
-    // No --model: the documented error.
+    // No --model: the embedded default, or the documented error in a build without one.
     let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
         .args(["eval-das", "--dataset"])
         .arg(&dir)
         .output()
         .expect("runs");
-    assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("no embedded default model in this build; pass --model"),
-        "{stderr}"
-    );
+    if mosts::assets::default_model().is_none() {
+        assert!(!out.status.success());
+        assert!(
+            stderr.contains("no embedded default model in this build; pass --model"),
+            "{stderr}"
+        );
+    } else {
+        assert!(out.status.success(), "{stderr}");
+    }
 
     let json = tmp.path().join("das.json");
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_mosts"));
