@@ -9,13 +9,16 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::Vec3;
-use mosts::cloud::deproject::{deproject_levelled, DeprojectParams, Points, RayTables};
-use mosts::cloud::grid::{update_grid, GridInput, OccupancyGrid};
+use mosts::cloud::deproject::{
+    deproject_keyed, deproject_levelled, DeprojectParams, DeprojectScratch, Points, RayTables,
+    VoxelKeys,
+};
+use mosts::cloud::grid::{update_grid, GridInput, GridScratch, OccupancyGrid};
 use mosts::cloud::mask::{mask_color, Resizer};
 use mosts::cloud::outlier::{OutlierFilter, OutlierParams};
 use mosts::cloud::pca::PcaRefiner;
 use mosts::cloud::ransac::{PlaneSearch, RansacParams};
-use mosts::cloud::segment::{classify, ClassifyParams};
+use mosts::cloud::segment::{classify, classify_masked, ClassifyParams};
 use mosts::cloud::voxel::VoxelGrid;
 use mosts::cloud::{GroundConfig, GroundOutput, GroundStage, StepTimes};
 use mosts::ingest::attitude::{levelled_from_camera, AttitudeConfig};
@@ -161,7 +164,30 @@ fn bench_steps(c: &mut Criterion) {
     g.bench_function("deproject", |b| {
         b.iter(|| deproject_levelled(black_box(&f.depth.data), &rays, dp, lev, &mut pts))
     });
+    let mut keys = VoxelKeys::with_capacity(max_points);
+    let mut dscratch = DeprojectScratch::new(&rays, s);
+    for ks in kernel_sets() {
+        g.bench_function(format!("deproject_keyed/{}", ks.isa()), |b| {
+            b.iter(|| {
+                deproject_keyed(
+                    ks,
+                    black_box(&f.depth.data),
+                    &rays,
+                    dp,
+                    lev,
+                    vox.inv_size(),
+                    &mut dscratch,
+                    &mut pts,
+                    &mut keys,
+                )
+                .expect("deproject")
+            })
+        });
+    }
     g.bench_function("voxel", |b| b.iter(|| vox.build(black_box(&pts))));
+    g.bench_function("voxel_keyed", |b| {
+        b.iter(|| vox.build_keyed(black_box(&pts), &keys))
+    });
     g.bench_function("outlier_all_voxels", |b| {
         b.iter(|| filter.run(black_box(&vox), &mut cands))
     });
@@ -232,6 +258,22 @@ fn bench_steps(c: &mut Criterion) {
                 .expect("classify")
             })
         });
+        g.bench_function(format!("classify_masked/{isa}"), |b| {
+            b.iter(|| {
+                classify_masked(
+                    ks,
+                    black_box(&f.depth.data),
+                    &f.color.data,
+                    &rays,
+                    Some(&plane_cam),
+                    cp,
+                    &mut col,
+                    &mut labels,
+                    &mut masked,
+                )
+                .expect("classify")
+            })
+        });
         g.bench_function(format!("mask/{isa}"), |b| {
             b.iter(|| mask_color(ks, black_box(&f.color.data), &labels, &mut masked))
         });
@@ -240,18 +282,21 @@ fn bench_steps(c: &mut Criterion) {
         });
     }
     let mut grid = OccupancyGrid::new(&cfg.grid);
-    g.bench_function("grid", |b| {
-        b.iter(|| {
-            let gi = GridInput {
-                depth: &f.depth.data,
-                scale_m: f.depth.scale_m,
-                rays: &rays,
-                labels: &labels,
-                plane: &plane_cam,
-            };
-            update_grid(&mut grid, &cfg.grid, black_box(&gi))
-        })
-    });
+    let mut gscratch = GridScratch::new(k.width as usize, cfg.grid.stride_px);
+    for ks in kernel_sets() {
+        g.bench_function(format!("grid/{}", ks.isa()), |b| {
+            b.iter(|| {
+                let gi = GridInput {
+                    depth: &f.depth.data,
+                    scale_m: f.depth.scale_m,
+                    rays: &rays,
+                    labels: &labels,
+                    plane: &plane_cam,
+                };
+                update_grid(ks, &mut grid, &cfg.grid, black_box(&gi), &mut gscratch).expect("grid")
+            })
+        });
+    }
     g.finish();
 }
 

@@ -3,11 +3,15 @@
 //! Input: u16 depth (metres = value * scale), pinhole intrinsics, the rotation
 //! `levelled_from_camera` (from the IMU's gravity direction). Output: structure-of-arrays points in
 //! the levelled frame (x right, y along gravity = down, z forward), metres, only for pixels with a
-//! measurement inside the fit range.
+//! measurement inside the fit range. [`deproject_keyed`] also gives each point its integer voxel
+//! coordinates (the row loop is the kernel [`CloudKernels::deproject_keys_u16`]), so the voxel
+//! grid does no float-to-int conversion of its own.
 
 use glam::{Mat3, Vec3};
 
 use crate::ingest::Intrinsics;
+use crate::kernels::cloud::{CloudKernels, DeprojectRowOut, DeprojectRowParams};
+use crate::kernels::KernelError;
 
 /// Points as structure of arrays (vectorises better than `Vec<Vec3>`).
 #[derive(Debug, Clone, Default)]
@@ -142,6 +146,149 @@ pub fn deproject_levelled(
     any
 }
 
+/// Integer voxel coordinates of points (`floor(coordinate / voxel size)` per axis), one entry per
+/// point of the [`Points`] they were made with.
+#[derive(Debug, Clone, Default)]
+pub struct VoxelKeys {
+    /// Along x.
+    pub ix: Vec<i32>,
+    /// Along y.
+    pub iy: Vec<i32>,
+    /// Along z.
+    pub iz: Vec<i32>,
+}
+
+impl VoxelKeys {
+    /// Empty, with room for `n` points.
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            ix: Vec::with_capacity(n),
+            iy: Vec::with_capacity(n),
+            iz: Vec::with_capacity(n),
+        }
+    }
+
+    /// Number of keys.
+    pub fn len(&self) -> usize {
+        self.ix.len()
+    }
+
+    /// No keys.
+    pub fn is_empty(&self) -> bool {
+        self.ix.is_empty()
+    }
+
+    fn clear(&mut self) {
+        self.ix.clear();
+        self.iy.clear();
+        self.iz.clear();
+    }
+}
+
+/// Row buffers of [`deproject_keyed`], sized for one camera and stride.
+#[derive(Debug, Clone)]
+pub struct DeprojectScratch {
+    stride: usize,
+    /// `xn` of the sampled columns.
+    xn: Vec<f32>,
+    raw: Vec<u16>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    ix: Vec<i32>,
+    iy: Vec<i32>,
+    iz: Vec<i32>,
+    col: Vec<u32>,
+}
+
+impl DeprojectScratch {
+    /// Buffers for the camera of `rays` sampled every `stride` pixels (allocates; call in `new`).
+    pub fn new(rays: &RayTables, stride: usize) -> Self {
+        let stride = stride.max(1);
+        let xn: Vec<f32> = rays.xn.iter().step_by(stride).copied().collect();
+        // The kernel stores 8 lanes at a time: 8 spare entries let it run to the row's end.
+        let n = xn.len() + 8;
+        Self {
+            stride,
+            raw: Vec::with_capacity(xn.len()),
+            xn,
+            x: vec![0.0; n],
+            y: vec![0.0; n],
+            z: vec![0.0; n],
+            ix: vec![0; n],
+            iy: vec![0; n],
+            iz: vec![0; n],
+            col: vec![0; n],
+        }
+    }
+}
+
+/// [`deproject_levelled`] with the kernels `k`, also writing each point's voxel keys
+/// (`floor(p * inv_voxel)` per axis) into `keys`. Same points, in the same order. The stride is
+/// the one `scratch` was made for (`params.stride` is not used). Returns the number of sampled
+/// pixels with any depth.
+#[allow(clippy::too_many_arguments)]
+pub fn deproject_keyed(
+    k: &CloudKernels,
+    depth: &[u16],
+    rays: &RayTables,
+    params: DeprojectParams,
+    levelled_from_camera: Mat3,
+    inv_voxel: Vec3,
+    scratch: &mut DeprojectScratch,
+    out: &mut Points,
+    keys: &mut VoxelKeys,
+) -> Result<usize, KernelError> {
+    out.clear();
+    keys.clear();
+    let w = rays.xn.len();
+    let s = scratch;
+    let (c0, c1, c2) = (
+        levelled_from_camera.x_axis,
+        levelled_from_camera.y_axis,
+        levelled_from_camera.z_axis,
+    );
+    let lo = (params.min_z_m / params.scale_m).ceil().max(1.0) as u32;
+    let hi = (params.max_z_m / params.scale_m)
+        .floor()
+        .min(u16::MAX as f32) as u32;
+    let mut any = 0usize;
+    for (v, &yn) in rays.yn.iter().enumerate().step_by(s.stride) {
+        let row = &depth[v * w..(v + 1) * w];
+        s.raw.clear();
+        s.raw.extend(row.iter().step_by(s.stride));
+        any += s.raw.iter().filter(|&&r| r != 0).count();
+        let base = yn * c1 + c2;
+        let p = DeprojectRowParams {
+            scale_m: params.scale_m,
+            lo,
+            hi,
+            c0: c0.to_array(),
+            base: base.to_array(),
+            inv_voxel: inv_voxel.to_array(),
+        };
+        let mut o = DeprojectRowOut {
+            x: &mut s.x,
+            y: &mut s.y,
+            z: &mut s.z,
+            ix: &mut s.ix,
+            iy: &mut s.iy,
+            iz: &mut s.iz,
+            col: &mut s.col,
+        };
+        let n = k.deproject_keys_u16(&s.raw, &s.xn, p, &mut o)?;
+        out.x.extend_from_slice(&s.x[..n]);
+        out.y.extend_from_slice(&s.y[..n]);
+        out.z.extend_from_slice(&s.z[..n]);
+        out.col
+            .extend(s.col[..n].iter().map(|&c| c.min(u16::MAX as u32) as u16));
+        keys.ix.extend_from_slice(&s.ix[..n]);
+        keys.iy.extend_from_slice(&s.iy[..n]);
+        keys.iz.extend_from_slice(&s.iz[..n]);
+    }
+    Ok(any)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -170,5 +317,62 @@ mod tests {
         assert_eq!((n, pts.len()), (1, 1));
         let q = pts.get(0);
         assert!((q - Vec3::new(0.02, 0.02, 2.0)).length() < 1e-6, "{q}");
+    }
+
+    #[test]
+    fn keyed_matches_plain_deprojection() {
+        let k = Intrinsics {
+            fx: 50.0,
+            fy: 50.0,
+            cx: 20.5,
+            cy: 10.0,
+            width: 43,
+            height: 21,
+        };
+        let rays = RayTables::new(&k);
+        let mut rng = crate::util::rng::Rng::new(5);
+        let depth: Vec<u16> = (0..43 * 21)
+            .map(|_| {
+                if rng.below(6) == 0 {
+                    0
+                } else {
+                    rng.below(7000) as u16
+                }
+            })
+            .collect();
+        let lev = Mat3::from_rotation_x(0.3) * Mat3::from_rotation_z(-0.2);
+        let inv = Vec3::ONE / Vec3::new(0.03, 0.2, 0.03);
+        for stride in [1usize, 3, 4] {
+            let p = DeprojectParams {
+                stride,
+                scale_m: 0.001,
+                min_z_m: 0.2,
+                max_z_m: 5.0,
+            };
+            let mut want = Points::with_capacity(depth.len());
+            let n_want = deproject_levelled(&depth, &rays, p, lev, &mut want);
+            for isa in crate::kernels::Isa::ALL {
+                let Some(ks) = crate::kernels::cloud::for_isa(isa) else {
+                    continue;
+                };
+                let mut s = DeprojectScratch::new(&rays, stride);
+                let mut got = Points::with_capacity(depth.len());
+                let mut keys = VoxelKeys::with_capacity(depth.len());
+                let n =
+                    deproject_keyed(ks, &depth, &rays, p, lev, inv, &mut s, &mut got, &mut keys)
+                        .expect("sizes");
+                assert_eq!(n, n_want);
+                assert_eq!((&got.x, &got.y, &got.z), (&want.x, &want.y, &want.z));
+                assert_eq!(got.col, want.col);
+                for i in 0..got.len() {
+                    let q = got.get(i) * inv;
+                    let f = |t: f32| t.floor() as i32;
+                    assert_eq!(
+                        (keys.ix[i], keys.iy[i], keys.iz[i]),
+                        (f(q.x), f(q.y), f(q.z))
+                    );
+                }
+            }
+        }
     }
 }

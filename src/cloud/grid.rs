@@ -8,15 +8,17 @@
 //!
 //! Input: depth, ray tables, labels, the plane in the camera frame. Per sampled pixel: obstacle
 //! points with height in `[obstacle_min_height_m, robot_height_m]` are hits, ground points are
-//! floor observations.
+//! floor observations. The per-pixel geometry is the kernel [`CloudKernels::grid_codes_u16`]
+//! (one counter index per pixel, a spare counter for pixels that count nowhere); the counting
+//! stays scalar.
 
 use glam::Vec3;
 
 use super::config::GridConfig;
 use super::deproject::RayTables;
 use super::plane::Plane;
-use super::segment::Label;
-use super::voxel::floor_i32;
+use crate::kernels::cloud::{CloudKernels, GridCodeParams};
+use crate::kernels::KernelError;
 
 /// Unknown cell.
 pub const UNKNOWN: i8 = -1;
@@ -38,8 +40,8 @@ pub struct OccupancyGrid {
     pub origin_m: [f32; 2],
     /// Cell values, row-major: -1 unknown, 0 free, 100 occupied.
     pub data: Vec<i8>,
-    hits: Vec<u16>,
-    floor: Vec<u16>,
+    /// Per frame: floor observations per cell, then hits per cell, then one spare counter.
+    counts: Vec<u16>,
     log_odds: Vec<f32>,
     seen: Vec<bool>,
 }
@@ -58,8 +60,7 @@ impl OccupancyGrid {
                 -(h as f32) * cfg.resolution_m * 0.5,
             ],
             data: vec![UNKNOWN; n],
-            hits: vec![0; n],
-            floor: vec![0; n],
+            counts: vec![0; 2 * n + 1],
             log_odds: vec![0.0; n],
             seen: vec![false; n],
         }
@@ -131,49 +132,90 @@ pub struct GridInput<'a> {
     pub plane: &'a Plane,
 }
 
-/// Update `grid` from one frame. With `cfg.fusion` off the grid holds this frame alone.
-pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput<'_>) {
-    grid.hits.fill(0);
-    grid.floor.fill(0);
+/// Row buffers of [`update_grid`], sized for one camera width and grid stride.
+#[derive(Debug, Clone)]
+pub struct GridScratch {
+    stride: usize,
+    raw: Vec<u16>,
+    labels: Vec<u8>,
+    /// Per sampled column: forward, left and up terms `axis.x * xn`.
+    tab: [Vec<f32>; 3],
+    codes: Vec<u32>,
+}
+
+impl GridScratch {
+    /// Buffers for images `width` pixels wide sampled every `stride` pixels (allocates).
+    pub fn new(width: usize, stride: u32) -> Self {
+        let stride = stride.max(1) as usize;
+        let n = width.div_ceil(stride);
+        Self {
+            stride,
+            raw: Vec::with_capacity(n),
+            labels: Vec::with_capacity(n),
+            tab: [
+                Vec::with_capacity(n),
+                Vec::with_capacity(n),
+                Vec::with_capacity(n),
+            ],
+            codes: vec![0; n],
+        }
+    }
+}
+
+/// Update `grid` from one frame with the kernels `k`. With `cfg.fusion` off the grid holds this
+/// frame alone. The pixel stride is the one `scratch` was made for (`cfg.stride_px` at `new`).
+pub fn update_grid(
+    k: &CloudKernels,
+    grid: &mut OccupancyGrid,
+    cfg: &GridConfig,
+    input: &GridInput<'_>,
+    scratch: &mut GridScratch,
+) -> Result<(), KernelError> {
+    let s = scratch;
+    let n = grid.data.len();
+    grid.counts.fill(0);
     let (fwd, left, up) = floor_axes(input.plane);
     let w = input.rays.xn.len();
-    let stride = cfg.stride_px.max(1) as usize;
-    let inv_res = 1.0 / grid.resolution_m;
-    let (ox, oy) = (grid.origin_m[0], grid.origin_m[1]);
-    let (hmin, hmax) = (cfg.obstacle_min_height_m, cfg.robot_height_m);
-    let d = input.plane.d;
-    let (gw_i, gh_i) = (grid.width as i32, grid.height as i32);
-    let (fxx, lxx, uxx) = (fwd.x, left.x, up.x);
+    let stride = s.stride;
+    for (t, axis) in s.tab.iter_mut().zip([fwd, left, up]) {
+        t.clear();
+        t.extend(input.rays.xn.iter().step_by(stride).map(|&xn| axis.x * xn));
+    }
+    let mut p = GridCodeParams {
+        scale_m: input.scale_m,
+        row: [0.0; 3],
+        origin: grid.origin_m,
+        inv_res: 1.0 / grid.resolution_m,
+        d: input.plane.d,
+        min_height_m: cfg.obstacle_min_height_m,
+        max_height_m: cfg.robot_height_m,
+        width: grid.width,
+        height: grid.height,
+        hit_offset: n as u32,
+        trash: 2 * n as u32,
+    };
     for (v, &yn) in input.rays.yn.iter().enumerate().step_by(stride) {
-        let rf = fwd.y * yn + fwd.z;
-        let rl = left.y * yn + left.z;
-        let ru = up.y * yn + up.z;
-        let drow = &input.depth[v * w..(v + 1) * w];
-        let lrow = &input.labels[v * w..(v + 1) * w];
-        for ((&raw, &lab), &xn) in drow.iter().zip(lrow).zip(&input.rays.xn).step_by(stride) {
-            if lab == Label::NoDepth as u8 {
-                continue;
-            }
-            let z = raw as f32 * input.scale_m;
-            let c = floor_i32((z * (fxx * xn + rf) - ox) * inv_res);
-            let r = floor_i32((z * (lxx * xn + rl) - oy) * inv_res);
-            if c < 0 || r < 0 || c >= gw_i || r >= gh_i {
-                continue;
-            }
-            let cell = (r * gw_i + c) as usize;
-            if lab == Label::Ground as u8 {
-                grid.floor[cell] = grid.floor[cell].saturating_add(1);
-            } else {
-                let h = z * (uxx * xn + ru) + d;
-                if h >= hmin && h <= hmax {
-                    grid.hits[cell] = grid.hits[cell].saturating_add(1);
-                }
+        p.row = [fwd.y * yn + fwd.z, left.y * yn + left.z, up.y * yn + up.z];
+        s.raw.clear();
+        s.raw
+            .extend(input.depth[v * w..(v + 1) * w].iter().step_by(stride));
+        s.labels.clear();
+        s.labels
+            .extend(input.labels[v * w..(v + 1) * w].iter().step_by(stride));
+        let m = s.raw.len();
+        let tab = [&s.tab[0][..], &s.tab[1][..], &s.tab[2][..]];
+        k.grid_codes_u16(&s.raw, &s.labels, tab, p, &mut s.codes[..m])?;
+        for &c in &s.codes[..m] {
+            if let Some(cnt) = grid.counts.get_mut(c as usize) {
+                *cnt = cnt.saturating_add(1);
             }
         }
     }
+    let (floor, rest) = grid.counts.split_at(n);
+    let hits = &rest[..n];
     let min_hits = cfg.min_hits.min(u16::MAX as u32) as u16;
     if !cfg.fusion {
-        for ((o, &h), &f) in grid.data.iter_mut().zip(&grid.hits).zip(&grid.floor) {
+        for ((o, &h), &f) in grid.data.iter_mut().zip(hits).zip(floor) {
             *o = if h >= min_hits {
                 OCCUPIED
             } else if f > 0 {
@@ -182,11 +224,11 @@ pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput
                 UNKNOWN
             };
         }
-        return;
+        return Ok(());
     }
     for i in 0..grid.data.len() {
-        let hit = grid.hits[i] >= min_hits;
-        let seen_floor = grid.floor[i] > 0;
+        let hit = hits[i] >= min_hits;
+        let seen_floor = floor[i] > 0;
         if hit || seen_floor {
             let delta = if hit {
                 cfg.log_odds_hit
@@ -207,6 +249,7 @@ pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput
             UNKNOWN
         };
     }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -142,6 +142,25 @@ impl OutlierFilter {
                 out.push(Vec3::from_array(p));
                 continue;
             }
+            if mark {
+                // Voxels made one after the other mostly come from neighbouring pixels: test
+                // those two first (sequential reads, no column walk). Exact: a neighbour found
+                // here is one the search below would find (same distance test).
+                let near = |w: usize| {
+                    let q = &nodes[w].pos;
+                    let (ex, ey, ez) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
+                    ex * ex + ey * ey + ez * ez <= r2
+                };
+                if v + 1 < nodes.len() && near(v + 1) {
+                    self.found[v + 1] = true;
+                    out.push(Vec3::from_array(p));
+                    continue;
+                }
+                if v > 0 && near(v - 1) {
+                    out.push(Vec3::from_array(p));
+                    continue;
+                }
+            }
             let (ix, iy, iz) = (grid.ix[v], nv.iy, grid.iz[v]);
             let want = layer_range_mask(iy - reach, iy + reach);
             // Squared distance from `p` to the nearest point of column ix + dx (and iz + dz),

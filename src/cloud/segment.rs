@@ -106,6 +106,66 @@ pub fn classify(
     })
 }
 
+/// [`classify`] and the masked color (every non-ground pixel black) in one pass per row
+/// ([`CloudKernels::plane_labels_mask_u16`]). `color` and `masked` are RGB8 of the depth size.
+/// Same labels, counts and mask as [`classify`] followed by [`super::mask::mask_color`].
+#[allow(clippy::too_many_arguments)]
+pub fn classify_masked(
+    k: &CloudKernels,
+    depth: &[u16],
+    color: &[u8],
+    rays: &RayTables,
+    plane: Option<&Plane>,
+    params: ClassifyParams,
+    col_term: &mut [f32],
+    labels: &mut [u8],
+    masked: &mut [u8],
+) -> Result<LabelCounts, KernelError> {
+    let w = rays.xn.len();
+    let n = depth.len();
+    if color.len() < 3 * n || masked.len() < 3 * n {
+        return Err(KernelError::BufferTooSmall {
+            what: "color / masked",
+            len: color.len().min(masked.len()),
+            needed: 3 * n,
+        });
+    }
+    let Some(p) = plane else {
+        // Nothing is ground: the mask is all black.
+        masked[..3 * n].fill(0);
+        return classify(k, depth, rays, None, params, col_term, labels);
+    };
+    for (c, &xn) in col_term.iter_mut().zip(&rays.xn) {
+        *c = p.normal.x * xn;
+    }
+    let mut ground = 0usize;
+    let mut no_depth = 0usize;
+    for ((((&yn, drow), lrow), crow), mrow) in rays
+        .yn
+        .iter()
+        .zip(depth.chunks_exact(w))
+        .zip(labels.chunks_exact_mut(w))
+        .zip(color.chunks_exact(3 * w))
+        .zip(masked.chunks_exact_mut(3 * w))
+    {
+        let lp = PlaneLabelParams {
+            scale_m: params.scale_m,
+            row_term: p.normal.y * yn + p.normal.z,
+            d: p.d,
+            threshold_m: params.threshold_m,
+            threshold_per_m: params.threshold_per_m,
+        };
+        let (g, nd) = k.plane_labels_mask_u16(drow, &col_term[..w], lp, crow, lrow, mrow)?;
+        ground += g;
+        no_depth += nd;
+    }
+    Ok(LabelCounts {
+        ground,
+        obstacle: depth.len() - ground - no_depth,
+        no_depth,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -148,6 +208,39 @@ mod tests {
             // Row 1: z = 2 m is on the floor, z = 1 m is 0.01 m above it.
             assert_eq!(&labels[4..], &[1, 1, 0, 2]);
             assert_eq!((c.ground, c.obstacle, c.no_depth), (2, 4, 2));
+            // The fused form: same labels and counts, the color of the ground pixels only.
+            let color: Vec<u8> = (1..=24).collect();
+            let mut masked = [9u8; 24];
+            let mut l2 = [9u8; 8];
+            let c2 = classify_masked(
+                k,
+                &depth,
+                &color,
+                &rays,
+                Some(&plane),
+                p,
+                &mut col,
+                &mut l2,
+                &mut masked,
+            )
+            .expect("sizes");
+            assert_eq!((l2, c2), (labels, c));
+            let mut want = [0u8; 24];
+            want[12..18].copy_from_slice(&color[12..18]);
+            assert_eq!(masked, want);
+            classify_masked(
+                k,
+                &depth,
+                &color,
+                &rays,
+                None,
+                p,
+                &mut col,
+                &mut l2,
+                &mut masked,
+            )
+            .expect("sizes");
+            assert_eq!(masked, [0u8; 24]);
         }
     }
 }

@@ -14,14 +14,16 @@ use std::time::Instant;
 use glam::{Mat3, Vec3};
 
 use super::config::GroundConfig;
-use super::deproject::{deproject_levelled, DeprojectParams, Points, RayTables};
-use super::grid::{update_grid, GridInput, OccupancyGrid};
-use super::mask::{mask_color, Resizer};
+use super::deproject::{
+    deproject_keyed, DeprojectParams, DeprojectScratch, Points, RayTables, VoxelKeys,
+};
+use super::grid::{update_grid, GridInput, GridScratch, OccupancyGrid};
+use super::mask::Resizer;
 use super::outlier::{OutlierFilter, OutlierParams};
 use super::pca::PcaRefiner;
 use super::plane::Plane;
 use super::ransac::{PlaneSearch, RansacParams, UP};
-use super::segment::{classify, ClassifyParams, LabelCounts};
+use super::segment::{classify_masked, ClassifyParams, LabelCounts};
 use super::select;
 use super::status::GroundStatus;
 use super::voxel::VoxelGrid;
@@ -48,9 +50,10 @@ pub struct StepTimes {
     pub ransac_ns: u64,
     /// PCA refinement.
     pub pca_ns: u64,
-    /// Per-pixel classification.
+    /// Per-pixel classification and the masked image at camera resolution (one pass).
     pub classify_ns: u64,
-    /// Masked image at camera resolution.
+    /// Masked image at camera resolution: 0, the masking is fused into `classify` (the field
+    /// stays so that reports keep their columns).
     pub mask_ns: u64,
     /// Masked image at network resolution.
     pub resize_ns: u64,
@@ -192,6 +195,8 @@ pub struct GroundStage {
     rays: RayTables,
     attitude: AttitudeFilter,
     points: Points,
+    keys: VoxelKeys,
+    deproject_scratch: DeprojectScratch,
     voxels: VoxelGrid,
     outlier: OutlierFilter,
     heights: Vec<u32>,
@@ -200,6 +205,7 @@ pub struct GroundStage {
     pca: PcaRefiner,
     resizer: Resizer,
     col_term: Vec<f32>,
+    grid_scratch: GridScratch,
     prior: Option<Prior>,
     kernels: &'static CloudKernels,
 }
@@ -220,10 +226,13 @@ impl GroundStage {
         let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
         let max_points = w.div_ceil(s) * h.div_ceil(s);
         let eval = cfg.ransac_eval_points as usize;
+        let rays = RayTables::new(&intrinsics);
         Ok(Self {
-            rays: RayTables::new(&intrinsics),
+            deproject_scratch: DeprojectScratch::new(&rays, s),
+            rays,
             attitude: AttitudeFilter::new(attitude),
             points: Points::with_capacity(max_points),
+            keys: VoxelKeys::with_capacity(max_points),
             voxels: VoxelGrid::new(
                 max_points,
                 Vec3::new(cfg.voxel_x_m, cfg.voxel_y_m, cfg.voxel_z_m),
@@ -250,6 +259,7 @@ impl GroundStage {
                 cfg.network_resize,
             ),
             col_term: vec![0.0; w],
+            grid_scratch: GridScratch::new(w, cfg.grid.stride_px),
             prior: None,
             kernels: kernels::cloud::best(),
             cfg,
@@ -348,11 +358,21 @@ impl GroundStage {
             min_z_m: cfg.fit_min_range_m,
             max_z_m: cfg.fit_max_range_m,
         };
-        deproject_levelled(&frame.depth.data, &self.rays, params, lev, &mut self.points);
+        deproject_keyed(
+            self.kernels,
+            &frame.depth.data,
+            &self.rays,
+            params,
+            lev,
+            self.voxels.inv_size(),
+            &mut self.deproject_scratch,
+            &mut self.points,
+            &mut self.keys,
+        )?;
         let t_deproject = Instant::now();
 
-        // 3. Voxel grid, 4. outlier removal.
-        self.voxels.build(&self.points);
+        // 3. Voxel grid (keys from the deprojection), 4. outlier removal.
+        self.voxels.build_keyed(&self.points, &self.keys);
         let t_voxel = Instant::now();
         // Outlier removal runs only on the voxels up to two layers above the lowest
         // `seed_fraction` of all voxels: what lies higher (upper walls, furniture tops, ceiling)
@@ -459,34 +479,30 @@ impl GroundStage {
         let plane_camera = plane_levelled.map(|p| p.rotated(lev.transpose()));
         let t_pca = Instant::now();
 
-        // 7. Classify every pixel.
+        // 7. Classify every pixel, 8. masked image at camera resolution (one pass).
         let cp = ClassifyParams {
             scale_m: frame.depth.scale_m,
             threshold_m: cfg.ground_threshold_m,
             threshold_per_m: cfg.ground_threshold_per_m,
         };
-        out.label_counts = classify(
+        out.label_counts = classify_masked(
             self.kernels,
             &frame.depth.data,
+            &frame.color.data,
             &self.rays,
             plane_camera.as_ref(),
             cp,
             &mut self.col_term,
             &mut out.labels,
+            &mut out.masked.data,
         )?;
         if out.label_counts.no_depth == out.labels.len() {
             status.insert(GroundStatus::NO_DEPTH);
         }
         let t_classify = Instant::now();
+        let t_mask = t_classify;
 
-        // 8. Masked images.
-        mask_color(
-            self.kernels,
-            &frame.color.data,
-            &out.labels,
-            &mut out.masked.data,
-        )?;
-        let t_mask = Instant::now();
+        // 8b. The masked image at network resolution.
         self.resizer
             .run(self.kernels, &out.masked.data, &mut out.masked_net)?;
         let t_resize = Instant::now();
@@ -500,7 +516,13 @@ impl GroundStage {
                 labels: &out.labels,
                 plane: p,
             };
-            update_grid(&mut out.grid, &cfg.grid, &gi);
+            update_grid(
+                self.kernels,
+                &mut out.grid,
+                &cfg.grid,
+                &gi,
+                &mut self.grid_scratch,
+            )?;
         } else if !cfg.grid.fusion {
             out.grid.reset();
         }

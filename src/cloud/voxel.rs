@@ -17,7 +17,7 @@
 
 use glam::Vec3;
 
-use super::deproject::Points;
+use super::deproject::{Points, VoxelKeys};
 
 const NONE: u32 = u32::MAX;
 
@@ -196,18 +196,47 @@ impl VoxelGrid {
         self.nodes.clear();
     }
 
+    /// `1 / voxel size` per axis (the factors of the voxel keys, see [`VoxelGrid::build_keyed`]).
+    pub fn inv_size(&self) -> Vec3 {
+        self.inv_size
+    }
+
     /// Bin `pts` and compute the centroids. Points outside the column table, or beyond the
     /// voxel capacity, are dropped.
     pub fn build(&mut self, pts: &Points) {
+        let inv = self.inv_size;
+        self.build_with(pts, pts.len(), |_, x, y, z| {
+            (
+                floor_i32(x * inv.x),
+                floor_i32(y * inv.y),
+                floor_i32(z * inv.z),
+            )
+        });
+    }
+
+    /// [`VoxelGrid::build`] with the voxel keys already computed (by
+    /// [`super::deproject::deproject_keyed`] with this grid's [`VoxelGrid::inv_size`]); the
+    /// same voxels for every point within the column table. `keys` must have one entry per
+    /// point: points without one are dropped.
+    pub fn build_keyed(&mut self, pts: &Points, keys: &VoxelKeys) {
+        let n = keys.len().min(pts.len());
+        let (kx, ky, kz) = (&keys.ix[..n], &keys.iy[..n], &keys.iz[..n]);
+        self.build_with(pts, n, |i, _, _, _| (kx[i], ky[i], kz[i]));
+    }
+
+    #[inline(always)]
+    fn build_with<F>(&mut self, pts: &Points, n: usize, key: F)
+    where
+        F: Fn(usize, f32, f32, f32) -> (i32, i32, i32),
+    {
         self.clear();
         self.row_cache.fill((i32::MIN, 0, 0, 0));
         let use_cache = pts.col.len() == pts.len();
         let mut last = (i32::MIN, 0, 0);
         let mut last_voxel = 0usize;
-        for (i, ((&x, &y), &z)) in pts.x.iter().zip(&pts.y).zip(&pts.z).enumerate() {
-            let ix = floor_i32(x * self.inv_size.x);
-            let iy = floor_i32(y * self.inv_size.y);
-            let iz = floor_i32(z * self.inv_size.z);
+        let (xs, ys, zs) = (&pts.x[..n], &pts.y[..n], &pts.z[..n]);
+        for (i, ((&x, &y), &z)) in xs.iter().zip(ys).zip(zs).enumerate() {
+            let (ix, iy, iz) = key(i, x, y, z);
             // Neighbouring pixels mostly fall into the same voxel as the previous point or as the
             // point one sampled row above: skip the lookup for those.
             if (ix, iy, iz) != last {

@@ -126,4 +126,154 @@ proptest! {
             prop_assert_eq!(&got, &want, "{}", k.isa());
         }
     }
+
+    #[test]
+    fn plane_labels_mask_matches_scalar(n in 0usize..200, seed in 0u64..1000, rt in -1.0f32..1.0,
+                                        d in 0.0f32..2.0, t0 in 0.0f32..0.1) {
+        let depth = depths(seed, n);
+        let col: Vec<f32> = bytes(seed + 1, n).iter().map(|&b| b as f32 / 128.0 - 1.0).collect();
+        let color = bytes(seed + 2, 3 * n);
+        let p = PlaneLabelParams { scale_m: 0.001, row_term: rt, d, threshold_m: t0,
+                                   threshold_per_m: 0.0025 };
+        let s = for_isa(Isa::Scalar).expect("scalar");
+        // The fused scalar kernel equals the two separate ones.
+        let mut want_l = vec![7u8; n];
+        let wc = s.plane_labels_u16(&depth, &col, p, &mut want_l).expect("sizes");
+        let mut want_m = vec![3u8; 3 * n];
+        s.mask_rgb8(&color, &want_l, LABEL_ON_PLANE, &mut want_m).expect("sizes");
+        for k in std::iter::once(s).chain(simd_sets()) {
+            let mut got_l = vec![7u8; n];
+            let mut got_m = vec![3u8; 3 * n];
+            let gc = k.plane_labels_mask_u16(&depth, &col, p, &color, &mut got_l, &mut got_m)
+                .expect("sizes");
+            prop_assert_eq!(&got_l, &want_l, "{}", k.isa());
+            prop_assert_eq!(&got_m, &want_m, "{}", k.isa());
+            prop_assert_eq!(gc, wc);
+        }
+    }
+
+    #[test]
+    fn deproject_keys_match_scalar(n in 0usize..120, slack in 0usize..10, seed in 0u64..1000,
+                                   pitch in -0.8f32..0.8, roll in -0.5f32..0.5,
+                                   lo in 1u32..800, span in 0u32..9000) {
+        let raw = depths(seed, n);
+        let xn: Vec<f32> = bytes(seed + 1, n).iter().map(|&b| b as f32 / 200.0 - 0.6).collect();
+        let m = glam::Mat3::from_rotation_x(pitch) * glam::Mat3::from_rotation_z(roll);
+        let yn = 0.3f32;
+        let base = yn * m.y_axis + m.z_axis;
+        let p = DeprojectRowParams {
+            scale_m: 0.001,
+            lo,
+            hi: lo + span,
+            c0: m.x_axis.to_array(),
+            base: base.to_array(),
+            inv_voxel: [1.0 / 0.03, 1.0 / 0.2, 1.0 / 0.03],
+        };
+        let run = |k: &CloudKernels, cap: usize| {
+            let (mut x, mut y, mut z) = (vec![0f32; cap], vec![0f32; cap], vec![0f32; cap]);
+            let (mut ix, mut iy, mut iz) = (vec![0i32; cap], vec![0i32; cap], vec![0i32; cap]);
+            let mut col = vec![0u32; cap];
+            let mut o = DeprojectRowOut { x: &mut x, y: &mut y, z: &mut z, ix: &mut ix,
+                                          iy: &mut iy, iz: &mut iz, col: &mut col };
+            let w = k.deproject_keys_u16(&raw, &xn, p, &mut o).expect("sizes");
+            let bits = |v: &[f32]| v[..w].iter().map(|f| f.to_bits()).collect::<Vec<u32>>();
+            (bits(&x), bits(&y), bits(&z), ix[..w].to_vec(), iy[..w].to_vec(), iz[..w].to_vec(),
+             col[..w].to_vec())
+        };
+        let s = for_isa(Isa::Scalar).expect("scalar");
+        let want = run(s, n);
+        // By hand: every kept pixel is in range, in order.
+        let kept: Vec<u32> = (0..n as u32)
+            .filter(|&j| (p.lo..=p.hi).contains(&(raw[j as usize] as u32))).collect();
+        prop_assert_eq!(&want.6, &kept);
+        for k in simd_sets() {
+            // Exactly `n` outputs (the tail path) and 8 more (the vector body to the end).
+            for cap in [n, n + slack, n + 8] {
+                prop_assert_eq!(&run(k, cap), &want, "{} cap {}", k.isa(), cap);
+            }
+        }
+    }
+
+    #[test]
+    fn grid_codes_match_scalar(n in 0usize..120, seed in 0u64..1000, a in -1.0f32..1.0,
+                               b in -1.0f32..1.0, c in -1.0f32..1.0, big in 0u32..2) {
+        let raw = depths(seed, n);
+        let labels: Vec<u8> = bytes(seed + 1, n).iter().map(|&v| v % 3).collect();
+        let tab: Vec<Vec<f32>> = (0..3)
+            .map(|t| bytes(seed + 2 + t, n).iter().map(|&v| v as f32 / 128.0 - 1.0).collect())
+            .collect();
+        let cells = 40 + 160 * big;
+        let p = GridCodeParams {
+            scale_m: 0.001,
+            row: [a, b, c],
+            origin: [-5.0, -5.0],
+            inv_res: cells as f32 / 10.0,
+            d: 0.5,
+            min_height_m: 0.05,
+            max_height_m: 1.8,
+            width: cells,
+            height: cells,
+            hit_offset: cells * cells,
+            trash: 2 * cells * cells,
+        };
+        let t = [&tab[0][..], &tab[1][..], &tab[2][..]];
+        let s = for_isa(Isa::Scalar).expect("scalar");
+        let mut want = vec![1u32; n];
+        s.grid_codes_u16(&raw, &labels, t, p, &mut want).expect("sizes");
+        prop_assert!(want.iter().all(|&v| v <= p.trash));
+        for k in simd_sets() {
+            let mut got = vec![1u32; n];
+            k.grid_codes_u16(&raw, &labels, t, p, &mut got).expect("sizes");
+            prop_assert_eq!(&got, &want, "{}", k.isa());
+        }
+    }
+}
+
+/// Depths up to ~8 m with about one in eight missing.
+fn depths(seed: u64, n: usize) -> Vec<u16> {
+    bytes(seed, 2 * n)
+        .chunks_exact(2)
+        .map(|c| {
+            if c[0] < 32 {
+                0
+            } else {
+                u16::from_le_bytes([c[0], c[1] & 0x1f])
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn scalar_grid_codes_by_hand() {
+    let k = for_isa(Isa::Scalar).expect("scalar");
+    // Level floor frame: forward = z, left = -x, up = -y in camera terms, folded into the tables.
+    let p = GridCodeParams {
+        scale_m: 0.001,
+        row: [1.0, 0.0, 0.0],
+        origin: [-1.0, -1.0],
+        inv_res: 1.0,
+        d: 0.0,
+        min_height_m: 0.05,
+        max_height_m: 1.0,
+        width: 2,
+        height: 2,
+        hit_offset: 4,
+        trash: 8,
+    };
+    let raw = [500u16, 500, 500, 500, 3000];
+    let labels = [
+        LABEL_ON_PLANE,
+        LABEL_OFF_PLANE,
+        LABEL_OFF_PLANE,
+        LABEL_NO_DEPTH,
+        1,
+    ];
+    let zero = [0.0f32; 5];
+    let up = [0.0f32, 0.2, 4.0, 0.2, 0.0];
+    let mut out = [0u32; 5];
+    k.grid_codes_u16(&raw, &labels, [&zero, &zero, &up], p, &mut out)
+        .expect("sizes");
+    // Forward 0.5 m, left 0: cell (row 1, col 1) = 3; the hit 0.1 m up: 4 + 3; the obstacle 2 m
+    // up is above the band, no depth, and forward 3 m is outside the grid: trash.
+    assert_eq!(out, [3, 7, 8, 8, 8]);
 }
