@@ -3,7 +3,7 @@
 
 use std::arch::x86_64::*;
 
-use super::gemm::{gemm_external, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_external};
+use super::gemm::{gemm_blocked, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_blocked};
 use super::simd::{simd_entry_points, Simd};
 
 /// Marker type of the AVX2 register set.
@@ -27,6 +27,8 @@ unsafe impl Simd for Avx2 {
     const LANES: usize = 8;
     const MR: usize = 6;
     const NP: usize = 1;
+    const BMR: usize = 6;
+    const BNP: usize = 1;
     type V = __m256;
     #[inline(always)]
     unsafe fn splat(x: f32) -> __m256 {
@@ -117,21 +119,9 @@ unsafe fn gemm_impl(
         unsafe { gemv_n1::<Avx2>(m, a, lda, w, act, c, ldc, accumulate) };
         return;
     }
-    if use_external(m, w.k, w.n, Avx2::LANES) {
+    if use_blocked(m, w.k) {
         // SAFETY: arguments validated by api.rs.
-        unsafe {
-            gemm_external::<Avx2>(
-                private_gemm_x86::InstrSet::Avx256,
-                m,
-                a,
-                lda,
-                w,
-                act,
-                c,
-                ldc,
-                accumulate,
-            )
-        };
+        unsafe { gemm_big(m, a, lda, w, act, c, ldc, accumulate) };
         return;
     }
     gemm_own(m, a, lda, w, act, c, ldc, accumulate)
@@ -183,8 +173,31 @@ pub(super) unsafe fn gemm_own(
     unsafe {
         gemm_loops::<Avx2>(m, a, lda, w, c, ldc, accumulate, |t| {
             tile_rows!(
-                Avx2, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
-                t.first, t.last
+                Avx2, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
+            )
+        })
+    }
+}
+
+/// The blocked GEMM over the panel-major weights (6x16 tiles (one panel, two registers wide)).
+#[target_feature(enable = "avx2,fma")]
+unsafe fn gemm_big(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    // SAFETY: arguments validated by api.rs; gemm_blocked passes in-bounds tile pointers.
+    unsafe {
+        gemm_blocked::<Avx2>(m, a, lda, w, c, ldc, accumulate, |t| {
+            tile_rows!(
+                Avx2, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
             )
         })
     }

@@ -3,7 +3,9 @@
 
 use std::arch::x86_64::*;
 
-use super::gemm::{gemm_external, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_external};
+use super::gemm::{
+    gemm_blocked, gemm_loops, gemm_tile, gemv_n1, tile_rows, tile_rows12, use_blocked,
+};
 use super::simd::{simd_entry_points, Simd};
 
 /// Marker type of the AVX-512 register set.
@@ -21,6 +23,8 @@ unsafe impl Simd for Avx512 {
     const LANES: usize = 16;
     const MR: usize = 6;
     const NP: usize = 4;
+    const BMR: usize = 12;
+    const BNP: usize = 2;
     type V = __m512;
     #[inline(always)]
     unsafe fn splat(x: f32) -> __m512 {
@@ -106,21 +110,9 @@ unsafe fn gemm_impl(
         unsafe { gemv_n1::<Avx512>(m, a, lda, w, act, c, ldc, accumulate) };
         return;
     }
-    if use_external(m, w.k, w.n, Avx512::LANES) {
+    if use_blocked(m, w.k) {
         // SAFETY: arguments validated by api.rs.
-        unsafe {
-            gemm_external::<Avx512>(
-                private_gemm_x86::InstrSet::Avx512,
-                m,
-                a,
-                lda,
-                w,
-                act,
-                c,
-                ldc,
-                accumulate,
-            )
-        };
+        unsafe { gemm_big(m, a, lda, w, act, c, ldc, accumulate) };
         return;
     }
     gemm_own(m, a, lda, w, act, c, ldc, accumulate)
@@ -172,20 +164,47 @@ pub(super) unsafe fn gemm_own(
     unsafe {
         gemm_loops::<Avx512>(m, a, lda, w, c, ldc, accumulate, |t| match t.panels {
             4 => tile_rows!(
-                Avx512, 4, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
-                t.first, t.last
+                Avx512, 4, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
             ),
             3 => tile_rows!(
-                Avx512, 3, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
-                t.first, t.last
+                Avx512, 3, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
             ),
             2 => tile_rows!(
-                Avx512, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
-                t.first, t.last
+                Avx512, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
             ),
             _ => tile_rows!(
-                Avx512, 1, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.bias, act, t.c, ldc, t.cols,
-                t.first, t.last
+                Avx512, 1, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
+            ),
+        })
+    }
+}
+
+/// The blocked GEMM over the panel-major weights (12x32 tiles (two panels), 12x16 for an odd last panel).
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn gemm_big(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &PackedWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    // SAFETY: arguments validated by api.rs; gemm_blocked passes in-bounds tile pointers.
+    unsafe {
+        gemm_blocked::<Avx512>(m, a, lda, w, c, ldc, accumulate, |t| match t.panels {
+            2 => tile_rows12!(
+                Avx512, 2, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
+            ),
+            _ => tile_rows12!(
+                Avx512, 1, t.rows, t.kc, t.a, t.lda, t.b, t.ldb, t.pstride, t.bias, act, t.c, ldc,
+                t.cols, t.first, t.last
             ),
         })
     }

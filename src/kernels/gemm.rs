@@ -1,15 +1,20 @@
-//! The SIMD GEMM shared by the AVX2 and AVX-512 sets: `c = act(a * W + bias)` with `W` row-major,
-//! `ldb` padded to 16 columns ([`PackedWeights`]).
+//! The SIMD GEMM shared by the AVX2 and AVX-512 sets: `c = act(a * W + bias)` with `W` packed
+//! once at load ([`PackedWeights`]: row-major with `ldb` padded to 16 columns, and panel-major).
 //!
-//! Two bodies, chosen per shape by [`use_external`]:
-//! * [`gemm_external`]: `private_gemm_x86`, the hand-written micro-kernels behind faer 0.24's
-//!   `matmul` (called directly with our instruction set, so the AVX2 set really runs AVX2),
-//!   followed by a bias + activation pass per cache-sized row chunk. Faster from k = 32 on.
-//! * [`gemm_loops`] + [`gemm_tile`]: our own register-tiled kernel with the epilogue fused;
-//!   used for small k (the backbone's 16/24-channel 1x1 convs, the stem) and m < 4.
+//! Three bodies, chosen per shape by [`use_blocked`]:
+//! * [`gemm_blocked`] + [`gemm_tile`] for `k >= 32` (every large 1x1 conv, the im2col'ed 3x3
+//!   convs, the decoder): a cache-blocked loop nest over the panel-major weights with
+//!   `S::BMR x S::BNP` panel tiles (AVX-512 12x32, AVX2 6x16), `a` read in place. It replaced
+//!   `private_gemm_x86` (faer's micro-kernels), which packs the weights again on every call:
+//!   measured with thread CPU time on the network's shapes (AVX-512, min of 60) it is 1.1-1.6x
+//!   faster, e.g. 256x512x1024 1.65 vs 2.64 ms, 64x2304x256 0.47 vs 0.59 ms, 64x1024x512 0.39
+//!   vs 0.56 ms; AVX2 6x16 1.1-1.3x (2.67 vs 3.42 ms on 256x512x1024).
+//! * [`gemm_loops`] + [`gemm_tile`]: the register-tiled kernel over the row-major weights with
+//!   `S::MR x S::NP` tiles (AVX-512 6x64); used for small k (the backbone's 16/24-channel 1x1
+//!   convs, the stem) and m < 4.
 //! * [`gemv_n1`]: `n == 1` (the decoder's last 1x1 conv), one dot product per row.
 //!
-//! Our own kernel's loop nest (GotoBLAS-style, sized for a 48 KB L1 / >= 256 KB L2):
+//! Loop nest of [`gemm_loops`] (GotoBLAS-style, sized for a 48 KB L1 / >= 256 KB L2):
 //! 1. blocks of weight panels whose `k x 16 x panels` floats fit the L2 budget;
 //! 2. row tiles of `S::MR` rows of `a`;
 //! 3. k blocks of at most [`KC`] (the weight rows of a block stay in L1/L2); `a` is read in
@@ -17,6 +22,11 @@
 //! 4. tiles of `S::NP` panels: `ROWS x (NP * 16)` accumulators in registers over the k block;
 //!    the first k block starts from zero, later ones from `c`; the last adds the bias and
 //!    applies the activation.
+//!
+//! Loop nest of [`gemm_blocked`] (BLIS order): column blocks of [`NC`], k blocks of at most
+//! [`KC`], row blocks of [`MC`], then column tiles outside row tiles, so one tile's
+//! `kc x (BNP * 16)` weight panels stay in L1 while every row tile of the row block uses them.
+//! Packing `a` as well was measured: no gain (its cost eats the shorter inner loop).
 
 use super::simd::{act_v, load_n, store_n, Simd};
 use super::{Act, PackedWeights};
@@ -26,13 +36,20 @@ const P: usize = PackedWeights::PANEL;
 /// Largest k block.
 pub(super) const KC: usize = 256;
 
+/// Rows per row block of [`gemm_blocked`] (a multiple of both ISAs' `BMR`).
+const MC: usize = 240;
+
+/// Columns per column block of [`gemm_blocked`] (16 panels).
+const NC: usize = 256;
+
 /// Weight bytes per L2 block of panels.
 const L2_BUDGET_BYTES: usize = 192 * 1024;
 
 /// One `ROWS x (NV * LANES)` tile over one k block of `kc`.
 ///
-/// `a`: the tile's first row at the k block's first column, rows `lda` apart. `b`: the tile's first weight column at the k block's
-/// first row, rows `ldb` apart. `c`: `ROWS` rows of stride `ldc`, `cols`
+/// `a`: the tile's first row at the k block's first column, rows `lda` apart. `b`: the tile's
+/// first weight column at the k block's first row, rows `ldb` apart, panel `q` of the tile at
+/// `b + q * pstride` (row-major weights: 16; panel-major: `16 k`). `c`: `ROWS` rows of stride `ldc`, `cols`
 /// valid columns. `first`: start from zero (else from `c`); `last`: add `bias` and apply `act`.
 // Index loops over the constant tile shape are deliberate: they unroll fully, which keeps the
 // accumulator array in registers.
@@ -44,6 +61,7 @@ pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize>(
     lda: usize,
     b: *const f32,
     ldb: usize,
+    pstride: usize,
     bias: *const f32,
     act: Act,
     c: *mut f32,
@@ -52,12 +70,14 @@ pub(super) unsafe fn gemm_tile<S: Simd, const ROWS: usize, const NV: usize>(
     first: bool,
     last: bool,
 ) {
-    // SAFETY: a holds ROWS rows of kc floats at stride lda; b holds kc rows of NV * LANES floats at stride ldb; bias
-    // holds NV * LANES floats; c holds ROWS rows of `cols` floats at stride ldc (gemm_loops).
+    // SAFETY: a holds ROWS rows of kc floats at stride lda; each of the tile's panels holds kc
+    // rows of 16 floats at stride ldb; bias holds NV * LANES floats; c holds ROWS rows of
+    // `cols` floats at stride ldc (gemm_loops, gemm_blocked).
     unsafe {
+        let per_panel = P / S::LANES;
         let mut bp = [b; NV];
         for (v, p) in bp.iter_mut().enumerate() {
-            *p = b.add(v * S::LANES);
+            *p = b.add((v / per_panel) * pstride + (v % per_panel) * S::LANES);
         }
         let mut acc = [[S::zero(); NV]; ROWS];
         if !first {
@@ -131,6 +151,27 @@ macro_rules! tile_rows {
 }
 pub(super) use tile_rows;
 
+/// Dispatch a tile of `rows <= 12` rows to its monomorphised body.
+macro_rules! tile_rows12 {
+    ($s:ty, $nv:literal, $rows:expr, $($args:expr),*) => {
+        match $rows {
+            1 => gemm_tile::<$s, 1, $nv>($($args),*),
+            2 => gemm_tile::<$s, 2, $nv>($($args),*),
+            3 => gemm_tile::<$s, 3, $nv>($($args),*),
+            4 => gemm_tile::<$s, 4, $nv>($($args),*),
+            5 => gemm_tile::<$s, 5, $nv>($($args),*),
+            6 => gemm_tile::<$s, 6, $nv>($($args),*),
+            7 => gemm_tile::<$s, 7, $nv>($($args),*),
+            8 => gemm_tile::<$s, 8, $nv>($($args),*),
+            9 => gemm_tile::<$s, 9, $nv>($($args),*),
+            10 => gemm_tile::<$s, 10, $nv>($($args),*),
+            11 => gemm_tile::<$s, 11, $nv>($($args),*),
+            _ => gemm_tile::<$s, 12, $nv>($($args),*),
+        }
+    };
+}
+pub(super) use tile_rows12;
+
 /// Arguments of one tile call, built by [`gemm_loops`].
 pub(super) struct Tile {
     /// Rows of the tile (`<= S::MR`).
@@ -145,6 +186,8 @@ pub(super) struct Tile {
     pub b: *const f32,
     /// Row stride of the weights.
     pub ldb: usize,
+    /// Distance between the tile's weight panels.
+    pub pstride: usize,
     /// Bias of the tile's first column.
     pub bias: *const f32,
     /// Output of the tile's first row and column.
@@ -199,6 +242,7 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
                             lda,
                             b: bp.add(k0 * ldb + j * P),
                             ldb,
+                            pstride: P,
                             bias: biasp.add(j * P),
                             c: cp.add(i * ldc + j * P),
                             cols: (n - j * P).min(panels * P),
@@ -218,91 +262,79 @@ pub(super) unsafe fn gemm_loops<S: Simd>(
     }
 }
 
-/// Whether the external kernels are faster for this shape. Measured on the network's shapes
-/// (benches/kernels.rs): they win from k = 32 on; below that the product is bound by writing
-/// `c` and the fused epilogue of our own tiles wins or ties. Their AVX-512 f32 micro-kernel is
-/// 96 columns of `c` wide, so narrow outputs (n < 32) stay on our tiles there.
-pub(super) fn use_external(m: usize, k: usize, n: usize, lanes: usize) -> bool {
-    m >= 4 && k >= 32 && (lanes < 16 || n >= 32)
+/// Whether [`gemm_blocked`] runs this shape (else [`gemm_loops`]): from k = 32 on (below that
+/// the product is bound by writing `c` and the small-k tiles' fused epilogue wins or ties).
+pub(super) fn use_blocked(m: usize, k: usize) -> bool {
+    m >= 4 && k >= 32
 }
 
-/// Rows per call of the external GEMM, so the output block is still in cache for the bias and
-/// activation pass.
-fn rows_per_chunk(m: usize, n: usize) -> usize {
-    const OUT_BLOCK_BYTES: usize = 256 * 1024;
-    (OUT_BLOCK_BYTES / (4 * n)).max(96).min(m)
-}
-
-/// The same product through `private_gemm_x86` (faer's hand-written micro-kernels) with the
-/// given instruction set, then bias + activation over each row chunk while it is in cache.
-/// `accumulate`: the product is added to `c` (its `Accum::Add`).
+/// The blocked loop nest over the panel-major weights (see the module docs); `tile` runs one
+/// `rows <= S::BMR` by `panels <= S::BNP` tile. `accumulate`: the first k block starts from `c`.
 #[inline(always)]
-pub(super) unsafe fn gemm_external<S: Simd>(
-    instr: private_gemm_x86::InstrSet,
+pub(super) unsafe fn gemm_blocked<S: Simd>(
     m: usize,
     a: &[f32],
     lda: usize,
     w: &PackedWeights,
-    act: Act,
     c: &mut [f32],
     ldc: usize,
     accumulate: bool,
+    mut tile: impl FnMut(&Tile),
 ) {
-    use private_gemm_x86 as pg;
-    let (k, n) = (w.k, w.n);
-    let one = 1.0f32;
-    let chunk = rows_per_chunk(m, n);
-    let (ap, cp, bias) = (a.as_ptr(), c.as_mut_ptr(), w.bias.as_ptr());
-    let mut i = 0;
-    while i < m {
-        let rows = chunk.min(m - i);
-        // SAFETY: rows i..i+rows of a (k floats, stride lda) and c (n floats, stride ldc) and the
-        // k x n weights (stride ldb) are inside the buffers validated by api.rs; the callee reads
-        // and writes exactly those elements. Strides are in elements.
-        unsafe {
-            pg::gemm(
-                pg::DType::F32,
-                pg::IType::U64,
-                instr,
-                rows,
-                n,
-                k,
-                cp.add(i * ldc) as *mut (),
-                ldc as isize,
-                1,
-                std::ptr::null(),
-                std::ptr::null(),
-                pg::DstKind::Full,
-                if accumulate {
-                    pg::Accum::Add
-                } else {
-                    pg::Accum::Replace
-                },
-                ap.add(i * lda) as *const (),
-                lda as isize,
-                1,
-                false,
-                std::ptr::null(),
-                0,
-                w.w.as_ptr() as *const (),
-                w.ldb as isize,
-                1,
-                false,
-                &raw const one as *const (),
-                1,
-            );
-            for r in i..i + rows {
-                let row = cp.add(r * ldc);
-                let mut col = 0;
-                while col < n {
-                    let cnt = (n - col).min(S::LANES);
-                    let v = S::add(load_n::<S>(row.add(col), cnt), S::load(bias.add(col)));
-                    store_n::<S>(row.add(col), act_v::<S>(v, act), cnt);
-                    col += cnt;
+    let (k, n, np) = (w.k, w.n, w.n_panels());
+    let n_kb = k.div_ceil(KC);
+    let kc_max = k.div_ceil(n_kb);
+    let (ap, bp, biasp, cp) = (
+        a.as_ptr(),
+        w.panels.as_ptr(),
+        w.bias.as_ptr(),
+        c.as_mut_ptr(),
+    );
+    let pstride = k * P;
+    let mut j0 = 0;
+    while j0 < np {
+        let j1 = (j0 + NC / P).min(np);
+        let mut k0 = 0;
+        while k0 < k {
+            let kc = (k - k0).min(kc_max);
+            let mut i0 = 0;
+            while i0 < m {
+                let i1 = (i0 + MC).min(m);
+                let mut j = j0;
+                while j < j1 {
+                    let panels = (j1 - j).min(S::BNP);
+                    let mut i = i0;
+                    while i < i1 {
+                        let rows = (i1 - i).min(S::BMR);
+                        // SAFETY: panels j..j+panels < np, rows i..i+rows < m, k rows
+                        // k0..k0+kc < k: inside w.panels, a and c.
+                        let t = unsafe {
+                            Tile {
+                                rows,
+                                panels,
+                                a: ap.add(i * lda + k0),
+                                lda,
+                                b: bp.add(j * pstride + k0 * P),
+                                ldb: P,
+                                pstride,
+                                bias: biasp.add(j * P),
+                                c: cp.add(i * ldc + j * P),
+                                cols: (n - j * P).min(panels * P),
+                                kc,
+                                first: k0 == 0 && !accumulate,
+                                last: k0 + kc == k,
+                            }
+                        };
+                        tile(&t);
+                        i += rows;
+                    }
+                    j += panels;
                 }
+                i0 = i1;
             }
+            k0 += kc;
         }
-        i += rows;
+        j0 = j1;
     }
 }
 

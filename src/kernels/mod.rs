@@ -18,24 +18,21 @@
 //! read or write a channel slice of a wider buffer (channel concat without copies: pass
 //! `&mut buf[offset..]` and the wide buffer's `ld`). A "pixels x c with stride ld" buffer needs
 //! at least `(pixels - 1) * ld + c` floats. Every entry point checks lengths and strides and
-//! returns [`KernelError`] instead of panicking; none allocates, with one exception: the first
-//! GEMM with `k >= 32` on a thread lets `private-gemm-x86` reserve its thread-local packing
-//! buffer (sized from the L3 cache, virtual memory, once per thread; warm up each worker
-//! thread before counting allocations).
+//! returns [`KernelError`] instead of panicking; none allocates.
 //!
 //! # GEMM
-//! Weights are repacked once ([`PackedWeights`]). The SIMD sets run `k >= 32, m >= 4` (and on
-//! AVX-512 `n >= 32`) through `private-gemm-x86` (the hand-written micro-kernels behind faer
-//! 0.24's `matmul`, called with this set's instruction set, so the AVX2 set really is AVX2)
-//! plus a cache-blocked bias and activation pass; the rest (stem, the backbone's 16/24-channel
-//! 1x1 convs, narrow outputs, FC layers with `m < 4`) runs our own register-tiled kernel
-//! (AVX2 6x16, AVX-512 6x64 accumulators), bias added in registers, activation applied over
-//! the finished tile while it is in L1 (a const-generic per-activation tile family measured
-//! slower); `n == 1` (the decoder's last 1x1 conv) is one dot product per row. Measured on the
-//! network's shapes in `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared
-//! machine: see [`thread_cpu_time`]). [`Kernels::gemm_acc_f32`] is the same GEMM adding into
-//! `c` (`c = act(c + a W + bias)`: our tiles start from `c`, the external kernels run with
-//! `Accum::Add`), for a 1x1 conv over a channel concat whose other half is already in `c`.
+//! Weights are repacked once ([`PackedWeights`], row-major and panel-major). The SIMD sets run
+//! `k >= 32, m >= 4` through a cache-blocked GEMM over the panel-major weights (AVX-512 12x32,
+//! AVX2 6x16 register tiles, `a` read in place, bias in registers, activation over the finished
+//! tile while it is in L1); it replaced faer's micro-kernels (`private-gemm-x86`), which repack
+//! the weights on every call, at 1.1-1.6x the speed on the network's shapes. The rest (stem,
+//! the backbone's 16/24-channel 1x1 convs, FC layers with `m < 4`) runs a register-tiled kernel
+//! over the row-major weights (AVX2 6x16, AVX-512 6x64 accumulators); `n == 1` (the decoder's
+//! last 1x1 conv) is one dot product per row. Measured on the network's shapes in
+//! `benches/kernels.rs` (run it with `MOSTS_BENCH_CPU_TIME=1` on a shared machine: see
+//! [`thread_cpu_time`]). [`Kernels::gemm_acc_f32`] is the same GEMM adding into `c`
+//! (`c = act(c + a W + bias)`: the tiles start from `c`), for a 1x1 conv over a channel concat
+//! whose other half is already in `c`.
 //!
 //! # Dense 3x3
 //! `cin <= 4` (the RGB stems) runs a direct SIMD kernel (broadcast input x weight vectors, 8 /

@@ -22,6 +22,10 @@ pub(super) unsafe trait Simd {
     const MR: usize;
     /// GEMM micro-tile width in 16-column panels.
     const NP: usize;
+    /// Rows of the blocked GEMM's tile (`gemm::gemm_blocked`).
+    const BMR: usize;
+    /// Width of the blocked GEMM's tile in 16-column panels.
+    const BNP: usize;
     /// The register type.
     type V: Copy;
     unsafe fn splat(x: f32) -> Self::V;

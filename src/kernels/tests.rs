@@ -411,7 +411,8 @@ proptest! {
     }
 }
 
-/// Realistic GEMM shapes at full size (one case each): vector bodies, panels, row tails.
+/// Realistic GEMM shapes at full size (one case each): vector bodies, panels, row tails, and
+/// the blocked GEMM's row, column and k block edges.
 #[test]
 fn simd_gemm_network_shapes() {
     for &(m, k, n) in &[
@@ -426,6 +427,10 @@ fn simd_gemm_network_shapes() {
         (4096, 24, 128),
         (1024, 40, 256),
         (256, 112, 512),
+        (64, 2304, 256),
+        // Blocked GEMM: row-block (240), column-block (256) and k-block (256) tails at once.
+        (250, 300, 290),
+        (241, 33, 257),
     ] {
         let a = data(m as u64, m * k);
         let pw = PackedWeights::from_kn(&data(7, k * n), k, n, Some(&data(8, n))).unwrap();

@@ -25,13 +25,17 @@ fn check_len(what: &'static str, len: usize, expected: usize) -> Result<(), Kern
 ///
 /// Layout (private to the kernels): row-major `k x ldb` with `ldb = n` rounded up to a multiple
 /// of [`PackedWeights::PANEL`] (16), columns past `n` zero, so every 16-column panel can be read
-/// with full vector loads. The bias is zero padded to `ldb` as well.
+/// with full vector loads (the scalar reference and the small-k tiles read this), and the same
+/// matrix panel-major, `panels[(p * k + kk) * 16 + j] = W[kk, 16 p + j]`, for the blocked SIMD
+/// GEMM: a tile streams its panels contiguously instead of striding by `ldb` (at `n = 1024` a
+/// 4 KB stride that maps every weight row to the same L1 set). The bias is zero padded to `ldb`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PackedWeights {
     pub(super) k: usize,
     pub(super) n: usize,
     pub(super) ldb: usize,
     pub(super) w: Vec<f32>,
+    pub(super) panels: Vec<f32>,
     pub(super) bias: Vec<f32>,
 }
 
@@ -94,11 +98,19 @@ impl PackedWeights {
         if let Some(b) = bias {
             bias_p[..n].copy_from_slice(b);
         }
+        let p = Self::PANEL;
+        let mut panels = vec![0.0f32; k * ldb];
+        for (pj, panel) in panels.chunks_exact_mut(k * p).enumerate() {
+            for (kk, dst) in panel.chunks_exact_mut(p).enumerate() {
+                dst.copy_from_slice(&w[kk * ldb + pj * p..kk * ldb + pj * p + p]);
+            }
+        }
         Ok(Self {
             k,
             n,
             ldb,
             w,
+            panels,
             bias: bias_p,
         })
     }

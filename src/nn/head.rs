@@ -12,11 +12,20 @@
 //! maps, then the head runs once. With one reference this is the paper's network.
 
 use super::features::Shape;
-use super::layers::{transpose, Act, Conv2d, ConvKind, ConvSpec, Padding};
+use super::layers::{Act, Conv2d, ConvKind, ConvSpec, Padding};
 use super::ops::{self, Ctx};
 use super::profile::{self, HEAD_BASE};
 use super::weights::{fold_bn, WeightStore};
 use super::NnError;
+use crate::kernels::{Act as KAct, PackedWeights};
+
+/// A bias-free FC layer from PyTorch's `[out, in, 1, 1]` weight, packed for the kernels.
+fn packed_fc(w: &[f32], n_out: usize, k_in: usize) -> PackedWeights {
+    // The shapes are fixed here and the weight store returns tensors of the requested shape
+    // (zero-filled with a recorded error otherwise), so packing cannot fail.
+    PackedWeights::from_out_in(w, n_out, k_in, None)
+        .unwrap_or_else(|e| unreachable!("channel attention {n_out}x{k_in}: {e}"))
+}
 
 /// Width of the texture embedding.
 pub const EMBED_DIM: usize = 1024;
@@ -24,6 +33,8 @@ pub const EMBED_DIM: usize = 1024;
 const GROUP: usize = 256;
 /// Number of local groups.
 const GROUPS: usize = EMBED_DIM / GROUP;
+/// Hidden width of the channel attention (`ca.fc1`: 1024 -> 64).
+const CA_HIDDEN: usize = 64;
 /// Eps of PyTorch's CosineSimilarity.
 const COS_EPS: f32 = 1e-8;
 
@@ -193,8 +204,8 @@ pub struct Head {
     te_ref: TextureEmbedding,
     group_dw: Conv2d,
     group_pw: Conv2d,
-    ca_fc1: Vec<f32>,
-    ca_fc2: Vec<f32>,
+    ca_fc1: PackedWeights,
+    ca_fc2: PackedWeights,
     dec2: DecoderStep,
     dec3: DecoderStep,
     dec4: DecoderStep,
@@ -242,15 +253,15 @@ impl Head {
             1,
             false,
         );
-        let ca_fc1 = transpose(
-            &ws.take("ca.fc1.weight", &[64, EMBED_DIM, 1, 1]),
-            64,
+        let ca_fc1 = packed_fc(
+            &ws.take("ca.fc1.weight", &[CA_HIDDEN, EMBED_DIM, 1, 1]),
+            CA_HIDDEN,
             EMBED_DIM,
         );
-        let ca_fc2 = transpose(
-            &ws.take("ca.fc2.weight", &[EMBED_DIM, 64, 1, 1]),
+        let ca_fc2 = packed_fc(
+            &ws.take("ca.fc2.weight", &[EMBED_DIM, CA_HIDDEN, 1, 1]),
             EMBED_DIM,
-            64,
+            CA_HIDDEN,
         );
         let dec2 = DecoderStep::load(ws, "decode2", EMBED_DIM, c3, 512);
         let dec3 = DecoderStep::load(ws, "decode3", 512, c2, 256);
@@ -294,7 +305,7 @@ impl Head {
             grp_in: vec![0.0; GROUPS * n4 * 2 * GROUP],
             grp_dw: vec![0.0; GROUPS * n4 * 2 * GROUP],
             grp_pw: vec![0.0; GROUPS * n4 * EMBED_DIM],
-            ca: vec![0.0; 4 * EMBED_DIM + 2 * 64],
+            ca: vec![0.0; 3 * EMBED_DIM + 2 * CA_HIDDEN],
             grouped: vec![0.0; n4 * EMBED_DIM],
             low: vec![0.0; shapes[2].npix() * 512],
             d16: vec![0.0; shapes[2].npix() * 512],
@@ -396,31 +407,46 @@ impl Head {
         )?;
         drop(t);
         let t = profile::span(HEAD_BASE + 5);
-        // Shared channel attention per group, summed.
-        self.grouped.fill(0.0);
-        let (pools, hidden) = self.ca.split_at_mut(4 * EMBED_DIM);
-        let (avg, rest) = pools.split_at_mut(EMBED_DIM);
-        let (mx, rest) = rest.split_at_mut(EMBED_DIM);
-        let (att, att2) = rest.split_at_mut(EMBED_DIM);
-        let (h_avg, h_max) = hidden.split_at_mut(64);
+        // Shared channel attention per group, summed: sigmoid(fc2(relu(fc1(avg))) +
+        // fc2(relu(fc1(max)))) = sigmoid(fc2(relu(fc1(avg)) + relu(fc1(max)))) (fc2 is linear
+        // without bias), so fc1 runs once on both pooled vectors and fc2 once on their sum.
+        let k = ctx.kernels;
+        let (pools, rest) = self.ca.split_at_mut(2 * EMBED_DIM);
+        let (att, hidden) = rest.split_at_mut(EMBED_DIM);
+        let kerr = |layer| move |source| NnError::Kernel { layer, source };
         for g in 0..GROUPS {
             let x = &self.grp_pw[g * n4 * EMBED_DIM..(g + 1) * n4 * EMBED_DIM];
-            ops::global_avg(x, n4, EMBED_DIM, EMBED_DIM, avg);
-            ops::global_max(x, n4, EMBED_DIM, EMBED_DIM, mx);
-            ops::fc(avg, &self.ca_fc1, None, 64, Act::Relu, h_avg);
-            ops::fc(mx, &self.ca_fc1, None, 64, Act::Relu, h_max);
-            ops::fc(h_avg, &self.ca_fc2, None, EMBED_DIM, Act::Identity, att);
-            ops::fc(h_max, &self.ca_fc2, None, EMBED_DIM, Act::Identity, att2);
-            att.iter_mut()
-                .zip(att2.iter())
-                .for_each(|(a, b)| *a = Act::Sigmoid.apply(*a + b));
-            for p in 0..n4 {
-                let xs = &x[p * EMBED_DIM..(p + 1) * EMBED_DIM];
-                let o = &mut self.grouped[p * EMBED_DIM..(p + 1) * EMBED_DIM];
-                for ((ov, xv), av) in o.iter_mut().zip(xs).zip(att.iter()) {
-                    *ov += xv * av;
-                }
-            }
+            let (avg, mx) = pools.split_at_mut(EMBED_DIM);
+            k.global_avg_max_pool_f32(x, n4, EMBED_DIM, EMBED_DIM, avg, mx)
+                .map_err(kerr("attention pool"))?;
+            k.gemm_f32(
+                2,
+                pools,
+                EMBED_DIM,
+                &self.ca_fc1,
+                KAct::Relu,
+                hidden,
+                CA_HIDDEN,
+            )
+            .map_err(kerr("attention fc1"))?;
+            let (h_avg, h_max) = hidden.split_at_mut(CA_HIDDEN);
+            h_avg
+                .iter_mut()
+                .zip(h_max.iter())
+                .for_each(|(a, b)| *a += b);
+            k.fc_f32(h_avg, &self.ca_fc2, KAct::Sigmoid, att)
+                .map_err(kerr("attention fc2"))?;
+            k.scale_channels_add_f32(
+                x,
+                EMBED_DIM,
+                att,
+                &mut self.grouped,
+                EMBED_DIM,
+                n4,
+                EMBED_DIM,
+                g > 0,
+            )
+            .map_err(kerr("attention scale"))?;
         }
         drop(t);
         let t = profile::span(HEAD_BASE + 6);
@@ -478,9 +504,11 @@ impl Head {
                 layer: "output resize",
                 source,
             })?;
-        prob[..n * n]
-            .iter_mut()
-            .for_each(|v| *v = Act::Sigmoid.apply(*v));
-        Ok(())
+        ctx.kernels
+            .act_inplace_f32(prob, n * n, 1, 1, KAct::Sigmoid)
+            .map_err(|source| NnError::Kernel {
+                layer: "output sigmoid",
+                source,
+            })
     }
 }
