@@ -9,6 +9,14 @@
 //!   camera-to-subscriber latency (capture stamp to the subscriber's receipt of the
 //!   traversability image, CLOCK_MONOTONIC) p50 / p99.
 //!
+//! Both print, per pipeline thread, CPU time, time spent runnable but waiting for a core (Linux
+//! `/proc/self/task/*/schedstat`) and involuntary context switches per frame, and the load
+//! average before and after: a stage slower here than alone is either waiting for a core
+//! (contention) or slower on it (cache, frequency, SMT sibling).
+//!
+//! `MOSTS_BENCH_AFFINITY=auto|off` sets `pipeline.auto_affinity` (default: the configured
+//! default); `MOSTS_BENCH_ONLY=frame|camera` runs one part.
+//!
 //! `cargo bench --bench pipeline -- --warm-up-time 1 --measurement-time 3`
 
 use std::sync::atomic::AtomicBool;
@@ -47,6 +55,63 @@ fn frames() -> Vec<Frame> {
         .collect()
 }
 
+/// One thread's scheduler counters: (name, ns on a CPU, ns runnable waiting for a CPU,
+/// involuntary context switches).
+type ThreadTimes = Vec<(String, u64, u64, u64)>;
+
+/// Scheduler counters of every `mosts-*` thread of this process (empty where /proc lacks them).
+fn thread_times() -> ThreadTimes {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return out;
+    };
+    for e in dir.flatten() {
+        let p = e.path();
+        let name = std::fs::read_to_string(p.join("comm")).unwrap_or_default();
+        let name = name.trim().to_string();
+        if !name.starts_with("mosts-") {
+            continue;
+        }
+        let sched = std::fs::read_to_string(p.join("schedstat")).unwrap_or_default();
+        let mut it = sched
+            .split_whitespace()
+            .map(|v| v.parse::<u64>().unwrap_or(0));
+        let (cpu, wait) = (it.next().unwrap_or(0), it.next().unwrap_or(0));
+        let status = std::fs::read_to_string(p.join("status")).unwrap_or_default();
+        let nv = status
+            .lines()
+            .find_map(|l| l.strip_prefix("nonvoluntary_ctxt_switches:"))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(0);
+        out.push((name, cpu, wait, nv));
+    }
+    out.sort();
+    out
+}
+
+fn print_thread_times(what: &str, before: &ThreadTimes, after: &ThreadTimes, frames: u64) {
+    let f = frames.max(1) as f64;
+    println!("{what}: per frame over {frames} frames (thread: cpu ms, waiting for a core ms, involuntary switches)");
+    for (name, cpu, wait, nv) in after {
+        let (c0, w0, n0) = before
+            .iter()
+            .find(|b| &b.0 == name)
+            .map_or((0, 0, 0), |b| (b.1, b.2, b.3));
+        println!(
+            "  {name:<16} cpu {:6.2} ms  wait {:6.2} ms  switches {:5.2}",
+            (cpu - c0) as f64 * 1e-6 / f,
+            (wait - w0) as f64 * 1e-6 / f,
+            (nv - n0) as f64 / f
+        );
+    }
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
+}
+
 fn setup(tag: &str, lossless: bool) -> (Config, Engine, StartReference) {
     let pid = std::process::id();
     let mut cfg = Config {
@@ -57,6 +122,16 @@ fn setup(tag: &str, lossless: bool) -> (Config, Engine, StartReference) {
         ..Config::default()
     };
     cfg.pipeline.lossless = lossless;
+    match std::env::var("MOSTS_BENCH_AFFINITY").as_deref() {
+        Ok("auto") => cfg.pipeline.auto_affinity = true,
+        Ok("off") => cfg.pipeline.auto_affinity = false,
+        _ => {}
+    }
+    println!(
+        "pipeline/{tag}: auto_affinity {}, load average {}",
+        cfg.pipeline.auto_affinity,
+        loadavg()
+    );
     cfg.publish.traversability_image.buffer_size = 8;
     let engine = Engine::from_store(
         random_store(&ModelMeta::default(), 7),
@@ -81,6 +156,8 @@ fn bench_frame(c: &mut Criterion, frames: &[Frame]) {
     let source = Box::new(LoopSource::new(frames.to_vec(), 0.0, 0).expect("loop"));
     let stop = Arc::new(AtomicBool::new(false));
     let p = Pipeline::start(&cfg, source, engine, &reference, stop).expect("start");
+    let t0 = thread_times();
+    let n0 = p.frames_published();
     let mut g = c.benchmark_group("pipeline");
     g.throughput(Throughput::Elements(1));
     g.sample_size(10);
@@ -95,6 +172,13 @@ fn bench_frame(c: &mut Criterion, frames: &[Frame]) {
         })
     });
     g.finish();
+    print_thread_times(
+        "pipeline/frame threads",
+        &t0,
+        &thread_times(),
+        p.frames_published() - n0,
+    );
+    println!("pipeline/frame: load average after {}", loadavg());
     let s = p.status();
     p.stop();
     let _ = p.join();
@@ -120,6 +204,9 @@ fn camera_rate(frames: &[Frame]) {
     let stop = Arc::new(AtomicBool::new(false));
     let t0 = Instant::now();
     let p = Pipeline::start(&cfg, source, engine, &reference, stop).expect("start");
+    let times0 = thread_times();
+    let mut times1 = times0.clone();
+    let mut n1 = 0;
     let mut lat_ms = Vec::with_capacity(n as usize);
     let mut last_seq = 0u64;
     let mut lost = 0u64;
@@ -139,6 +226,11 @@ fn camera_rate(frames: &[Frame]) {
     while !p.is_finished() {
         if client.wait(Duration::from_millis(100)).expect("wait") == Wait::Ready {
             drain(&mut lat_ms, &mut last_seq, &mut lost);
+        }
+        let published = p.frames_published();
+        if published + 2 < n {
+            times1 = thread_times();
+            n1 = published;
         }
     }
     drain(&mut lat_ms, &mut last_seq, &mut lost);
@@ -164,14 +256,21 @@ fn camera_rate(frames: &[Frame]) {
         s.latency_p50_ms[STAGE_END_TO_END as usize],
         s.latency_p99_ms[STAGE_END_TO_END as usize],
     );
+    print_thread_times("pipeline/camera_30fps threads", &times0, &times1, n1);
+    println!("pipeline/camera_30fps: load average after {}", loadavg());
     drop(client);
     cleanup(&cfg);
 }
 
 fn main() {
     let frames = frames();
-    let mut c = Criterion::default().configure_from_args();
-    bench_frame(&mut c, &frames);
-    c.final_summary();
-    camera_rate(&frames);
+    let only = std::env::var("MOSTS_BENCH_ONLY").unwrap_or_default();
+    if only != "camera" {
+        let mut c = Criterion::default().configure_from_args();
+        bench_frame(&mut c, &frames);
+        c.final_summary();
+    }
+    if only != "frame" {
+        camera_rate(&frames);
+    }
 }

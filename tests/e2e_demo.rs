@@ -1,6 +1,7 @@
 //! `mosts demo` runs the whole pipeline for N frames, prints the summary table (per-stage p50 /
 //! p99 and drops, end-to-end `<n> FPS`) and writes the overlay, probability and grid PNGs of the
-//! last frame, read back through shared memory.
+//! last frame, read back through shared memory; it refuses a prefix a running service publishes
+//! under.
 
 mod e2e_common;
 
@@ -64,4 +65,26 @@ fn demo_prints_the_table_and_writes_pngs() {
         (overlay.width(), overlay.height()),
         (env.cfg.synthetic.width, env.cfg.synthetic.height)
     );
+}
+
+#[test]
+fn demo_refuses_a_prefix_with_a_running_service() {
+    let env = Env::new("demo-busy");
+    // Stands in for a `mosts run` publishing under the same prefix and root.
+    let _service = mosts::publish::Publisher::create(&env.cfg.publish).expect("publisher");
+    let o = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["demo", "--frames", "2", "--out"])
+        .arg(env.dir.path().join("out"))
+        .arg("--model")
+        .arg(&env.model)
+        .arg("--reference")
+        .arg(&env.reference)
+        .arg("--config")
+        .arg(&env.config_path)
+        .output()
+        .expect("run demo");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the demo must refuse: {stderr}");
+    assert!(stderr.contains("already publishing"), "{stderr}");
+    assert!(stderr.contains(&env.cfg.publish.prefix), "{stderr}");
 }

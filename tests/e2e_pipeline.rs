@@ -6,8 +6,9 @@
 //!
 //! * every published sequence number arrives, in order; the maps equal the recomputed ones; a
 //!   reference sent by a planner takes effect within one frame; SIGTERM drains and exits 0;
-//! * faults: an all-zero depth frame, a NaN IMU sample and a wrong-size image are flagged and the
-//!   next frame is processed; kill -9 of the service and a restart while the subscriber waits
+//! * faults: an all-zero depth frame, a NaN IMU sample, a wrong-size image and a malformed input
+//!   frame (header contradicting its payload) are flagged (rejected ones also counted in
+//!   `Status::frames_rejected`) and the next frame is processed; kill -9 of the service and a restart while the subscriber waits
 //!   (it keeps working without reopening); a subscriber killed while holding samples does not
 //!   stop the publisher.
 //!
@@ -257,7 +258,7 @@ fn bad_frames_are_flagged_and_the_next_is_processed() {
     seen.wait(&client, "a status reporting the rejected frame", |s| {
         s.statuses
             .iter()
-            .any(|st| st.header.has_flag(FLAG_INPUT_INVALID))
+            .any(|st| st.header.has_flag(FLAG_INPUT_INVALID) && st.frames_rejected == 1)
     });
     let h = send(&mut frame, &mut seen, &mut expected);
     assert!(
@@ -266,6 +267,33 @@ fn bad_frames_are_flagged_and_the_next_is_processed() {
         h.status_flags
     );
     assert!(!seen.images.contains_key(&1000));
+    cam.next_frame(&mut frame);
+    let h = send(&mut frame, &mut seen, &mut expected);
+    assert!(
+        !h.has_flag(FLAG_INPUT_INVALID),
+        "flags {:#x}",
+        h.status_flags
+    );
+    // A malformed input frame (its header claims a depth plane the payload does not hold):
+    // rejected by the shared-memory source, reported and counted the same way.
+    let statuses_before = seen.statuses.len();
+    let mut loan = writer.loan((64, 48), (64, 48)).expect("loan");
+    loan.header_mut().header.source_frame_id = 2000;
+    loan.header_mut().depth_width = 65;
+    loan.send().expect("send");
+    seen.wait(&client, "a status reporting the malformed frame", |s| {
+        s.statuses[statuses_before..]
+            .iter()
+            .any(|st| st.header.has_flag(FLAG_INPUT_INVALID) && st.frames_rejected == 2)
+    });
+    cam.next_frame(&mut frame);
+    let h = send(&mut frame, &mut seen, &mut expected);
+    assert!(
+        h.has_flag(FLAG_INPUT_INVALID),
+        "flags {:#x}",
+        h.status_flags
+    );
+    assert!(!seen.images.contains_key(&2000));
     cam.next_frame(&mut frame);
     let h = send(&mut frame, &mut seen, &mut expected);
     assert!(

@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use mosts::client::{Client, Wait};
-use mosts::ingest::{Frame, ImuSample, Next, Source};
+use mosts::ingest::{Frame, ImuSample, IngestError, Next, Source};
 use mosts::publish::camera::{CameraWriter, ShmSource};
 use mosts::publish::layout::{self, CELL_OCCUPIED};
 use mosts::publish::payload::fnv1a64;
@@ -287,8 +287,14 @@ fn camera_input_feeds_the_shm_source() {
     let mut bad = writer.loan((64, 48), (64, 48)).expect("loan");
     bad.header_mut().depth_width = 65;
     bad.send().expect("send");
-    assert_eq!(source.next_into(&mut frame).expect("idle"), Next::Idle);
+    match source.next_into(&mut frame) {
+        Err(IngestError::FrameRejected { reason, .. }) => {
+            assert!(reason.contains("depth 65x48"), "{reason}")
+        }
+        other => panic!("a malformed frame must be reported, got {other:?}"),
+    }
     assert_eq!(source.rejected_frames(), 1);
+    assert_eq!(source.next_into(&mut frame).expect("idle"), Next::Idle);
     writer.send_frame(&camera_frame(6, 32, 24)).expect("send");
     assert_eq!(source.next_into(&mut frame).expect("frame"), Next::Frame);
     assert_eq!(frame, camera_frame(6, 32, 24));

@@ -4,8 +4,10 @@
 //! played by `LoopSource`; the handover is lossless so every frame crosses every stage.
 //!
 //! The one exception is inside iceoryx2 0.10: each loaned sample boxes a 48-byte shared state
-//! (`Rc<ChunkMutInnerSharedState>`), on the publisher thread. The test allows exactly that (at
-//! most one small allocation per loan) there and nothing at all on the stage threads.
+//! (`Rc<ChunkMutInnerSharedState>`, `SampleMutUninit::new` -> `ChunkMutSharedState::new`, for
+//! every service type; no setting avoids it), on the threads that own ports: the publisher thread
+//! and the ground thread (obstacle grid and plane). The test allows exactly that (at most one
+//! small allocation per loan) there and nothing at all on the source and network threads.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -44,7 +46,7 @@ fn trace() {
 
 static ARMED: AtomicBool = AtomicBool::new(false);
 static COUNT: AtomicU64 = AtomicU64::new(0);
-/// Allocations made on the publisher thread (iceoryx2's ports live there).
+/// Allocations made on the threads that own iceoryx2 ports (publisher, ground).
 static PUBLISHER: AtomicU64 = AtomicU64::new(0);
 /// Largest publisher-thread allocation, bytes.
 static PUBLISHER_SIZE: AtomicU64 = AtomicU64::new(0);
@@ -55,7 +57,10 @@ fn on_publisher_thread() -> bool {
             return false;
         }
         g.set(true);
-        let yes = std::thread::current().name() == Some("mosts-publisher");
+        let yes = matches!(
+            std::thread::current().name(),
+            Some("mosts-publisher" | "mosts-ground")
+        );
         g.set(false);
         yes
     })
@@ -172,16 +177,19 @@ fn steady_state_allocates_nothing() {
         "{n} allocations in the stage threads during {frames} frames"
     );
     // iceoryx2 0.10 boxes one small shared state (`Rc<ChunkMutInnerSharedState>`) per loaned
-    // sample; that is all the publisher thread may allocate: at most 5 loans per frame
-    // (traversability image and grid, obstacle grid, ground plane, status), never a map buffer.
+    // sample; that is all the port-owning threads may allocate: at most 5 loans per frame
+    // (traversability image and grid and status on the publisher thread, obstacle grid and
+    // ground plane on the ground thread), never a map buffer.
     let size = PUBLISHER_SIZE.load(Ordering::SeqCst);
-    println!("publisher thread: {on_publisher} allocations of {size} bytes in {frames} frames");
+    println!(
+        "publisher and ground threads: {on_publisher} allocations of {size} bytes in {frames} frames"
+    );
     assert!(
         on_publisher <= 5 * (frames + 2),
-        "{on_publisher} allocations on the publisher thread in {frames} frames"
+        "{on_publisher} allocations on the publisher and ground threads in {frames} frames"
     );
     assert!(
         size <= 256,
-        "a {size}-byte allocation on the publisher thread"
+        "a {size}-byte allocation on the publisher or ground thread"
     );
 }

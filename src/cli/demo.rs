@@ -39,6 +39,25 @@ pub struct Args {
     /// of `--frames` frames and lossless handover.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// iceoryx2 service prefix. Default: `publish.prefix` of `--config` when it sets one other
+    /// than the service's `mosts/`, else `mosts-demo/`, so a demo never mixes its frames into a
+    /// `mosts run` on the same board (a prefix with a live publisher is refused).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
+/// The demo's own default service prefix.
+pub const DEMO_PREFIX: &str = "mosts-demo/";
+
+/// The prefix the demo publishes under (see [`Args::prefix`]).
+pub fn demo_prefix(arg: Option<&str>, configured: &str) -> String {
+    match arg {
+        Some(p) => p.to_string(),
+        None if configured != mosts::publish::PublishConfig::default().prefix => {
+            configured.to_string()
+        }
+        None => DEMO_PREFIX.to_string(),
+    }
 }
 
 /// The color images of the last frames a source delivered (for the overlay).
@@ -142,6 +161,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.synthetic.paced = false;
     cfg.synthetic.frames = args.frames.max(1);
     cfg.pipeline.lossless = true;
+    cfg.publish.prefix = demo_prefix(args.prefix.as_deref(), &cfg.publish.prefix);
+    let live = mosts::publish::services::live_publishers(
+        &cfg.publish,
+        layout::SERVICE_TRAVERSABILITY_IMAGE,
+    )
+    .context("checking for a running service")?;
+    if live > 0 {
+        anyhow::bail!(
+            "a mosts service is already publishing under prefix {:?} (iceoryx2 root {}): \
+             stop it or give the demo another --prefix",
+            cfg.publish.prefix,
+            cfg.publish.root_path
+        );
+    }
     let engine = load_engine(args.model.as_deref(), &cfg)?;
     let reference = load_reference(args.reference.as_deref(), &cfg)?;
     let recent: Recent = Arc::default();
@@ -229,4 +262,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("  {}", p.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_demo_never_takes_the_service_prefix_by_default() {
+        assert_eq!(demo_prefix(None, "mosts/"), DEMO_PREFIX);
+        assert_eq!(demo_prefix(None, "robot7/"), "robot7/");
+        assert_eq!(demo_prefix(Some("mine/"), "robot7/"), "mine/");
+    }
 }

@@ -42,6 +42,9 @@ pub struct OccupancyGrid {
     floor: Vec<u16>,
     log_odds: Vec<f32>,
     seen: Vec<bool>,
+    /// `update_grid` leaves `data` alone; the owner writes the cells where it wants them with
+    /// [`OccupancyGrid::cells_into`] (the service: straight into shared memory).
+    external_cells: bool,
 }
 
 impl OccupancyGrid {
@@ -62,16 +65,71 @@ impl OccupancyGrid {
             floor: vec![0; n],
             log_odds: vec![0.0; n],
             seen: vec![false; n],
+            external_cells: false,
         }
     }
 
     /// Forget every observation (all cells unknown).
     pub fn reset(&mut self) {
-        self.data.fill(UNKNOWN);
+        if !self.external_cells {
+            self.data.fill(UNKNOWN);
+        }
+        self.hits.fill(0);
+        self.floor.fill(0);
         self.log_odds.fill(0.0);
         self.seen.fill(false);
     }
 
+    /// With `on`, [`update_grid`] and [`reset`](Self::reset) stop writing [`data`](Self::data)
+    /// (it keeps its last content); [`cells_into`](Self::cells_into) renders the cells instead,
+    /// into a buffer the caller owns (the service's shared-memory loan: no copy of the map).
+    pub fn set_external_cells(&mut self, on: bool) {
+        self.external_cells = on;
+    }
+
+    /// The cells of the current state (what `update_grid` writes into `data`), into `dst`
+    /// (`width * height` cells, same layout). Does not change the state.
+    pub fn cells_into(&self, cfg: &GridConfig, dst: &mut [i8]) {
+        let min_hits = cfg.min_hits.min(u16::MAX as u32) as u16;
+        if cfg.fusion {
+            for ((o, &l), &seen) in dst.iter_mut().zip(&self.log_odds).zip(&self.seen) {
+                *o = fused_cell(seen, l, cfg);
+            }
+        } else {
+            for ((o, &h), &f) in dst.iter_mut().zip(&self.hits).zip(&self.floor) {
+                *o = frame_cell(h, f, min_hits);
+            }
+        }
+    }
+}
+
+/// A cell from this frame's counts alone.
+#[inline]
+fn frame_cell(hits: u16, floor: u16, min_hits: u16) -> i8 {
+    if hits >= min_hits {
+        OCCUPIED
+    } else if floor > 0 {
+        FREE
+    } else {
+        UNKNOWN
+    }
+}
+
+/// A cell from its fused log-odds.
+#[inline]
+fn fused_cell(seen: bool, l: f32, cfg: &GridConfig) -> i8 {
+    if !seen {
+        UNKNOWN
+    } else if l > cfg.occupied_threshold {
+        OCCUPIED
+    } else if l < cfg.free_threshold {
+        FREE
+    } else {
+        UNKNOWN
+    }
+}
+
+impl OccupancyGrid {
     /// The cell holding floor-frame point (x forward, y left), if inside.
     #[inline]
     pub fn cell_of(&self, x: f32, y: f32) -> Option<usize> {
@@ -173,14 +231,10 @@ pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput
     }
     let min_hits = cfg.min_hits.min(u16::MAX as u32) as u16;
     if !cfg.fusion {
-        for ((o, &h), &f) in grid.data.iter_mut().zip(&grid.hits).zip(&grid.floor) {
-            *o = if h >= min_hits {
-                OCCUPIED
-            } else if f > 0 {
-                FREE
-            } else {
-                UNKNOWN
-            };
+        if !grid.external_cells {
+            for ((o, &h), &f) in grid.data.iter_mut().zip(&grid.hits).zip(&grid.floor) {
+                *o = frame_cell(h, f, min_hits);
+            }
         }
         return;
     }
@@ -196,16 +250,9 @@ pub fn update_grid(grid: &mut OccupancyGrid, cfg: &GridConfig, input: &GridInput
             grid.log_odds[i] = (grid.log_odds[i] + delta).clamp(cfg.log_odds_min, cfg.log_odds_max);
             grid.seen[i] = true;
         }
-        let l = grid.log_odds[i];
-        grid.data[i] = if !grid.seen[i] {
-            UNKNOWN
-        } else if l > cfg.occupied_threshold {
-            OCCUPIED
-        } else if l < cfg.free_threshold {
-            FREE
-        } else {
-            UNKNOWN
-        };
+        if !grid.external_cells {
+            grid.data[i] = fused_cell(grid.seen[i], grid.log_odds[i], cfg);
+        }
     }
 }
 
@@ -224,6 +271,76 @@ mod tests {
         assert!((f.cross(l) - u).length() < 1e-5);
         assert!(f.z > 0.9); // forward is roughly the optical axis
         assert!(l.x < -0.9); // left is the camera's -x
+    }
+
+    #[test]
+    fn external_cells_equal_the_grid_data() {
+        // A level camera 0.5 m above the floor looking forward, a floor with a box on it.
+        let (w, h) = (64usize, 48usize);
+        let k = crate::ingest::Intrinsics {
+            fx: 40.0,
+            fy: 40.0,
+            cx: 32.0,
+            cy: 24.0,
+            width: w as u32,
+            height: h as u32,
+        };
+        let rays = RayTables::new(&k);
+        let mut depth = vec![0u16; w * h];
+        let mut labels = vec![Label::NoDepth as u8; w * h];
+        for v in 14..h {
+            for u in 0..w {
+                let i = v * w + u;
+                if v >= 30 {
+                    // Floor: z = d / yn for a level camera.
+                    let yn = (v as f32 + 0.5 - 24.0) / 40.0;
+                    depth[i] = (500.0 / yn) as u16;
+                    labels[i] = Label::Ground as u8;
+                } else if (20..30).contains(&u) {
+                    // A box face 2.5 m ahead, up to 0.5 m above the floor.
+                    depth[i] = 2500;
+                    labels[i] = Label::Obstacle as u8;
+                }
+            }
+        }
+        let plane = Plane {
+            normal: Vec3::new(0.0, -1.0, 0.0),
+            d: 0.5,
+        };
+        let input = GridInput {
+            depth: &depth,
+            scale_m: 0.001,
+            rays: &rays,
+            labels: &labels,
+            plane: &plane,
+        };
+        for fusion in [false, true] {
+            let cfg = GridConfig {
+                fusion,
+                stride_px: 1,
+                ..GridConfig::default()
+            };
+            let mut inner = OccupancyGrid::new(&cfg);
+            let mut outer = OccupancyGrid::new(&cfg);
+            outer.set_external_cells(true);
+            let mut cells = vec![0i8; outer.data.len()];
+            for _ in 0..3 {
+                update_grid(&mut inner, &cfg, &input);
+                update_grid(&mut outer, &cfg, &input);
+                outer.cells_into(&cfg, &mut cells);
+                assert_eq!(cells, inner.data, "fusion {fusion}");
+            }
+            let (_, free, occupied) = inner.census();
+            assert!(
+                free > 0 && occupied > 0,
+                "fusion {fusion}: {free} {occupied}"
+            );
+            assert!(outer.data.iter().all(|&c| c == UNKNOWN), "data left alone");
+            inner.reset();
+            outer.reset();
+            outer.cells_into(&cfg, &mut cells);
+            assert_eq!(cells, inner.data, "fusion {fusion}, after reset");
+        }
     }
 
     #[test]

@@ -53,6 +53,16 @@ pub enum IngestError {
     /// A source's configuration is out of range.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    /// One input frame was malformed and skipped; the source stays usable and the next call may
+    /// deliver a frame (live sources: the camera input service). The pipeline flags it
+    /// (`FLAG_INPUT_INVALID`) and counts it, never stops.
+    #[error("{input}: frame rejected: {reason}")]
+    FrameRejected {
+        /// The source (service name).
+        input: String,
+        /// What is wrong, with the offending values.
+        reason: String,
+    },
 }
 
 /// What a call to [`Source::next_into`] produced.

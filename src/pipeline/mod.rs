@@ -2,27 +2,31 @@
 //!
 //! ```text
 //!  source ──slot──▶ ground ──slot──▶ network ──slot──▶ publisher (fusion, bird's-eye, iceoryx2)
-//!                     └──────────────slot (obstacle grid + plane)──────▲
+//!                     └─▶ iceoryx2 (obstacle grid + plane, own ports)
 //! ```
 //!
 //! * **source** reads frames ([`crate::ingest::Source`]) into recycled [`Frame`] buffers.
-//! * **ground** runs [`GroundStage`]; it hands the obstacle grid and plane to the publisher at once
-//!   (published before the network runs) and the labels, depth and 256x256 masked image to the
-//!   network.
+//! * **ground** runs [`GroundStage`]; it publishes the obstacle grid (cells rendered straight
+//!   into the shared-memory loan) and plane itself, before the network runs, through a
+//!   [`GroundPublisher`](crate::publish::GroundPublisher) of its own, and hands the labels, depth
+//!   and 256x256 masked image to the network.
 //! * **network** runs the MOSTS engine on the masked image against the cached reference(s); a
 //!   new reference (from a planner, via the publisher thread) takes effect on its next frame.
-//! * **publisher** owns the iceoryx2 [`Publisher`](crate::publish::Publisher) (ports are not
-//!   `Send`), fuses geometry and texture straight into the loaned traversability image, projects
-//!   the bird's-eye grid straight into its loan, publishes status, and receives references.
+//! * **publisher** owns the other iceoryx2 ports ([`Publisher`](crate::publish::Publisher); ports
+//!   are not `Send`), fuses geometry and texture straight into the loaned traversability image,
+//!   projects the bird's-eye grid straight into its loan, publishes status, and receives
+//!   references.
 //!
 //! Every slot holds one item; a stage that is slower than its producer gets the newest frame and
 //! the stale one is dropped and counted (`Status::drops`, per stage). In lossless mode
 //! (`pipeline.lossless`, the demo) producers wait instead. All buffers exist after
 //! [`Pipeline::start`]; the steady state allocates nothing (`tests/pipeline_alloc.rs`).
 
+pub mod affinity;
 pub mod birdseye;
 pub mod fusion;
 pub mod looped;
+mod publisher;
 pub mod slot;
 pub mod stages;
 pub mod stats;
@@ -58,6 +62,15 @@ pub struct PipelineConfig {
     pub source_timeout_ms: u32,
     /// Period of the systemd `STATUS=` line and the log line of `mosts run`, seconds.
     pub report_interval_s: f32,
+    /// With `network_cpus` and `stage_cpus` both empty and at least 2 cores: pin the network
+    /// thread to the last core and the source, ground and publisher threads to the others, so
+    /// they never preempt the network (best effort, see `pipeline::affinity`).
+    pub auto_affinity: bool,
+    /// Cores the network thread may run on (empty: `auto_affinity` decides).
+    pub network_cpus: Vec<usize>,
+    /// Cores the source, ground and publisher threads may run on (empty: `auto_affinity`
+    /// decides).
+    pub stage_cpus: Vec<usize>,
 }
 
 impl Default for PipelineConfig {
@@ -69,6 +82,9 @@ impl Default for PipelineConfig {
             publish_probability: true,
             source_timeout_ms: 100,
             report_interval_s: 5.0,
+            auto_affinity: false,
+            network_cpus: Vec::new(),
+            stage_cpus: Vec::new(),
         }
     }
 }
@@ -100,9 +116,21 @@ impl PipelineConfig {
             0.1,
             3600.0,
         )?;
+        for (key, cores) in [
+            ("pipeline.network_cpus", &self.network_cpus),
+            ("pipeline.stage_cpus", &self.stage_cpus),
+        ] {
+            for &c in cores {
+                check_range(key, c, 0, MAX_CORE)?;
+            }
+        }
         Ok(())
     }
 }
+
+/// Largest core number accepted in `pipeline.network_cpus` / `stage_cpus` (the size of a Linux
+/// CPU set, minus one).
+const MAX_CORE: usize = 1023;
 
 /// Errors that stop the pipeline (per-frame conditions are status flags, never errors).
 #[derive(Debug, thiserror::Error)]
@@ -178,6 +206,22 @@ pub struct Shared {
     pub status: Mutex<Status>,
 }
 
+impl Shared {
+    /// Count a per-frame publish failure; log the first and every 100th.
+    pub fn publish_failed(&self, e: PublishError) {
+        let n = self.publish_errors.fetch_add(1, Ordering::Relaxed) + 1;
+        if n == 1 || n.is_multiple_of(100) {
+            log::warn!("publish failed ({n} failures): {e}");
+        }
+    }
+
+    /// Count one rejected input frame and remember its flags for the next status report.
+    pub fn reject(&self, flags: u32) {
+        self.frames_rejected.fetch_add(1, Ordering::Relaxed);
+        self.rejected_flags.fetch_or(flags, Ordering::Relaxed);
+    }
+}
+
 /// A running pipeline.
 pub struct Pipeline {
     shared: Arc<Shared>,
@@ -228,9 +272,14 @@ impl Pipeline {
         let (tx, rx) = std::sync::mpsc::channel();
         let mut first = Frame::default();
         let parts = stages::Parts::new(cfg, &shared);
+        let plan = affinity::Plan::for_this_machine(&cfg.pipeline);
         let publisher_thread = {
             let p = parts.publisher_part(cfg, &shared);
-            spawn("publisher", move || p.run(tx))?
+            let cores = plan.stages.clone();
+            spawn("publisher", move || {
+                affinity::pin_current("publisher", &cores);
+                p.run(tx)
+            })?
         };
         match rx.recv() {
             Ok(Ok(())) => {}
@@ -257,6 +306,12 @@ impl Pipeline {
                 Ok(Next::Frame) => break Ok(true),
                 Ok(Next::End) => break Ok(false),
                 Ok(Next::Idle) => continue,
+                Err(IngestError::FrameRejected { input, reason }) => {
+                    // A malformed first frame does not stop the service: wait for a good one.
+                    log::warn!("{input}: frame rejected before the first frame: {reason}");
+                    shared.reject(crate::publish::layout::FLAG_INPUT_INVALID);
+                    parts.ring();
+                }
                 Err(e) => break Err(e),
             }
         };
@@ -287,9 +342,49 @@ impl Pipeline {
         let ground = parts.ground_part(cfg, stage, &k);
         let network = parts.network_part(engine, reference);
         let source_part = parts.source_part(source, first, stop);
-        threads.push(("network", spawn("network", move || network.run())?));
-        threads.push(("ground", spawn("ground", move || ground.run())?));
-        threads.push(("source", spawn("source", move || source_part.run())?));
+        let cores = plan.network.clone();
+        threads.push((
+            "network",
+            spawn("network", move || {
+                affinity::pin_current("network", &cores);
+                network.run()
+            })?,
+        ));
+        // The ground thread opens its own ports (obstacle grid, plane) before frames flow.
+        let (tx, rx) = std::sync::mpsc::channel();
+        let cores = plan.stages.clone();
+        let ground_thread = spawn("ground", move || {
+            affinity::pin_current("ground", &cores);
+            ground.run(tx)
+        })?;
+        match rx.recv() {
+            Ok(Ok(())) => threads.push(("ground", ground_thread)),
+            Ok(Err(e)) => {
+                let _ = ground_thread.join();
+                abort(threads, &parts);
+                return Err(e);
+            }
+            Err(_) => {
+                let e = join_err("ground", ground_thread);
+                abort(threads, &parts);
+                return Err(e);
+            }
+        }
+        let cores = plan.stages.clone();
+        threads.push((
+            "source",
+            spawn("source", move || {
+                affinity::pin_current("source", &cores);
+                source_part.run()
+            })?,
+        ));
+        if plan != affinity::Plan::default() {
+            log::info!(
+                "threads pinned: network to cores {:?}, source / ground / publisher to {:?}",
+                plan.network,
+                plan.stages
+            );
+        }
         Ok(Self {
             shared,
             threads,

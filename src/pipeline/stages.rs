@@ -1,4 +1,5 @@
-//! The four stage threads of [`super::Pipeline`] and the packets they hand over.
+//! The source, ground and network stage threads of [`super::Pipeline`] and the packets they hand
+//! over (the publisher thread is in `publisher.rs`).
 //!
 //! Every packet is a reusable buffer: a producer overwrites it (`clear` + `extend_from_slice`
 //! into capacity kept from earlier frames) and swaps it through a [`Slot`]. Each function here is
@@ -10,21 +11,16 @@ use std::sync::mpsc::Sender;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::birdseye::BirdsEye;
-use super::fusion::{fuse_geometry_only, quantize_probabilities, ProbUpsampler};
+use super::publisher::PublisherThread;
 use super::slot::{Bell, Slot, Take};
-use super::stats::StageStats;
-use super::{PipelineConfig, PipelineError, Shared, StartReference, IDLE_WAIT};
-use crate::cloud::{GroundOutput, GroundStage, GroundStatus, Plane};
+use super::{PipelineError, Shared, StartReference};
+use crate::cloud::{GridConfig, GroundOutput, GroundStage, GroundStatus, Plane};
 use crate::config::Config;
-use crate::ingest::{Frame, Intrinsics, Next, RgbImage, Source};
+use crate::ingest::{Frame, IngestError, Intrinsics, Next, RgbImage, Source};
 use crate::nn::{Engine, NnError};
-use crate::publish::layout::{self, *};
-use crate::publish::payload::{fnv1a64, STAGES};
+use crate::publish::layout::*;
 use crate::publish::services::monotonic_ns;
-use crate::publish::{
-    FrameHeader, GridGeometry, GridKind, GroundPlane, PublishConfig, Publisher, Status,
-};
+use crate::publish::{FrameHeader, GroundPlane, GroundPublisher, PublishConfig};
 
 /// Source -> ground.
 #[derive(Debug, Default)]
@@ -54,19 +50,6 @@ pub struct FrameMeta {
     pub source_ms: f32,
     /// Ground stage latency, ms.
     pub ground_ms: f32,
-}
-
-/// Ground -> publisher: the obstacle grid and plane, published before the network runs.
-#[derive(Debug, Default)]
-pub struct ObstaclePacket {
-    /// Frame facts.
-    pub meta: FrameMeta,
-    /// Obstacle grid cells.
-    pub cells: Vec<i8>,
-    /// Grid geometry.
-    pub geometry: Option<GridGeometry>,
-    /// Ground plane payload.
-    pub plane: GroundPlane,
 }
 
 /// Ground -> network (-> publisher inside [`TravPacket`]).
@@ -120,7 +103,7 @@ pub struct RefPacket {
     pub rgb: Vec<u8>,
 }
 
-fn copy_into<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
+pub(super) fn copy_into<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
     dst.clear();
     dst.extend_from_slice(src);
 }
@@ -168,7 +151,6 @@ pub fn cache_reference(engine: &mut Engine, reference: &StartReference) -> Resul
 pub(super) struct Parts {
     frames: Arc<Slot<FramePacket>>,
     ground: Arc<Slot<GroundPacket>>,
-    obstacles: Arc<Slot<ObstaclePacket>>,
     trav: Arc<Slot<TravPacket>>,
     refs: Arc<Slot<RefPacket>>,
     bell: Arc<Bell>,
@@ -182,7 +164,6 @@ impl Parts {
         Self {
             frames: Arc::new(Slot::new(FramePacket::default(), l, None)),
             ground: Arc::new(Slot::new(GroundPacket::default(), l, None)),
-            obstacles: Arc::new(Slot::new(ObstaclePacket::default(), l, Some(bell.clone()))),
             trav: Arc::new(Slot::new(TravPacket::default(), l, Some(bell.clone()))),
             // References: latest wins always (a newer reference replaces an unused older one).
             refs: Arc::new(Slot::new(RefPacket::default(), false, None)),
@@ -191,10 +172,14 @@ impl Parts {
         }
     }
 
+    /// Wake the publisher (a rejected frame to report).
+    pub(super) fn ring(&self) {
+        self.bell.ring();
+    }
+
     pub(super) fn close_all(&self) {
         self.frames.close();
         self.ground.close();
-        self.obstacles.close();
         self.trav.close();
         self.refs.close();
     }
@@ -211,6 +196,7 @@ impl Parts {
             out: self.frames.clone(),
             stop,
             shared_stop: Some(self.shared.clone()),
+            bell: self.bell.clone(),
         }
     }
 
@@ -220,13 +206,17 @@ impl Parts {
         stage: GroundStage,
         k: &Intrinsics,
     ) -> GroundThread {
+        let mut output = GroundOutput::new(&cfg.ground, k);
+        // The grid cells are rendered straight into the shared-memory loan.
+        output.grid.set_external_cells(true);
         GroundThread {
             shared: self.shared.clone(),
-            output: GroundOutput::new(&cfg.ground, k),
+            publish: cfg.publish.clone(),
+            grid: cfg.ground.grid.clone(),
+            output,
             stage,
             input: self.frames.clone(),
             to_network: self.ground.clone(),
-            to_publisher: self.obstacles.clone(),
             bell: self.bell.clone(),
         }
     }
@@ -254,7 +244,6 @@ impl Parts {
             shared: shared.clone(),
             frames: self.frames.clone(),
             ground: self.ground.clone(),
-            obstacles: self.obstacles.clone(),
             trav: self.trav.clone(),
             refs: self.refs.clone(),
             bell: self.bell.clone(),
@@ -269,6 +258,7 @@ pub(super) struct SourceStage {
     out: Arc<Slot<FramePacket>>,
     stop: Arc<AtomicBool>,
     shared_stop: Option<Arc<Shared>>,
+    bell: Arc<Bell>,
 }
 
 impl SourceStage {
@@ -302,9 +292,14 @@ impl SourceStage {
                             log::warn!("source {}: {e} ({errors} errors)", self.source.info().name);
                         }
                         if let Some(s) = &self.shared_stop {
-                            s.frames_rejected.fetch_add(1, Ordering::Relaxed);
+                            s.reject(FLAG_INPUT_INVALID);
+                            self.bell.ring();
                         }
-                        std::thread::sleep(Duration::from_millis(10));
+                        // One malformed frame: go on with the next at once. Any other error may
+                        // persist: do not spin on it.
+                        if !matches!(e, IngestError::FrameRejected { .. }) {
+                            std::thread::sleep(Duration::from_millis(10));
+                        }
                         continue;
                     }
                 }
@@ -329,14 +324,15 @@ impl SourceStage {
     }
 }
 
-/// The ground thread.
+/// The ground thread; it publishes the obstacle grid and plane itself.
 pub(super) struct GroundThread {
     shared: Arc<Shared>,
+    publish: PublishConfig,
+    grid: GridConfig,
     stage: GroundStage,
     output: GroundOutput,
     input: Arc<Slot<FramePacket>>,
     to_network: Arc<Slot<GroundPacket>>,
-    to_publisher: Arc<Slot<ObstaclePacket>>,
     bell: Arc<Bell>,
 }
 
@@ -348,16 +344,48 @@ pub fn pitch_roll(g: glam::Vec3) -> (f32, f32) {
 }
 
 impl GroundThread {
-    pub(super) fn run(mut self) -> Result<(), PipelineError> {
+    /// Create the obstacle grid / plane publisher on this thread (ports are not `Send`), report
+    /// on `ready`, then serve.
+    pub(super) fn run(
+        mut self,
+        ready: Sender<Result<(), PipelineError>>,
+    ) -> Result<(), PipelineError> {
+        let publisher = match GroundPublisher::create(&self.publish) {
+            Ok(p) => {
+                let _ = ready.send(Ok(()));
+                p
+            }
+            Err(e) => {
+                self.close();
+                let _ = ready.send(Err(e.into()));
+                return Ok(());
+            }
+        };
+        self.serve(&publisher);
+        self.close();
+        Ok(())
+    }
+
+    fn close(&self) {
+        self.input.close();
+        self.to_network.close();
+    }
+
+    fn serve(&mut self, publisher: &GroundPublisher) {
         let mut pkt = FramePacket::default();
         let mut gp = GroundPacket::default();
-        let mut op = ObstaclePacket::default();
         let mut pending = 0u32;
         let mut rejected = 0u64;
         loop {
-            match self.input.take(&mut pkt, Duration::from_millis(200)) {
+            match self.input.take(&mut pkt, Duration::from_millis(100)) {
                 Take::Item => {}
-                Take::Empty => continue,
+                Take::Empty => {
+                    // Idle source: serve late-joining subscribers their history.
+                    if let Err(e) = publisher.update_connections() {
+                        log::warn!("{e}");
+                    }
+                    continue;
+                }
                 Take::Closed => break,
             }
             let f = &pkt.frame;
@@ -375,10 +403,7 @@ impl GroundThread {
                     log::warn!("frame {} rejected: {e} ({rejected} rejected)", f.seq);
                 }
                 pending |= flags | FLAG_INPUT_INVALID;
-                self.shared.frames_rejected.fetch_add(1, Ordering::Relaxed);
-                self.shared
-                    .rejected_flags
-                    .fetch_or(flags | FLAG_INPUT_INVALID, Ordering::Relaxed);
+                self.shared.reject(flags | FLAG_INPUT_INVALID);
                 self.bell.ring();
                 continue;
             }
@@ -392,29 +417,9 @@ impl GroundThread {
                 source_ms: pkt.source_ms,
                 ground_ms: out.timings.total_ns as f32 * 1e-6,
             };
-            // Obstacle grid and plane first: the publisher sends them at once.
-            op.meta = meta;
-            copy_into(&mut op.cells, &out.grid.data);
-            op.geometry = Some(super::birdseye::grid_geometry(&out.grid));
-            let (pitch, roll) = pitch_roll(out.gravity);
-            let plane = out.plane.unwrap_or(Plane {
-                normal: glam::Vec3::ZERO,
-                d: 0.0,
-            });
-            op.plane = GroundPlane {
-                header: FrameHeader::new(f.seq, f.capture_ns),
-                normal: plane.normal.to_array(),
-                d_m: plane.d,
-                pitch_rad: pitch,
-                roll_rad: roll,
-                camera_height_m: plane.d,
-                inliers: out.counts.inliers as u32,
-                points: out.counts.candidates as u32,
-                reserved: 0,
-            };
-            if !self.to_publisher.put(&mut op) {
-                break;
-            }
+            // Obstacle grid and plane first, before the network runs: the cells are rendered
+            // straight into the loan (no map is copied), the plane is sent by value.
+            self.publish_obstacles(publisher, &meta);
             gp.meta = meta;
             copy_into(&mut gp.labels, &out.labels);
             copy_into(&mut gp.depth, &f.depth.data);
@@ -428,10 +433,46 @@ impl GroundThread {
                 break;
             }
         }
-        self.input.close();
-        self.to_network.close();
-        self.to_publisher.close();
-        Ok(())
+    }
+
+    fn publish_obstacles(&self, publisher: &GroundPublisher, m: &FrameMeta) {
+        let out = &self.output;
+        let geometry = super::birdseye::grid_geometry(&out.grid);
+        match publisher.loan_obstacle_grid(&geometry) {
+            Ok(mut loan) => {
+                let fh = loan.frame_mut();
+                fh.source_frame_id = m.seq;
+                fh.capture_ns = m.capture_ns;
+                fh.status_flags = m.flags;
+                // The obstacle grid does not depend on the reference: report none.
+                out.grid.cells_into(&self.grid, loan.data_mut());
+                if let Err(e) = loan.send() {
+                    self.shared.publish_failed(e);
+                }
+            }
+            Err(e) => self.shared.publish_failed(e),
+        }
+        let (pitch, roll) = pitch_roll(out.gravity);
+        let plane = out.plane.unwrap_or(Plane {
+            normal: glam::Vec3::ZERO,
+            d: 0.0,
+        });
+        let mut header = FrameHeader::new(m.seq, m.capture_ns);
+        header.status_flags = m.flags;
+        let payload = GroundPlane {
+            header,
+            normal: plane.normal.to_array(),
+            d_m: plane.d,
+            pitch_rad: pitch,
+            roll_rad: roll,
+            camera_height_m: plane.d,
+            inliers: out.counts.inliers as u32,
+            points: out.counts.candidates as u32,
+            reserved: 0,
+        };
+        if let Err(e) = publisher.publish_ground_plane(&payload) {
+            self.shared.publish_failed(e);
+        }
     }
 }
 
@@ -533,332 +574,5 @@ impl NetworkThread {
         self.input.close();
         self.out.close();
         Ok(())
-    }
-}
-
-/// The publisher thread (owns the iceoryx2 ports).
-pub(super) struct PublisherThread {
-    publish: PublishConfig,
-    pipeline: PipelineConfig,
-    grid: crate::cloud::GridConfig,
-    threshold: f32,
-    shared: Arc<Shared>,
-    frames: Arc<Slot<FramePacket>>,
-    ground: Arc<Slot<GroundPacket>>,
-    obstacles: Arc<Slot<ObstaclePacket>>,
-    trav: Arc<Slot<TravPacket>>,
-    refs: Arc<Slot<RefPacket>>,
-    bell: Arc<Bell>,
-}
-
-/// Buffers and tables of the publisher thread, built with the first frame.
-struct Fusion {
-    up: ProbUpsampler,
-    birdseye: BirdsEye,
-}
-
-struct Reporter {
-    stats: StageStats,
-    last_report: Instant,
-    published_at_report: u64,
-    last_flags: u32,
-    drops_seen: u64,
-    last: FrameMeta,
-    reference: (u64, u64),
-    rejected_seen: u64,
-}
-
-impl PublisherThread {
-    pub(super) fn run(self, ready: Sender<Result<(), PipelineError>>) -> Result<(), PipelineError> {
-        let publisher = match Publisher::create(&self.publish) {
-            Ok(p) => {
-                let _ = ready.send(Ok(()));
-                p
-            }
-            Err(e) => {
-                self.close();
-                let _ = ready.send(Err(e.into()));
-                return Ok(());
-            }
-        };
-        let r = self.serve(&publisher);
-        self.close();
-        self.shared.finished.store(true, Ordering::Relaxed);
-        r
-    }
-
-    fn close(&self) {
-        self.frames.close();
-        self.ground.close();
-        self.obstacles.close();
-        self.trav.close();
-        self.refs.close();
-    }
-
-    fn serve(&self, publisher: &Publisher) -> Result<(), PipelineError> {
-        let mut op = ObstaclePacket::default();
-        let mut tp = TravPacket::default();
-        let mut rp = RefPacket {
-            rgb: Vec::with_capacity(
-                (layout::MAX_IMAGE_WIDTH * layout::MAX_IMAGE_HEIGHT * 3) as usize,
-            ),
-            ..RefPacket::default()
-        };
-        let mut fusion: Option<Fusion> = None;
-        let mut rep = Reporter {
-            stats: StageStats::new(self.pipeline.latency_window_frames),
-            last_report: Instant::now(),
-            published_at_report: 0,
-            last_flags: 0,
-            drops_seen: 0,
-            last: FrameMeta::default(),
-            reference: (0, 0),
-            rejected_seen: 0,
-        };
-        let (mut obstacles_open, mut trav_open) = (true, true);
-        let mut idle_since = Instant::now();
-        while obstacles_open || trav_open {
-            let mut worked = false;
-            match self.obstacles.try_take(&mut op) {
-                Take::Item => {
-                    worked = true;
-                    self.publish_obstacles(publisher, &op);
-                }
-                Take::Closed => obstacles_open = false,
-                Take::Empty => {}
-            }
-            match self.trav.try_take(&mut tp) {
-                Take::Item => {
-                    worked = true;
-                    self.receive_reference(publisher, &mut rp);
-                    self.publish_traversability(publisher, &mut tp, &mut fusion, &mut rep);
-                }
-                Take::Closed => trav_open = false,
-                Take::Empty => {}
-            }
-            if worked {
-                idle_since = Instant::now();
-                continue;
-            }
-            self.receive_reference(publisher, &mut rp);
-            let rejected = self.shared.frames_rejected.load(Ordering::Relaxed);
-            if rejected != rep.rejected_seen {
-                // A rejected input frame produces no outputs: report it on the status at once.
-                rep.rejected_seen = rejected;
-                self.report(publisher, &mut rep, false);
-            }
-            if idle_since.elapsed() > Duration::from_millis(100) {
-                if let Err(e) = publisher.update_connections() {
-                    log::warn!("{e}");
-                }
-                idle_since = Instant::now();
-            }
-            if obstacles_open || trav_open {
-                self.bell.wait(IDLE_WAIT);
-            }
-        }
-        // The drain is over: one last status with the final counters.
-        self.report(publisher, &mut rep, true);
-        Ok(())
-    }
-
-    fn receive_reference(&self, publisher: &Publisher, rp: &mut RefPacket) {
-        match publisher.try_receive_reference() {
-            Ok(Some(r)) => {
-                let h = *r.header();
-                rp.id = h.header.reference_id;
-                rp.width = h.width;
-                rp.height = h.height;
-                copy_into(&mut rp.rgb, r.rgb());
-                rp.hash = fnv1a64(&rp.rgb);
-                drop(r);
-                self.refs.put(rp);
-            }
-            Ok(None) => {}
-            Err(e) => log::warn!("{e}"),
-        }
-    }
-
-    fn failed(&self, e: crate::publish::PublishError) {
-        let n = self.shared.publish_errors.fetch_add(1, Ordering::Relaxed) + 1;
-        if n == 1 || n.is_multiple_of(100) {
-            log::warn!("publish failed ({n} failures): {e}");
-        }
-    }
-
-    fn publish_obstacles(&self, publisher: &Publisher, op: &ObstaclePacket) {
-        let Some(geometry) = op.geometry else { return };
-        let m = &op.meta;
-        match publisher.loan_grid(GridKind::Obstacles, &geometry) {
-            Ok(mut loan) => {
-                let fh = loan.frame_mut();
-                fh.source_frame_id = m.seq;
-                fh.capture_ns = m.capture_ns;
-                fh.status_flags = m.flags;
-                // The obstacle grid does not depend on the reference: report none.
-                loan.data_mut().copy_from_slice(&op.cells);
-                if let Err(e) = loan.send() {
-                    self.failed(e);
-                }
-            }
-            Err(e) => self.failed(e),
-        }
-        let mut plane = op.plane;
-        plane.header.status_flags = m.flags;
-        if let Err(e) = publisher.publish_ground_plane(&plane) {
-            self.failed(e);
-        }
-    }
-
-    fn total_drops(&self) -> u64 {
-        self.shared.source_gaps.load(Ordering::Relaxed)
-            + self.frames.drops()
-            + self.ground.drops()
-            + self.trav.drops()
-    }
-
-    fn publish_traversability(
-        &self,
-        publisher: &Publisher,
-        tp: &mut TravPacket,
-        fusion: &mut Option<Fusion>,
-        rep: &mut Reporter,
-    ) {
-        let t0 = Instant::now();
-        let g = &tp.ground;
-        let k = g.intrinsics;
-        let n = (k.width as usize) * (k.height as usize);
-        if g.labels.len() != n || g.depth.len() != n {
-            return;
-        }
-        let net = tp.net;
-        let rebuild = fusion
-            .as_ref()
-            .is_none_or(|f| f.up.size() != (k.width, k.height) || (net > 0 && f.up.net() != net));
-        if rebuild {
-            *fusion = Some(Fusion {
-                up: ProbUpsampler::new(k.width, k.height, net.max(1)),
-                birdseye: BirdsEye::new(&k, &self.grid),
-            });
-        }
-        let Some(fu) = fusion.as_mut() else { return };
-        let drops = self.total_drops();
-        let mut flags = g.meta.flags;
-        if drops > rep.drops_seen {
-            flags |= FLAG_FRAMES_DROPPED;
-        }
-        rep.drops_seen = drops;
-        let with_prob = net > 0 && self.pipeline.publish_probability;
-        let prob_dims = with_prob.then_some((net, net));
-        let mut fusion_ns = 0u64;
-        let mut image =
-            match publisher.loan_traversability_image(k.width, k.height, prob_dims, self.threshold)
-            {
-                Ok(l) => l,
-                Err(e) => return self.failed(e),
-            };
-        let geometry = *fu.birdseye.geometry();
-        let mut grid = match publisher.loan_grid(GridKind::Traversability, &geometry) {
-            Ok(l) => l,
-            Err(e) => return self.failed(e),
-        };
-        for fh in [image.frame_mut(), grid.frame_mut()] {
-            fh.source_frame_id = g.meta.seq;
-            fh.capture_ns = g.meta.capture_ns;
-            fh.status_flags = flags;
-            fh.reference_id = tp.reference_id;
-            fh.reference_hash = tp.reference_hash;
-        }
-        {
-            let tf = Instant::now();
-            let (classes, probs) = image.planes_mut();
-            if net > 0 {
-                fu.up.fuse(&g.labels, &tp.prob, self.threshold, classes);
-                if with_prob {
-                    quantize_probabilities(&tp.prob, probs);
-                }
-            } else {
-                fuse_geometry_only(&g.labels, classes);
-            }
-            fu.birdseye.project(
-                classes,
-                &g.depth,
-                g.scale_m,
-                g.plane.as_ref(),
-                grid.data_mut(),
-            );
-            fusion_ns += tf.elapsed().as_nanos() as u64;
-        }
-        if let Err(e) = image.send() {
-            self.failed(e);
-        }
-        if let Err(e) = grid.send() {
-            self.failed(e);
-        }
-        let publish_ms = (t0.elapsed().as_nanos() as u64).saturating_sub(fusion_ns) as f32 * 1e-6;
-        let e2e_ms = monotonic_ns().saturating_sub(g.meta.t_source_ns) as f32 * 1e-6;
-        let s = &mut rep.stats;
-        s.record(STAGE_SOURCE, g.meta.source_ms);
-        s.record(STAGE_GROUND, g.meta.ground_ms);
-        s.record(STAGE_NETWORK, tp.network_ms);
-        s.record(STAGE_FUSION, fusion_ns as f32 * 1e-6);
-        s.record(STAGE_PUBLISH, publish_ms);
-        s.record(STAGE_END_TO_END, e2e_ms);
-        rep.last_flags = flags;
-        rep.last = g.meta;
-        rep.reference = (tp.reference_id, tp.reference_hash);
-        self.shared.frames_published.fetch_add(1, Ordering::Relaxed);
-        let due =
-            rep.last_report.elapsed().as_millis() as u64 >= self.pipeline.status_interval_ms as u64;
-        if due {
-            self.report(publisher, rep, false);
-        }
-    }
-
-    fn report(&self, publisher: &Publisher, rep: &mut Reporter, last: bool) {
-        let published = self.shared.frames_published.load(Ordering::Relaxed);
-        let dt = rep.last_report.elapsed().as_secs_f32();
-        let frames = published - rep.published_at_report;
-        let (p50, p99) = rep.stats.percentiles();
-        let mut drops = [0u64; STAGES];
-        drops[STAGE_SOURCE as usize] = self.shared.source_gaps.load(Ordering::Relaxed);
-        drops[STAGE_GROUND as usize] = self.frames.drops();
-        drops[STAGE_NETWORK as usize] = self.ground.drops();
-        drops[STAGE_FUSION as usize] = self.trav.drops();
-        drops[STAGE_PUBLISH as usize] = self.obstacles.drops();
-        drops[STAGE_END_TO_END as usize] = drops[..STAGE_END_TO_END as usize].iter().sum();
-        let mut header = FrameHeader::new(rep.last.seq, rep.last.capture_ns);
-        header.status_flags =
-            rep.last_flags | self.shared.rejected_flags.swap(0, Ordering::Relaxed);
-        header.reference_id = rep.reference.0;
-        header.reference_hash = rep.reference.1;
-        let prev_fps = self.shared.status.lock().map(|s| s.fps).unwrap_or(0.0);
-        let fps = if frames > 0 && dt > 0.0 {
-            frames as f32 / dt
-        } else if last {
-            prev_fps
-        } else {
-            0.0
-        };
-        let status = Status {
-            header,
-            fps,
-            stage_count: layout::STAGE_COUNT,
-            latency_p50_ms: p50,
-            latency_p99_ms: p99,
-            frames_in: self.shared.frames_in.load(Ordering::Relaxed),
-            frames_published: published,
-            drops,
-        };
-        if let Err(e) = publisher.publish_status(&status) {
-            self.failed(e);
-        }
-        if let Ok(mut s) = self.shared.status.lock() {
-            *s = status;
-        }
-        if frames > 0 {
-            rep.last_report = Instant::now();
-            rep.published_at_report = published;
-        }
     }
 }

@@ -293,7 +293,8 @@ impl ShmSource {
         })
     }
 
-    /// Frames rejected as malformed since start (each is logged; the next frame is processed).
+    /// Frames rejected as malformed since start (each returned as
+    /// [`IngestError::FrameRejected`]; the next call processes the next frame).
     pub fn rejected_frames(&self) -> u64 {
         self.rejected
     }
@@ -403,9 +404,13 @@ impl Source for ShmSource {
                         return Ok(Next::Frame);
                     }
                     Err(reason) => {
+                        // Reported to the caller (the pipeline flags and counts it); the next
+                        // call goes on with the next frame.
                         self.rejected += 1;
-                        log::warn!("{}: rejected frame: {reason}", self.name);
-                        continue;
+                        return Err(IngestError::FrameRejected {
+                            input: self.name.clone(),
+                            reason,
+                        });
                     }
                 }
             }

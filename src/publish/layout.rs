@@ -14,8 +14,10 @@
 
 /// Version of every payload layout; bumped whenever a struct, a constant's meaning or a service's
 /// element type changes. It is the first field of every payload and is also part of every iceoryx2
-/// type name (`mosts/v1/...`), so a process with another layout gets `IncompatibleTypes` on open.
-pub const LAYOUT_VERSION: u32 = 1;
+/// type name (`mosts/v2/...`), so a process with another layout gets `IncompatibleTypes` on open.
+///
+/// History: 1 first release; 2 `Status` gained `frames_rejected` and `publish_errors`.
+pub const LAYOUT_VERSION: u32 = 2;
 
 // ---- Status flags (FrameHeader::status_flags) ----------------------------------------------------
 
@@ -33,7 +35,10 @@ pub const FLAG_NO_DEPTH: u32 = 1 << 4;
 pub const FLAG_REFERENCE_CHANGED: u32 = 1 << 5;
 /// An IMU sample was not finite (NaN / infinity) and was ignored.
 pub const FLAG_IMU_INVALID: u32 = 1 << 6;
-/// An input frame (camera input service) had inconsistent sizes and was rejected.
+/// An input frame was rejected: malformed on the camera input service (payload length or layout
+/// version contradicting its header, impossible sizes) or of another size than the first frame.
+/// Set on the status report sent at once and on the next frame's outputs; counted in
+/// `Status::frames_rejected`.
 pub const FLAG_INPUT_INVALID: u32 = 1 << 7;
 /// The texture network did not run on this frame; classes come from geometry alone.
 pub const FLAG_NO_TEXTURE: u32 = 1 << 8;
@@ -135,21 +140,21 @@ pub const SERVICE_CAMERA_EVENTS: &str = "camera/events";
 // ---- iceoryx2 type names (must match `#[type_name]` in payload.rs; a test checks) ---------------
 
 /// Type name of `FrameHeader`.
-pub const TYPE_FRAME_HEADER: &str = "mosts/v1/FrameHeader";
+pub const TYPE_FRAME_HEADER: &str = "mosts/v2/FrameHeader";
 /// Type name of `TraversabilityImageHeader`.
-pub const TYPE_TRAVERSABILITY_IMAGE_HEADER: &str = "mosts/v1/TraversabilityImageHeader";
+pub const TYPE_TRAVERSABILITY_IMAGE_HEADER: &str = "mosts/v2/TraversabilityImageHeader";
 /// Type name of `GridHeader`.
-pub const TYPE_GRID_HEADER: &str = "mosts/v1/GridHeader";
+pub const TYPE_GRID_HEADER: &str = "mosts/v2/GridHeader";
 /// Type name of `GroundPlane`.
-pub const TYPE_GROUND_PLANE: &str = "mosts/v1/GroundPlane";
+pub const TYPE_GROUND_PLANE: &str = "mosts/v2/GroundPlane";
 /// Type name of `Status`.
-pub const TYPE_STATUS: &str = "mosts/v1/Status";
+pub const TYPE_STATUS: &str = "mosts/v2/Status";
 /// Type name of `ReferenceHeader`.
-pub const TYPE_REFERENCE_HEADER: &str = "mosts/v1/ReferenceHeader";
+pub const TYPE_REFERENCE_HEADER: &str = "mosts/v2/ReferenceHeader";
 /// Type name of `ShmImuSample`.
-pub const TYPE_IMU_SAMPLE: &str = "mosts/v1/ImuSample";
+pub const TYPE_IMU_SAMPLE: &str = "mosts/v2/ImuSample";
 /// Type name of `CameraFrameHeader`.
-pub const TYPE_CAMERA_FRAME_HEADER: &str = "mosts/v1/CameraFrameHeader";
+pub const TYPE_CAMERA_FRAME_HEADER: &str = "mosts/v2/CameraFrameHeader";
 /// Type name iceoryx2 gives the `u8` slice element.
 pub const TYPE_ELEMENT_U8: &str = "u8";
 /// Type name iceoryx2 gives the `i8` slice element.
@@ -370,6 +375,16 @@ pub const STRUCTS: &[CStruct] = &[
                 U64,
                 STAGE_COUNT as usize,
                 "frames dropped in front of each stage since start",
+            ),
+            f(
+                "frames_rejected",
+                U64,
+                "input frames rejected (MOSTS_FLAG_INPUT_INVALID) since start",
+            ),
+            f(
+                "publish_errors",
+                U64,
+                "samples that could not be loaned or sent since start",
             ),
         ],
     },

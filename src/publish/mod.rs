@@ -16,11 +16,13 @@
 pub mod camera;
 pub mod cgen;
 pub mod fake;
+pub mod ground;
 pub mod layout;
 pub mod payload;
 pub mod publisher;
 pub mod services;
 
+pub use ground::GroundPublisher;
 pub use payload::{
     CameraFrameHeader, FrameHeader, GridHeader, GroundPlane, ReferenceHeader, ShmImuSample, Status,
     TraversabilityImageHeader,
@@ -77,6 +79,12 @@ pub enum PublishError {
         got: usize,
         /// The limit.
         max: usize,
+    },
+    /// This publisher does not serve the service (another thread's publisher does).
+    #[error("iceoryx2 service {service} is served by another publisher of this process")]
+    NotServed {
+        /// Full service name.
+        service: String,
     },
 }
 

@@ -11,7 +11,7 @@
 //! No pointers, no `bool`, no enums: only fixed-width integers, `f32` and arrays of those, with
 //! explicit `reserved` fields so no struct has implicit padding (C and Rust then agree by
 //! construction; `layout.rs` describes every field and the tests below check it exhaustively).
-//! Type names carry the layout version (`mosts/v1/...`), see [`super::layout`].
+//! Type names carry the layout version (`mosts/v2/...`), see [`super::layout`].
 
 use iceoryx2::prelude::*;
 
@@ -21,7 +21,7 @@ use super::layout;
 /// the reference image in use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/FrameHeader")]
+#[type_name("mosts/v2/FrameHeader")]
 pub struct FrameHeader {
     /// [`layout::LAYOUT_VERSION`] of the writer.
     pub layout_version: u32,
@@ -63,7 +63,7 @@ impl FrameHeader {
 /// probability bytes (`p = value / 255`) starting at `prob_offset`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/TraversabilityImageHeader")]
+#[type_name("mosts/v2/TraversabilityImageHeader")]
 pub struct TraversabilityImageHeader {
     /// Common header.
     pub header: FrameHeader,
@@ -90,7 +90,7 @@ pub struct TraversabilityImageHeader {
 /// `[col, col+1) x [row, row+1)` times `resolution_m` in grid coordinates.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/GridHeader")]
+#[type_name("mosts/v2/GridHeader")]
 pub struct GridHeader {
     /// Common header.
     pub header: FrameHeader,
@@ -113,7 +113,7 @@ pub struct GridHeader {
 /// `layout::FLAG_NO_PLANE` is set.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/GroundPlane")]
+#[type_name("mosts/v2/GroundPlane")]
 pub struct GroundPlane {
     /// Common header.
     pub header: FrameHeader,
@@ -141,7 +141,7 @@ pub const STAGES: usize = layout::STAGE_COUNT as usize;
 /// Pipeline health. Arrays are indexed by `layout::STAGE_*`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/Status")]
+#[type_name("mosts/v2/Status")]
 pub struct Status {
     /// Common header (`status_flags`: the flags of the last frame).
     pub header: FrameHeader,
@@ -159,6 +159,11 @@ pub struct Status {
     pub frames_published: u64,
     /// Frames dropped in front of each stage since start.
     pub drops: [u64; STAGES],
+    /// Input frames rejected since start (malformed camera input, wrong size): each raised
+    /// `layout::FLAG_INPUT_INVALID`.
+    pub frames_rejected: u64,
+    /// Samples that could not be loaned or sent since start (logged, never fatal).
+    pub publish_errors: u64,
 }
 
 /// User header of a reference image sent by a planner; the payload is `width * height * 3` RGB8
@@ -166,7 +171,7 @@ pub struct Status {
 /// payload.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/ReferenceHeader")]
+#[type_name("mosts/v2/ReferenceHeader")]
 pub struct ReferenceHeader {
     /// Common header.
     pub header: FrameHeader,
@@ -179,7 +184,7 @@ pub struct ReferenceHeader {
 /// One IMU reading in the camera optical frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/ImuSample")]
+#[type_name("mosts/v2/ImuSample")]
 pub struct ShmImuSample {
     /// CLOCK_MONOTONIC, ns.
     pub stamp_ns: u64,
@@ -196,7 +201,7 @@ pub const IMU_CAPACITY: usize = layout::MAX_IMU_SAMPLES as usize;
 /// native-endian `u16` depth image at byte offset `depth_offset`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v1/CameraFrameHeader")]
+#[type_name("mosts/v2/CameraFrameHeader")]
 pub struct CameraFrameHeader {
     /// Common header (`source_frame_id`: the driver's frame counter; `capture_ns`: its stamp).
     pub header: FrameHeader,
@@ -387,7 +392,9 @@ pub fn rust_layouts() -> Vec<RustLayout> {
             latency_p99_ms,
             frames_in,
             frames_published,
-            drops
+            drops,
+            frames_rejected,
+            publish_errors
         }),
         rust_layout!(ReferenceHeader {
             header,
@@ -489,7 +496,7 @@ mod tests {
             )));
         }
         assert!(h.contains("#define MOSTS_CELL_UNKNOWN (-1)"));
-        assert!(h.contains("#define MOSTS_LAYOUT_VERSION 1u"));
+        assert!(h.contains("#define MOSTS_LAYOUT_VERSION 2u"));
     }
 
     #[test]

@@ -60,25 +60,25 @@ pub struct GridGeometry {
 }
 
 /// One slice output: service, port, counter.
-struct SliceOut<
+pub(super) struct SliceOut<
     T: core::fmt::Debug + ZeroCopySend + Copy + 'static,
     H: core::fmt::Debug + ZeroCopySend + 'static,
 > {
-    name: String,
-    _service: SliceService<T, H>,
-    port: IoxPublisher<Ipc, [T], H>,
-    max_len: usize,
-    event: u32,
-    sequence: Cell<u64>,
+    pub(super) name: String,
+    pub(super) _service: SliceService<T, H>,
+    pub(super) port: IoxPublisher<Ipc, [T], H>,
+    pub(super) max_len: usize,
+    pub(super) event: u32,
+    pub(super) sequence: Cell<u64>,
 }
 
 /// One fixed-struct output.
-struct FixedOut<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> {
-    name: String,
-    _service: FixedService<T>,
-    port: IoxPublisher<Ipc, T, ()>,
-    event: u32,
-    sequence: Cell<u64>,
+pub(super) struct FixedOut<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> {
+    pub(super) name: String,
+    pub(super) _service: FixedService<T>,
+    pub(super) port: IoxPublisher<Ipc, T, ()>,
+    pub(super) event: u32,
+    pub(super) sequence: Cell<u64>,
 }
 
 /// A map loaned from shared memory: write the header fields and every element, then
@@ -172,8 +172,10 @@ pub struct Publisher {
     node: Node<Ipc>,
     image: SliceOut<u8, TraversabilityImageHeader>,
     traversability_grid: SliceOut<i8, GridHeader>,
-    obstacle_grid: SliceOut<i8, GridHeader>,
-    ground: FixedOut<GroundPlane>,
+    /// `None` when a [`super::GroundPublisher`] on another thread serves it.
+    obstacle_grid: Option<SliceOut<i8, GridHeader>>,
+    /// `None` when a [`super::GroundPublisher`] on another thread serves it.
+    ground: Option<FixedOut<GroundPlane>>,
     status: FixedOut<Status>,
     events_name: String,
     _events: EventService,
@@ -186,7 +188,7 @@ pub struct Publisher {
     rejected_references: Cell<u64>,
 }
 
-fn slice_out<T, H>(
+pub(super) fn slice_out<T, H>(
     node: &Node<Ipc>,
     cfg: &PublishConfig,
     suffix: &str,
@@ -222,7 +224,7 @@ where
     })
 }
 
-fn fixed_out<T>(
+pub(super) fn fixed_out<T>(
     node: &Node<Ipc>,
     cfg: &PublishConfig,
     suffix: &str,
@@ -257,6 +259,19 @@ impl Publisher {
     /// Create the node (cleaning up dead nodes of a killed previous run), open or create every
     /// service and create the ports. `cfg` should be validated.
     pub fn create(cfg: &PublishConfig) -> Result<Self, PublishError> {
+        Self::create_with(cfg, true)
+    }
+
+    /// [`create`](Self::create) without the obstacle grid and ground plane ports: a
+    /// [`super::GroundPublisher`] on the ground-plane thread serves those (it writes the obstacle
+    /// grid straight into its loan). [`loan_grid`](Self::loan_grid) of the obstacle grid and
+    /// [`publish_ground_plane`](Self::publish_ground_plane) then fail with
+    /// [`PublishError::NotServed`].
+    pub fn create_without_ground(cfg: &PublishConfig) -> Result<Self, PublishError> {
+        Self::create_with(cfg, false)
+    }
+
+    fn create_with(cfg: &PublishConfig, with_ground: bool) -> Result<Self, PublishError> {
         let node_name = format!("mosts-publisher-{}", std::process::id());
         let node = services::create_node(cfg, &node_name)?;
         let img_max = cfg.max_image_width as usize * cfg.max_image_height as usize
@@ -278,21 +293,12 @@ impl Publisher {
             grid_max,
             layout::EVENT_TRAVERSABILITY_GRID,
         )?;
-        let obstacle_grid = slice_out(
-            &node,
-            cfg,
-            layout::SERVICE_OBSTACLE_GRID,
-            &cfg.obstacle_grid,
-            grid_max,
-            layout::EVENT_OBSTACLE_GRID,
-        )?;
-        let ground = fixed_out(
-            &node,
-            cfg,
-            layout::SERVICE_GROUND_PLANE,
-            &cfg.ground_plane,
-            layout::EVENT_GROUND_PLANE,
-        )?;
+        let (obstacle_grid, ground) = if with_ground {
+            let (g, p) = super::ground::ground_outputs(&node, cfg)?;
+            (Some(g), Some(p))
+        } else {
+            (None, None)
+        };
         let status = fixed_out(
             &node,
             cfg,
@@ -365,31 +371,7 @@ impl Publisher {
         T: core::fmt::Debug + ZeroCopySend + Copy + 'static,
         H: core::fmt::Debug + ZeroCopySend + Copy + Default + 'static,
     {
-        if len > out.max_len {
-            return Err(PublishError::TooLarge {
-                service: out.name.clone(),
-                what: "payload elements",
-                got: len,
-                max: out.max_len,
-            });
-        }
-        let mut uninit = out
-            .port
-            .loan_slice_uninit(len)
-            .map_err(PublishError::ipc(&out.name, "loan"))?;
-        *uninit.user_header_mut() = header;
-        // SAFETY: `T` is `u8` or `i8` (the only element types of the slice services): every bit
-        // pattern is valid, and the chunk lies in a shared-memory segment obtained from mmap, whose
-        // bytes are always initialised (zero-filled by the kernel, afterwards only ever written
-        // with whole integer values). The contents are stale, not uninitialised; the `MapLoan`
-        // documentation tells the caller to overwrite them.
-        let sample = unsafe { uninit.assume_init() };
-        Ok(MapLoan {
-            sample,
-            out,
-            notifier: &self.notifier,
-            events: &self.events_name,
-        })
+        loan_slice(out, &self.notifier, &self.events_name, len, header)
     }
 
     /// Loan a traversability image of `width` x `height` classes, with an optional probability map
@@ -439,65 +421,35 @@ impl Publisher {
     ) -> Result<MapLoan<'_, i8, GridHeader>, PublishError> {
         let out = match kind {
             GridKind::Traversability => &self.traversability_grid,
-            GridKind::Obstacles => &self.obstacle_grid,
+            GridKind::Obstacles => self
+                .obstacle_grid
+                .as_ref()
+                .ok_or_else(|| self.not_served(layout::SERVICE_OBSTACLE_GRID))?,
         };
-        let header = GridHeader {
-            header: FrameHeader::new(0, 0),
-            width: geometry.width,
-            height: geometry.height,
-            resolution_m: geometry.resolution_m,
-            origin_x_m: geometry.origin_x_m,
-            origin_y_m: geometry.origin_y_m,
-            origin_yaw_rad: geometry.origin_yaw_rad,
-        };
-        let side = self.cfg.max_grid_side;
-        for (what, got) in [
-            ("grid width", geometry.width),
-            ("grid height", geometry.height),
-        ] {
-            if got > side {
-                return Err(PublishError::TooLarge {
-                    service: out.name.clone(),
-                    what,
-                    got: got as usize,
-                    max: side as usize,
-                });
-            }
-        }
-        let cells = geometry.width as usize * geometry.height as usize;
+        let (header, cells) = grid_header(out, geometry, self.cfg.max_grid_side)?;
         self.loan(out, cells, header)
+    }
+
+    fn not_served(&self, suffix: &str) -> PublishError {
+        PublishError::NotServed {
+            service: services::service_name(&self.cfg, suffix),
+        }
     }
 
     fn send_fixed<T>(&self, out: &FixedOut<T>, value: &T) -> Result<usize, PublishError>
     where
         T: core::fmt::Debug + ZeroCopySend + Copy + WithFrameHeader + 'static,
     {
-        let mut v = *value;
-        let seq = out.sequence.get() + 1;
-        {
-            let h = v.frame_header_mut();
-            h.layout_version = layout::LAYOUT_VERSION;
-            h.sequence = seq;
-            h.publish_ns = monotonic_ns();
-        }
-        let sample = out
-            .port
-            .loan_uninit()
-            .map_err(PublishError::ipc(&out.name, "loan"))?;
-        let reached = sample
-            .write_payload(v)
-            .send()
-            .map_err(PublishError::ipc(&out.name, "send"))?;
-        out.sequence.set(seq);
-        self.notifier
-            .notify_with_custom_event_id(event_id(out.event))
-            .map_err(PublishError::ipc(&self.events_name, "notify"))?;
-        Ok(reached)
+        send_fixed_on(out, &self.notifier, &self.events_name, value)
     }
 
     /// Publish the ground plane (small: written by value).
     pub fn publish_ground_plane(&self, plane: &GroundPlane) -> Result<usize, PublishError> {
-        self.send_fixed(&self.ground, plane)
+        let out = self
+            .ground
+            .as_ref()
+            .ok_or_else(|| self.not_served(layout::SERVICE_GROUND_PLANE))?;
+        self.send_fixed(out, plane)
     }
 
     /// Publish a status report.
@@ -547,19 +499,20 @@ impl Publisher {
     /// sample of each service). Sending does this too; call it when no frame has been sent for a
     /// while (the source is idle) so late joiners are served promptly.
     pub fn update_connections(&self) -> Result<(), PublishError> {
-        let ports: [(&str, &dyn UpdateConnections); 5] = [
+        let ports: [(&str, &dyn UpdateConnections); 3] = [
             (&self.image.name, &self.image.port),
             (
                 &self.traversability_grid.name,
                 &self.traversability_grid.port,
             ),
-            (&self.obstacle_grid.name, &self.obstacle_grid.port),
-            (&self.ground.name, &self.ground.port),
             (&self.status.name, &self.status.port),
         ];
         for (name, port) in ports {
             port.update_connections()
                 .map_err(PublishError::ipc(name, "update_connections"))?;
+        }
+        if let (Some(g), Some(p)) = (&self.obstacle_grid, &self.ground) {
+            super::ground::update_ground_connections(g, p)?;
         }
         Ok(())
     }
@@ -568,4 +521,108 @@ impl Publisher {
     pub fn rejected_references(&self) -> u64 {
         self.rejected_references.get()
     }
+}
+
+/// Loan `len` elements from `out` with `header`; the loan notifies `events` on send.
+pub(super) fn loan_slice<'a, T, H>(
+    out: &'a SliceOut<T, H>,
+    notifier: &'a Notifier<Ipc>,
+    events: &'a str,
+    len: usize,
+    header: H,
+) -> Result<MapLoan<'a, T, H>, PublishError>
+where
+    T: core::fmt::Debug + ZeroCopySend + Copy + 'static,
+    H: core::fmt::Debug + ZeroCopySend + Copy + Default + 'static,
+{
+    if len > out.max_len {
+        return Err(PublishError::TooLarge {
+            service: out.name.clone(),
+            what: "payload elements",
+            got: len,
+            max: out.max_len,
+        });
+    }
+    let mut uninit = out
+        .port
+        .loan_slice_uninit(len)
+        .map_err(PublishError::ipc(&out.name, "loan"))?;
+    *uninit.user_header_mut() = header;
+    // SAFETY: `T` is `u8` or `i8` (the only element types of the slice services): every bit
+    // pattern is valid, and the chunk lies in a shared-memory segment obtained from mmap, whose
+    // bytes are always initialised (zero-filled by the kernel, afterwards only ever written
+    // with whole integer values). The contents are stale, not uninitialised; the `MapLoan`
+    // documentation tells the caller to overwrite them.
+    let sample = unsafe { uninit.assume_init() };
+    Ok(MapLoan {
+        sample,
+        out,
+        notifier,
+        events,
+    })
+}
+
+/// The header of a grid of `geometry` on `out`, and its cell count; refuses grids larger than
+/// `max_side` cells.
+pub(super) fn grid_header(
+    out: &SliceOut<i8, GridHeader>,
+    geometry: &GridGeometry,
+    max_side: u32,
+) -> Result<(GridHeader, usize), PublishError> {
+    for (what, got) in [
+        ("grid width", geometry.width),
+        ("grid height", geometry.height),
+    ] {
+        if got > max_side {
+            return Err(PublishError::TooLarge {
+                service: out.name.clone(),
+                what,
+                got: got as usize,
+                max: max_side as usize,
+            });
+        }
+    }
+    let header = GridHeader {
+        header: FrameHeader::new(0, 0),
+        width: geometry.width,
+        height: geometry.height,
+        resolution_m: geometry.resolution_m,
+        origin_x_m: geometry.origin_x_m,
+        origin_y_m: geometry.origin_y_m,
+        origin_yaw_rad: geometry.origin_yaw_rad,
+    };
+    Ok((header, geometry.width as usize * geometry.height as usize))
+}
+
+/// Stamp `value` (layout version, sequence, publish time), send it on `out` and notify `events`.
+pub(super) fn send_fixed_on<T>(
+    out: &FixedOut<T>,
+    notifier: &Notifier<Ipc>,
+    events: &str,
+    value: &T,
+) -> Result<usize, PublishError>
+where
+    T: core::fmt::Debug + ZeroCopySend + Copy + WithFrameHeader + 'static,
+{
+    let mut v = *value;
+    let seq = out.sequence.get() + 1;
+    {
+        let h = v.frame_header_mut();
+        h.layout_version = layout::LAYOUT_VERSION;
+        h.sequence = seq;
+        h.publish_ns = monotonic_ns();
+    }
+    let sample = out
+        .port
+        .loan_uninit()
+        .map_err(PublishError::ipc(&out.name, "loan"))?;
+    let reached = sample
+        .write_payload(v)
+        .send()
+        .map_err(PublishError::ipc(&out.name, "send"))?;
+    out.sequence.set(seq);
+    notifier
+        .notify_with_custom_event_id(event_id(out.event))
+        .map_err(PublishError::ipc(events, "notify"))?;
+    Ok(reached)
 }

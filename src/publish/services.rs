@@ -316,6 +316,24 @@ pub fn open_existing_or_create_event<S: Service>(
     }
 }
 
+/// Publishers currently attached to the slice service `<prefix><suffix>` (0 when it does not
+/// exist). Dead nodes of killed runs are removed first, so a count above 0 means a live process
+/// publishes there.
+pub fn live_publishers(cfg: &PublishConfig, suffix: &str) -> Result<usize, PublishError> {
+    let node = create_node::<Ipc>(cfg, &format!("mosts-probe-{}", std::process::id()))?;
+    let full = service_name(cfg, suffix);
+    match node
+        .service_builder(&iox_service_name(&full)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<super::payload::TraversabilityImageHeader>()
+        .open()
+    {
+        Ok(svc) => Ok(svc.dynamic_config().number_of_publishers()),
+        Err(PublishSubscribeOpenError::DoesNotExist) => Ok(0),
+        Err(e) => Err(PublishError::ipc(&full, "open")(e)),
+    }
+}
+
 /// The event id of a `layout::EVENT_*` constant.
 pub fn event_id(id: u32) -> EventId {
     EventId::new(id as usize)
