@@ -19,7 +19,7 @@
 //!
 //! `cargo bench --bench pipeline -- --warm-up-time 1 --measurement-time 3`
 
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -227,10 +227,10 @@ fn camera_rate(frames: &[Frame]) {
         if client.wait(Duration::from_millis(100)).expect("wait") == Wait::Ready {
             drain(&mut lat_ms, &mut last_seq, &mut lost);
         }
-        let published = p.frames_published();
-        if published + 2 < n {
+        // Snapshot while every stage thread still runs (the source ends after its n frames).
+        if p.shared().frames_in.load(Ordering::Relaxed) + 2 < n {
             times1 = thread_times();
-            n1 = published;
+            n1 = p.frames_published();
         }
     }
     drain(&mut lat_ms, &mut last_seq, &mut lost);

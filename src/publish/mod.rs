@@ -8,6 +8,9 @@
 //! * [`Publisher`]: the service side: creates the node and services (cleaning up what a killed
 //!   previous run left), offers loan -> write in place -> send for every map, notifies the event
 //!   service, and receives reference images sent by planners.
+//! * [`GroundPublisher`]: the obstacle grid and ground plane on a node of their own, for the
+//!   thread that renders the obstacle grid (the service's ground thread writes the cells straight
+//!   into the loan); the main publisher is then created without those two ports.
 //! * [`camera`]: the camera input service: [`camera::CameraWriter`] for driver processes and
 //!   [`camera::ShmSource`], an `ingest::Source` that reads from it.
 //!
