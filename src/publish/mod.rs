@@ -8,6 +8,9 @@
 //! * [`Publisher`]: the service side: creates the node and services (cleaning up what a killed
 //!   previous run left), offers loan -> write in place -> send for every map, notifies the event
 //!   service, and receives reference images sent by planners.
+//! * [`GroundPublisher`]: the obstacle grid and ground plane on a node of their own, for the
+//!   thread that renders the obstacle grid (the service's ground thread writes the cells straight
+//!   into the loan); the main publisher is then created without those two ports.
 //! * [`camera`]: the camera input service: [`camera::CameraWriter`] for driver processes and
 //!   [`camera::ShmSource`], an `ingest::Source` that reads from it.
 //!
@@ -16,11 +19,13 @@
 pub mod camera;
 pub mod cgen;
 pub mod fake;
+pub mod ground;
 pub mod layout;
 pub mod payload;
 pub mod publisher;
 pub mod services;
 
+pub use ground::GroundPublisher;
 pub use payload::{
     CameraFrameHeader, FrameHeader, GridHeader, GroundPlane, ReferenceHeader, ShmImuSample, Status,
     TraversabilityImageHeader,
@@ -77,6 +82,12 @@ pub enum PublishError {
         got: usize,
         /// The limit.
         max: usize,
+    },
+    /// This publisher does not serve the service (another thread's publisher does).
+    #[error("iceoryx2 service {service} is served by another publisher of this process")]
+    NotServed {
+        /// Full service name.
+        service: String,
     },
 }
 
