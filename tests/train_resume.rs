@@ -57,3 +57,95 @@ fn resume_continues_exactly() {
         assert_eq!(csv.lines().count(), 5, "{csv}");
     }
 }
+
+/// The committed pair (model + companion with the optimiser state) exported after N/2 steps and
+/// resumed into a new directory, with the textures path given again and the backbone taken from
+/// the model file, ends bit-identical to the uninterrupted run; a companion from another step is
+/// refused naming it, and so is a run whose model is not the checkpoint's.
+#[test]
+fn committed_pair_resumes_exactly_and_checks_it_belongs() {
+    use mosts::train::committed::{export_pair, train_path_for};
+    use mosts::train::run::{run_from, Overrides, Start};
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tex = dir.path().join("textures");
+    train_util::make_textures(&tex, 6, 2, 72, 3);
+    let full = dir.path().join("full");
+    let half = dir.path().join("half");
+    run(cfg(&tex, 4, OptimizerKind::Adam), &full, false, false).expect("full run");
+    // The first half is trained from a texture path that is gone when it is resumed.
+    let old_tex = dir.path().join("old-textures");
+    train_util::make_textures(&old_tex, 6, 2, 72, 3);
+    run(cfg(&old_tex, 2, OptimizerKind::Adam), &half, false, false).expect("first half");
+    std::fs::remove_dir_all(&old_tex).expect("remove old textures");
+
+    let pair_model = dir.path().join("pair").join("m.safetensors");
+    let p = export_pair(&half, &pair_model).expect("export pair");
+    assert_eq!(p.step, 2);
+    assert_eq!(p.train, train_path_for(&pair_model));
+    // The companion holds the optimiser state only: no parameter is stored twice.
+    let companion = read_safetensors(&p.train).expect("companion");
+    assert!(companion
+        .tensors
+        .keys()
+        .all(|k| k.starts_with("opt_m/") || k.starts_with("opt_v/")));
+
+    let next = dir.path().join("next");
+    let start = Start::ResumePair {
+        model: pair_model.clone(),
+        train: p.train.clone(),
+        steps: 4,
+        overrides: Overrides {
+            textures: Some(tex.clone()),
+            ..Overrides::default()
+        },
+    };
+    let s = run_from(start, &next, false).expect("resume from the pair");
+    assert_eq!(s.steps, 4);
+    let a = read_safetensors(&state_path(&full)).expect("full state");
+    let b = read_safetensors(&state_path(&next)).expect("resumed state");
+    assert_eq!(a.tensors.len(), b.tensors.len());
+    for (name, t) in &a.tensors {
+        let u = b.tensors.get(name).expect("same tensors");
+        assert!(t.data == u.data, "{name} differs after resuming the pair");
+    }
+
+    // A companion that belongs to another model (step 2 vs the full run's step 4).
+    let other_model = dir.path().join("other").join("m.safetensors");
+    export_pair(&full, &other_model).expect("export full");
+    let wrong = train_path_for(&other_model);
+    std::fs::copy(&p.train, &wrong).expect("copy companion");
+    let err = run_from(
+        Start::ResumePair {
+            model: other_model.clone(),
+            train: wrong.clone(),
+            steps: 6,
+            overrides: Overrides {
+                textures: Some(tex.clone()),
+                ..Overrides::default()
+            },
+        },
+        &dir.path().join("bad"),
+        false,
+    )
+    .expect_err("mismatched pair");
+    let msg = err.to_string();
+    assert!(
+        msg.contains(&wrong.display().to_string()) && msg.contains("does not belong"),
+        "{msg}"
+    );
+
+    // A run directory whose model is not from the checkpoint's step cannot be exported.
+    std::fs::copy(
+        full.join("model.safetensors"),
+        half.join("model.safetensors"),
+    )
+    .expect("copy");
+    let err = export_pair(&half, &dir.path().join("x").join("m.safetensors"))
+        .expect_err("model from another step");
+    assert!(
+        err.to_string()
+            .contains(&half.join("model.safetensors").display().to_string()),
+        "{err}"
+    );
+}

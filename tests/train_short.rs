@@ -1,39 +1,66 @@
-//! A short training run on a tiny synthetic texture set (64 x 64 inputs, random-weight
-//! MobileNetV3 backbone) must lower the loss and raise the held-out mIoU above chance (the mIoU of
-//! marking every pixel as target on the same evaluation set) and above the untrained head's.
-//! Ignored for now: it fails (see the attribute); kept so the target is written down.
+//! A short training run on a tiny synthetic texture set must lower the loss and raise the held-out
+//! mIoU above chance.
+//!
+//! Setup: the ImageNet MobileNetV2 backbone taken from the committed default model
+//! (`fixtures/models/default.safetensors`, its `encode.*` tensors; the head starts from random
+//! weights, nothing of the trained head is used), 128 x 128 inputs, one shared texture
+//! embedding, Perlin collages. Textures (`train_util`): 40 classes of 2 images, each class a flat
+//! colour with pixel noise; training on c0-c34, evaluation by the authors' protocol on the unseen
+//! classes c35-c39 (Voronoi collages, fixed seed, threshold 0.5, background excluded). Held-out
+//! colours are new, so the head must learn to compare query and reference rather than remember
+//! colours.
+//!
+//! "Chance" is the better of two trivial predictors on the same evaluation set: every pixel
+//! marked as target (the all-target mIoU) and the untrained head. The trained head must beat it
+//! by 0.05 mIoU, and the mean loss of the last 30 steps must be at least 15 % below that of the
+//! first 30. Seeded throughout; no timing. (With stripes, 64 px or a random backbone, a run this
+//! short stays at chance.)
 
 mod train_util;
+
+use std::path::PathBuf;
 
 use mosts::train::collage::Collage;
 use mosts::train::dataset::{ClassSelection, LabelMode, LoadOptions, TextureSet};
 use mosts::train::metrics::{ConfusionMatrix, EvalSampler};
 use mosts::train::trainer::{TrainConfig, Trainer};
 
+fn default_model() -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/models/default.safetensors");
+    assert!(
+        p.is_file(),
+        "{} is committed and holds the ImageNet MobileNetV2 backbone this test trains on",
+        p.display()
+    );
+    p
+}
+
 #[test]
-#[ignore = "does not pass yet: after 200 steps at 64 px (2x2 stride-32 grid) with a random backbone the loss drops ~5% and held-out mIoU reaches ~0.26 against a chance of ~0.30; run with --ignored"]
 fn short_training_learns() {
     let dir = tempfile::tempdir().expect("tempdir");
     let tex = dir.path().join("textures");
-    train_util::make_textures_with(&tex, 10, 3, 96, 17, 0.3);
-    let holdout: Vec<String> = ["c7", "c8", "c9"].map(String::from).to_vec();
+    train_util::make_textures_with(&tex, 40, 2, 160, 17, 0.0);
+    let holdout: Vec<String> = (35..40).map(|c| format!("c{c}")).collect();
     let cfg = TrainConfig {
         textures: tex.clone(),
         holdout: holdout.clone(),
         identity_mode: false,
-        backbone: "mobilenetv3".into(),
-        steps: 200,
-        batch: 4,
-        size: 64,
+        backbone: "mobilenetv2".into(),
+        backbone_weights: Some(default_model()),
+        steps: 300,
+        batch: 8,
+        size: 128,
         threads: 2,
-        val_samples: 60,
+        shared_embedding: true,
+        val_samples: 100,
         optim: mosts::train::optim::OptimConfig {
-            lr: 3e-3,
+            lr: 2e-3,
+            warmup: 10,
             ..Default::default()
         },
         ..TrainConfig::default()
     };
-    // Chance: every pixel predicted as target on the same evaluation set.
+    // All-target predictor on the same evaluation set.
     let val = TextureSet::load(
         &tex,
         &LoadOptions {
@@ -57,7 +84,7 @@ fn short_training_learns() {
         cm.add(class, &c.label, &vec![1.0; c.label.len()])
             .expect("add");
     }
-    let chance = cm.miou().expect("chance");
+    let all_target = cm.miou().expect("all-target mIoU");
 
     let mut t = Trainer::new(cfg.clone()).expect("trainer");
     let before = t.validate().expect("validate").expect("held-out").miou;
@@ -66,16 +93,16 @@ fn short_training_learns() {
         losses.push(t.train_step().expect("step").loss);
     }
     let after = t.validate().expect("validate").expect("held-out").miou;
-    let first: f64 = losses[..20].iter().sum::<f64>() / 20.0;
-    let last: f64 = losses[losses.len() - 20..].iter().sum::<f64>() / 20.0;
-    eprintln!("loss {first:.4} -> {last:.4}; held-out mIoU {before:.4} -> {after:.4} (chance {chance:.4})");
-    assert!(last < first * 0.95, "loss did not drop: {first} -> {last}");
+    let first: f64 = losses[..30].iter().sum::<f64>() / 30.0;
+    let last: f64 = losses[losses.len() - 30..].iter().sum::<f64>() / 30.0;
+    let chance = all_target.max(before);
+    eprintln!(
+        "loss {first:.4} -> {last:.4}; held-out mIoU untrained {before:.4} -> trained {after:.4} \
+         (all-target {all_target:.4})"
+    );
+    assert!(last < first * 0.85, "loss did not drop: {first} -> {last}");
     assert!(
         after > chance + 0.05,
-        "held-out mIoU {after} not above chance {chance}"
-    );
-    assert!(
-        after > before,
-        "held-out mIoU did not rise: {before} -> {after}"
+        "held-out mIoU {after} not above chance {chance} (all-target {all_target}, untrained {before})"
     );
 }

@@ -1,12 +1,14 @@
 //! `mosts train`: train the MOSTS head on a frozen backbone from a texture folder (see
 //! `mosts::train::run` for the loop and `mosts::train::checkpoint` for the run directory).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mosts::train::collage::CollageKind;
+use mosts::train::committed::{export_pair, model_path_for};
 use mosts::train::dataset::fold_classes;
 use mosts::train::optim::{OptimConfig, OptimizerKind};
+use mosts::train::run::{Overrides, RunSummary, Start};
 use mosts::train::trainer::TrainConfig;
 
 /// Arguments of `mosts train`.
@@ -60,15 +62,29 @@ pub struct Args {
     /// Training collages: perlin (the paper) or voronoi.
     #[arg(long, default_value = "perlin")]
     pub kind: CollageKind,
-    /// Input side in pixels (a multiple of 32, e.g. 256 or 128).
-    #[arg(long, default_value_t = 256)]
-    pub size: usize,
-    /// Threads (data + backbone workers over the batch; GEMM rows in the head).
-    #[arg(long, default_value_t = 2)]
-    pub threads: usize,
-    /// Continue the run in DIR (its stored settings are used; --steps sets the new total).
-    #[arg(long, value_name = "DIR", conflicts_with = "out")]
+    /// Input side in pixels, a multiple of 32 [default: 256]; with --resume: changes the size
+    /// from here on (the head's parameters do not depend on it, e.g. 128 first, then 256).
+    #[arg(long)]
+    pub size: Option<usize>,
+    /// Threads: data + backbone workers over the batch, GEMM rows in the head [default: 2];
+    /// with --resume: changes it (a resumed run is bit-identical only at the same count).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Continue a run: a run directory (trains on in DIR), or a committed pair's companion
+    /// `M.train.safetensors` beside `M.safetensors` (trains into --out; the backbone comes from
+    /// the model file unless --backbone-weights names the same one). The stored settings are
+    /// used; --steps sets the new total; --textures, --backbone-weights, --size and --threads
+    /// replace the stored ones when given.
+    #[arg(long, value_name = "DIR|FILE")]
     pub resume: Option<PathBuf>,
+    /// Write the committed pair of run directory DIR (its model and a companion with the
+    /// optimiser state, step and settings) as --to M.safetensors and M.train.safetensors; no
+    /// training.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["resume", "out"], requires = "to")]
+    pub export: Option<PathBuf>,
+    /// Model file the --export pair is written as (the companion goes beside it).
+    #[arg(long, value_name = "FILE", requires = "export")]
+    pub to: Option<PathBuf>,
     /// Seed of the head's initialisation and the data stream.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -100,23 +116,83 @@ pub struct Args {
 
 /// Run `mosts train`.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let (out, resume) = match (&a.out, &a.resume) {
-        (_, Some(dir)) => (dir.clone(), true),
-        (Some(dir), None) => (dir.clone(), false),
+    if let (Some(dir), Some(to)) = (&a.export, &a.to) {
+        let p = export_pair(dir, to)
+            .with_context(|| format!("exporting the committed pair of {}", dir.display()))?;
+        println!(
+            "wrote {} and {} (step {}, head digest {})",
+            p.model.display(),
+            p.train.display(),
+            p.step,
+            p.digest
+        );
+        return Ok(());
+    }
+    let overrides = Overrides {
+        textures: a.textures.clone(),
+        backbone_weights: a.backbone_weights.clone(),
+        size: a.size,
+        threads: a.threads,
+    };
+    let (out, start) = match (&a.out, &a.resume) {
+        (out, Some(path)) if path.is_file() => {
+            let Some(model) = model_path_for(path) else {
+                anyhow::bail!(
+                    "--resume {}: a file must be a committed companion M.train.safetensors \
+                     (beside M.safetensors), or give a run directory",
+                    path.display()
+                );
+            };
+            let Some(out) = out else {
+                anyhow::bail!(
+                    "--resume {} continues a committed pair: give --out DIR for the new run",
+                    path.display()
+                );
+            };
+            let start = Start::ResumePair {
+                model,
+                train: path.clone(),
+                steps: a.steps,
+                overrides,
+            };
+            (out.clone(), start)
+        }
+        (out, Some(dir)) => {
+            if out.as_ref().is_some_and(|o| o != dir) {
+                anyhow::bail!(
+                    "--resume {} trains on in that directory: leave out --out",
+                    dir.display()
+                );
+            }
+            let start = Start::ResumeDir {
+                steps: a.steps,
+                overrides,
+            };
+            (dir.clone(), start)
+        }
+        (Some(dir), None) => (dir.clone(), Start::New(new_config(&a)?)),
         (None, None) => {
-            anyhow::bail!("give --out DIR for a new run or --resume DIR to continue one")
+            anyhow::bail!(
+                "give --out DIR for a new run, --resume DIR|FILE to continue one, or --export DIR --to FILE"
+            )
         }
     };
+    let s = mosts::train::run::run_from(start, &out, !a.quiet)
+        .with_context(|| format!("training into {}", out.display()))?;
+    report(&s, &out);
+    Ok(())
+}
+
+/// The settings of a new run.
+fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
     let holdout = match &a.fold {
         Some(f) => fold_classes(f)?,
         None => a.holdout.clone(),
     };
-    let textures = match (&a.textures, resume) {
-        (Some(t), _) => t.clone(),
-        (None, true) => PathBuf::new(),
-        (None, false) => anyhow::bail!("--textures DIR is required for a new run"),
+    let Some(textures) = a.textures.clone() else {
+        anyhow::bail!("--textures DIR is required for a new run")
     };
-    let cfg = TrainConfig {
+    Ok(TrainConfig {
         textures,
         holdout,
         identity_mode: !a.class_identities,
@@ -124,9 +200,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         backbone_weights: a.backbone_weights.clone(),
         steps: a.steps,
         batch: a.batch,
-        size: a.size,
+        size: a.size.unwrap_or(256),
         kind: a.kind,
-        threads: a.threads,
+        threads: a.threads.unwrap_or(2),
         seed: a.seed,
         optim: OptimConfig {
             kind: a.optimizer,
@@ -145,9 +221,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         log_every: a.log_every,
         max_side: a.max_side,
         ..TrainConfig::default()
-    };
-    let s = mosts::train::run::run(cfg, &out, resume, !a.quiet)
-        .with_context(|| format!("training into {}", out.display()))?;
+    })
+}
+
+fn report(s: &RunSummary, out: &Path) {
     let t = s.times;
     let per = |v: f64| v / s.steps.max(1) as f64;
     println!(
@@ -162,9 +239,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         per(t.head_bwd_s),
         per(t.optim_s)
     );
-    if let Some(v) = s.last_val {
+    if let Some(v) = &s.last_val {
         println!("held-out mIoU {:.4} (val loss {:.4})", v.miou, v.loss);
-        for (c, iou) in v.per_class {
+        for (c, iou) in &v.per_class {
             println!(
                 "  {c}: {}",
                 iou.map(|x| format!("{x:.4}")).unwrap_or("-".into())
@@ -173,7 +250,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     println!(
         "model: {}",
-        mosts::train::checkpoint::model_path(&out).display()
+        mosts::train::checkpoint::model_path(out).display()
     );
-    Ok(())
 }

@@ -14,7 +14,7 @@ use super::trainer::TrainError;
 use crate::nn::backbone::{expected_backbone_tensors, BackboneDesc};
 use crate::nn::features::{Features, Shape};
 use crate::nn::ops::Ctx;
-use crate::nn::weights::{BackboneKind, ModelMeta, RawTensor, WeightStore};
+use crate::nn::weights::{BackboneKind, FileKind, ModelMeta, RawTensor, WeightStore};
 use crate::nn::NnError;
 use crate::util::rng::Rng;
 
@@ -34,12 +34,18 @@ pub struct BackboneWeights {
 }
 
 impl BackboneWeights {
-    /// Read a backbone file (`mosts convert` output with `mosts.kind = backbone`).
+    /// Read a backbone file (`mosts convert` output with `mosts.kind = backbone`) or the backbone
+    /// part of a whole model file (`mosts.kind = model`, tensors under `encode.`, e.g. the
+    /// committed default model).
     pub fn load(kind: BackboneKind, path: &Path) -> Result<Self, NnError> {
         let mut ws = WeightStore::load(path)?;
+        let prefix = match ws.meta.kind {
+            FileKind::Model => "encode.",
+            FileKind::Backbone => "",
+        };
         let mut tensors = BTreeMap::new();
         for (name, shape) in expected_backbone_tensors(kind, "") {
-            let data = ws.take(&name, &shape);
+            let data = ws.take(&format!("{prefix}{name}"), &shape);
             tensors.insert(name, RawTensor { shape, data });
         }
         // Report missing or mis-shaped tensors (the store collects them); tensors the backbone

@@ -18,6 +18,7 @@
 pub mod augment;
 pub mod checkpoint;
 pub mod collage;
+pub mod committed;
 pub mod dataset;
 pub mod frozen;
 pub mod grad;

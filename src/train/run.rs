@@ -1,10 +1,12 @@
 //! The training run around [`Trainer`]: resume, periodic logging, validation, checkpoints, model
 //! export and the plot (the run directory layout is in [`super::checkpoint`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::checkpoint::{export_model, load_state, model_path, read_config, save_state};
+use super::committed::{load_pair, read_pair_config};
+use super::frozen::BackboneWeights;
 use super::log::{progress_line, CsvLog, LogRow};
 use super::trainer::{PartTimes, TrainConfig, TrainError, Trainer, ValReport};
 
@@ -25,6 +27,66 @@ pub struct RunSummary {
     pub times: PartTimes,
 }
 
+/// Settings a resumed run may change: the stored paths are absolute to the machine that wrote
+/// them, and the input size and thread count do not change the head's parameters (a different
+/// thread count or size gives a different, equally valid continuation; the same ones continue bit
+/// for bit).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// Texture folder.
+    pub textures: Option<PathBuf>,
+    /// Backbone weights (backbone file or model file).
+    pub backbone_weights: Option<PathBuf>,
+    /// Input side.
+    pub size: Option<usize>,
+    /// Threads.
+    pub threads: Option<usize>,
+}
+
+impl Overrides {
+    fn apply(&self, cfg: &mut TrainConfig) {
+        if let Some(t) = &self.textures {
+            cfg.textures = t.clone();
+        }
+        if let Some(b) = &self.backbone_weights {
+            cfg.backbone_weights = Some(b.clone());
+        }
+        if let Some(s) = self.size {
+            cfg.size = s;
+        }
+        if let Some(t) = self.threads {
+            cfg.threads = t;
+        }
+    }
+}
+
+/// Where a run starts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Start {
+    /// A new run with these settings.
+    New(TrainConfig),
+    /// Continue the run in the output directory (its stored settings, with `steps` as the new
+    /// total and the overrides applied).
+    ResumeDir {
+        /// New total steps.
+        steps: u64,
+        /// Changed settings.
+        overrides: Overrides,
+    },
+    /// Continue from a committed pair (`super::committed`) into a new output directory. Without
+    /// a backbone override the backbone comes from the model file itself.
+    ResumePair {
+        /// The model file (head parameters, running statistics, backbone).
+        model: PathBuf,
+        /// Its companion (optimiser state, step, settings).
+        train: PathBuf,
+        /// New total steps.
+        steps: u64,
+        /// Changed settings.
+        overrides: Overrides,
+    },
+}
+
 /// Train `cfg` into `out` (a new run), or continue the run in `out` when `resume` (its stored
 /// config is used, with `steps` taken from `cfg`).
 pub fn run(
@@ -33,18 +95,50 @@ pub fn run(
     resume: bool,
     progress: bool,
 ) -> Result<RunSummary, TrainError> {
+    let start = if resume {
+        Start::ResumeDir {
+            steps: cfg.steps,
+            overrides: Overrides::default(),
+        }
+    } else {
+        Start::New(cfg)
+    };
+    run_from(start, out, progress)
+}
+
+/// Run from `start` into `out`.
+pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, TrainError> {
     std::fs::create_dir_all(out).map_err(|source| TrainError::Io {
         path: out.to_path_buf(),
         source,
     })?;
-    let mut trainer = if resume {
-        let mut stored = read_config(out)?;
-        stored.steps = cfg.steps;
-        let mut t = Trainer::new(stored)?;
-        load_state(&mut t, out)?;
-        t
-    } else {
-        Trainer::new(cfg)?
+    let mut trainer = match start {
+        Start::New(cfg) => Trainer::new(cfg)?,
+        Start::ResumeDir { steps, overrides } => {
+            let mut stored = read_config(out)?;
+            stored.steps = steps;
+            overrides.apply(&mut stored);
+            let mut t = Trainer::new(stored)?;
+            load_state(&mut t, out)?;
+            t
+        }
+        Start::ResumePair {
+            model,
+            train,
+            steps,
+            overrides,
+        } => {
+            let mut stored = read_pair_config(&train)?;
+            stored.steps = steps;
+            stored.backbone_weights = Some(model.clone());
+            overrides.apply(&mut stored);
+            let mut t = Trainer::new(stored)?;
+            if overrides.backbone_weights.is_some() {
+                check_same_backbone(&t, &model)?;
+            }
+            load_pair(&mut t, &model, &train)?;
+            t
+        }
     };
     let cfg = trainer.cfg.clone();
     let json = serde_json::to_string_pretty(&cfg).unwrap_or_default();
@@ -134,6 +228,11 @@ pub fn run(
             csv.plot()?;
         }
     }
+    if trainer.step == start_step && last_val.is_none() {
+        // Nothing to train (`--steps` at the checkpoint's step): evaluate the checkpoint, e.g.
+        // at another `--size`.
+        last_val = trainer.validate()?;
+    }
     let samples = (trainer.step - start_step) as f64 * cfg.batch as f64;
     Ok(RunSummary {
         steps: trainer.step,
@@ -143,4 +242,28 @@ pub fn run(
         samples_per_s: samples / train_wall.max(1e-9),
         times: trainer.times,
     })
+}
+
+/// Fail unless `trainer`'s backbone (loaded from an override) has the same tensors as the one in
+/// `model`, which the head was trained on.
+fn check_same_backbone(trainer: &Trainer, model: &Path) -> Result<(), TrainError> {
+    let b = &trainer.backbone;
+    let m = BackboneWeights::load(b.kind, model)?;
+    let differs = b
+        .tensors
+        .iter()
+        .find(|(name, t)| m.tensors.get(*name).is_none_or(|u| u.data != t.data))
+        .map(|(name, _)| name.clone());
+    match differs {
+        None if b.mean == m.mean && b.std == m.std => Ok(()),
+        other => Err(TrainError::BadCheckpoint {
+            path: PathBuf::from(&b.source),
+            message: format!(
+                "is not the backbone of {} (first differing tensor: {}); leave out \
+                 --backbone-weights to use the model's own",
+                model.display(),
+                other.unwrap_or_else(|| "mean/std".into())
+            ),
+        }),
+    }
 }
