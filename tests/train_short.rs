@@ -2,7 +2,7 @@
 //! mIoU above chance.
 //!
 //! Setup: the ImageNet MobileNetV2 backbone taken from the committed default model
-//! (`fixtures/models/default.safetensors`, its `encode.*` tensors; the head starts from random
+//! (`fixtures/models/mobilenetv2-v0.safetensors`, its `encode.*` tensors; the head starts from random
 //! weights, nothing of the trained head is used), 128 x 128 inputs, one shared texture
 //! embedding, Perlin collages. Textures (`train_util`): 40 classes of 2 images, each class a flat
 //! colour with pixel noise; training on c0-c34, evaluation by the authors' protocol on the unseen
@@ -26,7 +26,8 @@ use mosts::train::metrics::{ConfusionMatrix, EvalSampler};
 use mosts::train::trainer::{TrainConfig, Trainer};
 
 fn default_model() -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/models/default.safetensors");
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/models/mobilenetv2-v0.safetensors");
     assert!(
         p.is_file(),
         "{} is committed and holds the ImageNet MobileNetV2 backbone this test trains on",
