@@ -1,16 +1,19 @@
 //! SIMD depthwise convolution shared by the AVX2 and AVX-512 sets (see
 //! `Kernels::depthwise_f32` for the formula and layout).
 //!
-//! Loop order: output row, then a block of up to four channel vectors, then the output pixels
-//! of the row. A block's `ksize^2` weight vectors stay in L1 while the row is swept (looping
-//! pixels outside channels would reload all weights, 67 KB for 672 channels at 5x5, per pixel).
-//! Pixels whose whole window is inside the image take a path with the kernel size as a
-//! constant (fully unrolled taps); border pixels clip the tap ranges. The activation runs as a
-//! second pass over each finished, cache-hot output row.
+//! Loop order: output row, then one channel vector, then the output pixels of the row. Pixels
+//! whose horizontal window is inside the image (the interior columns) go in register blocks of
+//! 8, 4 and 1 adjacent pixels: the block's accumulators stay in registers across all taps, each
+//! weight vector is loaded once per block, and with kernel size and stride as constants the
+//! input vectors shared by neighbouring pixels are loaded once (the old loop of one pixel
+//! by up to four channel vectors loaded a weight and an input vector per FMA, and was load
+//! bound: ~3-5x slower on L2-resident tensors). Border columns clip the tap ranges, one pixel at
+//! a time; border rows clip the vertical taps in both paths. The activation runs as a second
+//! pass over each finished, cache-hot output row.
 
 use std::ops::Range;
 
-use super::simd::{load_n, map_rows, store_n, ActMap, Simd};
+use super::simd::{map_rows, ActMap, Simd};
 use super::{conv_out_size, Act, DepthwiseWeights};
 
 /// Taps `t` in `0..ks` with `0 <= o * stride + t - pad < size`, as `(lo, hi)`.
@@ -45,16 +48,19 @@ pub(super) unsafe fn depthwise<S: Simd>(
 ) {
     // SAFETY: forwarded contract (arguments validated by api.rs).
     unsafe {
-        match wt.ksize {
-            3 => dw::<S, 3>(
-                input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
-            ),
-            5 => dw::<S, 5>(
-                input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
-            ),
-            _ => dw::<S, 0>(
-                input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
-            ),
+        macro_rules! go {
+            ($ks:literal, $st:literal) => {
+                dw::<S, $ks, $st>(input, in_row0, h, w, ld_in, wt, act, out, ld_out, rows)
+            };
+        }
+        // api.rs admits stride 1 or 2 only.
+        match (wt.ksize, stride) {
+            (3, 1) => go!(3, 1),
+            (3, _) => go!(3, 2),
+            (5, 1) => go!(5, 1),
+            (5, _) => go!(5, 2),
+            (_, 1) => go!(0, 1),
+            _ => go!(0, 2),
         }
     }
 }
@@ -67,10 +73,23 @@ struct Geo {
     ks: usize,
 }
 
-/// One output pixel, `U` vectors of channels from `ch` (the last holding `n_last` lanes):
-/// returns the accumulated sums (bias not added).
+/// `n <= LANES` floats; `FULL` (a constant, so the inner loops carry no branch) says `n == LANES`.
 #[inline(always)]
-unsafe fn pixel<S: Simd, const U: usize, const KS: usize>(
+unsafe fn ld<S: Simd, const FULL: bool>(p: *const f32, n: usize) -> S::V {
+    // SAFETY: p valid for n floats (caller).
+    unsafe {
+        if FULL {
+            S::load(p)
+        } else {
+            S::load_part(p, n)
+        }
+    }
+}
+
+/// One border output pixel, one vector of `n` channels (`ip`, `tp` already offset to it): the
+/// sum over the clipped taps `ky0..ky1 x kx0..kx1` (bias not added).
+#[inline(always)]
+unsafe fn pixel<S: Simd, const FULL: bool>(
     g: &Geo,
     ip: *const f32,
     tp: *const f32,
@@ -78,56 +97,50 @@ unsafe fn pixel<S: Simd, const U: usize, const KS: usize>(
     ix0: usize,
     (ky0, ky1): (usize, usize),
     (kx0, kx1): (usize, usize),
-    n_last: usize,
-) -> [S::V; U] {
-    let mut acc = [S::zero(); U];
-    let n_of = |u: usize| if u + 1 == U { n_last } else { S::LANES };
+    n: usize,
+) -> S::V {
+    let mut acc = S::zero();
     // SAFETY: taps ky0..ky1, kx0..kx1 map to pixels inside the image (tap_range); channel
     // offsets stay below c; the weight block holds ks * ks rows of c floats.
     unsafe {
-        if KS != 0 && ky0 == 0 && kx0 == 0 && ky1 == KS && kx1 == KS {
-            // Two accumulator chains (even / odd taps) hide the FMA latency when U is small
-            // (16 channels at AVX-512 width: one vector per pixel).
-            let mut odd = [S::zero(); U];
-            for ky in 0..KS {
-                let irow = ip.add(((iy0 + ky) * g.w + ix0) * g.ld_in);
-                let trow = tp.add(ky * KS * g.c);
-                for kx in 0..KS {
-                    let (ipx, tpx) = (irow.add(kx * g.ld_in), trow.add(kx * g.c));
-                    // KS = 5 keeps one chain: its 25 taps already overlap, and unrolling two
-                    // chains of them spills (measured slower).
-                    let chain = if KS != 3 || (ky * KS + kx).is_multiple_of(2) {
-                        &mut acc
-                    } else {
-                        &mut odd
-                    };
-                    for (u, a) in chain.iter_mut().enumerate() {
-                        let off = u * S::LANES;
-                        *a = S::fma(
-                            load_n::<S>(ipx.add(off), n_of(u)),
-                            load_n::<S>(tpx.add(off), n_of(u)),
-                            *a,
-                        );
-                    }
-                }
+        for ky in ky0..ky1 {
+            let irow = ip.add(((iy0 + ky - ky0) * g.w + ix0) * g.ld_in);
+            let trow = tp.add((ky * g.ks + kx0) * g.c);
+            for kx in 0..kx1 - kx0 {
+                let x = ld::<S, FULL>(irow.add(kx * g.ld_in), n);
+                acc = S::fma(x, ld::<S, FULL>(trow.add(kx * g.c), n), acc);
             }
-            for (a, o) in acc.iter_mut().zip(odd) {
-                *a = S::add(*a, o);
-            }
-        } else {
-            for ky in ky0..ky1 {
-                let irow = ip.add(((iy0 + ky - ky0) * g.w + ix0) * g.ld_in);
-                let trow = tp.add((ky * g.ks + kx0) * g.c);
-                for kx in 0..kx1 - kx0 {
-                    let (ipx, tpx) = (irow.add(kx * g.ld_in), trow.add(kx * g.c));
-                    for (u, a) in acc.iter_mut().enumerate() {
-                        let off = u * S::LANES;
-                        *a = S::fma(
-                            load_n::<S>(ipx.add(off), n_of(u)),
-                            load_n::<S>(tpx.add(off), n_of(u)),
-                            *a,
-                        );
-                    }
+        }
+    }
+    acc
+}
+
+/// `P` adjacent interior output pixels (whole horizontal window inside the image; the first
+/// reads input columns from `ix0`), one vector of `n` channels, vertical taps `ky0..ky1`:
+/// the sums in registers (bias not added), taps in `ky`, `kx` order per pixel.
+#[inline(always)]
+unsafe fn block<S: Simd, const P: usize, const KS: usize, const ST: usize, const FULL: bool>(
+    g: &Geo,
+    ip: *const f32,
+    tp: *const f32,
+    iy0: usize,
+    ix0: usize,
+    (ky0, ky1): (usize, usize),
+    n: usize,
+) -> [S::V; P] {
+    let ks = if KS != 0 { KS } else { g.ks };
+    let mut acc = [S::zero(); P];
+    // SAFETY: rows ky0..ky1 are inside the image (tap_range); columns ix0 .. ix0 + (P - 1) *
+    // ST + ks are inside (interior block, checked by the caller); channels below c.
+    unsafe {
+        for ky in ky0..ky1 {
+            let irow = ip.add(((iy0 + ky - ky0) * g.w + ix0) * g.ld_in);
+            let trow = tp.add(ky * ks * g.c);
+            for kx in 0..ks {
+                let wv = ld::<S, FULL>(trow.add(kx * g.c), n);
+                for (p, a) in acc.iter_mut().enumerate() {
+                    let x = ld::<S, FULL>(irow.add((p * ST + kx) * g.ld_in), n);
+                    *a = S::fma(x, wv, *a);
                 }
             }
         }
@@ -135,106 +148,107 @@ unsafe fn pixel<S: Simd, const U: usize, const KS: usize>(
     acc
 }
 
-/// One output row for the channel block `ch..ch + (U - 1) * LANES + n_last`.
+/// One output row for the channel vector at `ch` (`n` lanes).
 #[inline(always)]
-unsafe fn row_block<S: Simd, const U: usize, const KS: usize>(
+unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
     g: &Geo,
     ip: *const f32,
     wt: &DepthwiseWeights,
-    stride: usize,
-    w_out: usize,
-    ky: (usize, usize),
-    iy0: usize,
+    (ky, iy0): ((usize, usize), usize),
+    (w_out, ox_lo, ox_hi): (usize, usize, usize),
     orow: *mut f32,
     ld_out: usize,
     ch: usize,
-    n_last: usize,
+    n: usize,
 ) {
     let pad = g.ks / 2;
-    // SAFETY: see `pixel`; orow holds w_out pixels of stride ld_out.
+    // SAFETY: see `pixel` and `block`; orow holds w_out pixels of stride ld_out, ch + n <= c.
     unsafe {
-        let (ipc, tpc, bpc) = (
-            ip.add(ch),
-            wt.taps.as_ptr().add(ch),
-            wt.bias.as_ptr().add(ch),
-        );
-        let mut bias = [S::zero(); U];
-        for (u, b) in bias.iter_mut().enumerate() {
-            let n = if u + 1 == U { n_last } else { S::LANES };
-            *b = load_n::<S>(bpc.add(u * S::LANES), n);
+        let (ipc, tpc) = (ip.add(ch), wt.taps.as_ptr().add(ch));
+        let bias = ld::<S, FULL>(wt.bias.as_ptr().add(ch), n);
+        // A macro, not a closure: closures lose the caller's target features (out-of-line calls).
+        macro_rules! put {
+            ($ox:expr, $v:expr) => {{
+                let o = orow.add($ox * ld_out + ch);
+                if FULL {
+                    S::store(o, S::add($v, bias))
+                } else {
+                    S::store_part(o, S::add($v, bias), n)
+                }
+            }};
         }
-        for ox in 0..w_out {
-            let kx = tap_range(ox, stride, pad, g.ks, g.w);
-            let ix0 = ox * stride + kx.0 - pad;
-            let acc = pixel::<S, U, KS>(g, ipc, tpc, iy0, ix0, ky, kx, n_last);
-            let o = orow.add(ox * ld_out + ch);
-            for u in 0..U {
-                let n = if u + 1 == U { n_last } else { S::LANES };
-                store_n::<S>(o.add(u * S::LANES), S::add(acc[u], bias[u]), n);
-            }
+        for ox in (0..ox_lo).chain(ox_hi..w_out) {
+            let kx = tap_range(ox, ST, pad, g.ks, g.w);
+            let ix0 = ox * ST + kx.0 - pad;
+            put!(ox, pixel::<S, FULL>(g, ipc, tpc, iy0, ix0, ky, kx, n));
+        }
+        let mut ox = ox_lo;
+        macro_rules! blocks {
+            ($p:literal) => {
+                let acc = block::<S, $p, KS, ST, FULL>(g, ipc, tpc, iy0, ox * ST - pad, ky, n);
+                for (p, a) in acc.into_iter().enumerate() {
+                    put!(ox + p, a);
+                }
+                ox += $p;
+            };
+        }
+        while ox + 8 <= ox_hi {
+            blocks!(8);
+        }
+        if ox + 4 <= ox_hi {
+            blocks!(4);
+        }
+        while ox < ox_hi {
+            blocks!(1);
         }
     }
 }
 
 #[inline(always)]
-unsafe fn dw<S: Simd, const KS: usize>(
+unsafe fn dw<S: Simd, const KS: usize, const ST: usize>(
     input: &[f32],
     in_row0: usize,
     h: usize,
     w: usize,
     ld_in: usize,
     wt: &DepthwiseWeights,
-    stride: usize,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
     rows: Range<usize>,
 ) {
     let (c, ks) = (wt.c, wt.ksize);
+    debug_assert!(KS == 0 || KS == ks);
     let pad = ks / 2;
-    let w_out = conv_out_size(w, ks, stride);
+    let w_out = conv_out_size(w, ks, ST);
     let g = Geo { w, ld_in, c, ks };
+    // Interior columns: ox * ST >= pad and ox * ST - pad + ks <= w.
+    let ox_lo = pad.div_ceil(ST).min(w_out);
+    let ox_hi = if w + pad >= ks {
+        ((w + pad - ks) / ST + 1).min(w_out)
+    } else {
+        0
+    }
+    .max(ox_lo);
+    debug_assert!((ox_lo..ox_hi).all(|ox| tap_range(ox, ST, pad, ks, w) == (0, ks)));
     let (ip, op) = (input.as_ptr(), out.as_mut_ptr());
     for oy in rows.clone() {
-        let ky = tap_range(oy, stride, pad, ks, h);
+        let ky = tap_range(oy, ST, pad, ks, h);
         // Rows are addressed relative to the first row `input` holds.
-        let iy0 = oy * stride + ky.0 - pad - in_row0;
-        // SAFETY: out holds rows.len() * w_out pixels (validated); blocks cover 0..c.
+        let iy0 = oy * ST + ky.0 - pad - in_row0;
+        // SAFETY: out holds rows.len() * w_out pixels (validated); vectors cover 0..c.
         unsafe {
             let orow = op.add((oy - rows.start) * w_out * ld_out);
             let mut ch = 0;
-            while ch + 4 * S::LANES <= c {
-                row_block::<S, 4, KS>(
-                    &g,
-                    ip,
-                    wt,
-                    stride,
-                    w_out,
-                    ky,
-                    iy0,
-                    orow,
-                    ld_out,
-                    ch,
-                    S::LANES,
-                );
-                ch += 4 * S::LANES;
-            }
-            let rest = c - ch;
-            let u = rest.div_ceil(S::LANES);
-            let n_last = rest.wrapping_sub(u.saturating_sub(1) * S::LANES);
-            macro_rules! block {
-                ($u:literal) => {
-                    row_block::<S, $u, KS>(
-                        &g, ip, wt, stride, w_out, ky, iy0, orow, ld_out, ch, n_last,
-                    )
-                };
-            }
-            match u {
-                0 => {}
-                1 => block!(1),
-                2 => block!(2),
-                3 => block!(3),
-                _ => block!(4),
+            while ch < c {
+                let n = (c - ch).min(S::LANES);
+                let (y, x) = ((ky, iy0), (w_out, ox_lo, ox_hi));
+                if n == S::LANES {
+                    row_vec::<S, KS, ST, true>(&g, ip, wt, y, x, orow, ld_out, ch, n);
+                } else {
+                    row_vec::<S, KS, ST, false>(&g, ip, wt, y, x, orow, ld_out, ch, n);
+                }
+                ch += n;
             }
             if act != Act::None {
                 map_rows::<S>(orow, ld_out, orow, ld_out, w_out, c, &ActMap(act));

@@ -529,3 +529,54 @@ fn cosine_matches_pytorch() {
         }
     }
 }
+
+/// Depthwise shapes wider than the proptest's (one case each): runs of 8-, 4- and 1-pixel
+/// interior blocks, both strides and kernel sizes, full and partial channel vectors, padded
+/// leading dimensions, and a row band.
+#[test]
+fn simd_depthwise_blocks() {
+    for &(h, w, c, ks, stride) in &[
+        (6, 37, 16, 3, 1),
+        (5, 45, 33, 5, 1),
+        (7, 38, 24, 3, 2),
+        (6, 53, 17, 5, 2),
+        (4, 14, 8, 3, 1),
+        (3, 13, 72, 5, 1),
+        (9, 128, 16, 3, 1),
+    ] {
+        let (ld_in, ld_out) = (c + 3, c + 1);
+        let x = data(c as u64 ^ w as u64, h * w * ld_in);
+        let dw = DepthwiseWeights::from_pytorch(&data(5, c * ks * ks), c, ks, Some(&data(6, c)))
+            .unwrap();
+        let (ho, wo) = (conv_out_size(h, ks, stride), conv_out_size(w, ks, stride));
+        let rows = 1..ho;
+        let run = |kern: &Kernels| {
+            let mut out = vec![7.5f32; rows.len() * wo * ld_out];
+            kern.depthwise_f32(
+                &x,
+                h,
+                w,
+                ld_in,
+                &dw,
+                stride,
+                Act::HardSwish,
+                &mut out,
+                ld_out,
+                rows.clone(),
+            )
+            .unwrap();
+            out
+        };
+        let reference = run(scalar());
+        for kern in simd_sets() {
+            let err = max_rel_err(&run(kern), &reference);
+            assert!(
+                err <= TOL,
+                "{} {:?}: max rel err {}",
+                kern.isa(),
+                (h, w, c, ks, stride),
+                err
+            );
+        }
+    }
+}
