@@ -45,6 +45,8 @@ pub struct Features {
     expanded: Vec<f32>,
     depthwise: Vec<f32>,
     scratch: Vec<f32>,
+    /// Tensor size from which blocks run in row strips ([`FUSE_MIN_BYTES`]; tests vary it).
+    fuse_min_bytes: usize,
 }
 
 impl Features {
@@ -82,6 +84,7 @@ impl Features {
             expanded: vec![0.0; exp_len],
             depthwise: vec![0.0; dw_len],
             scratch: vec![0.0; scratch_len],
+            fuse_min_bytes: FUSE_MIN_BYTES,
         }
     }
 
@@ -103,6 +106,7 @@ impl Features {
                 }
                 Unit::Block(b) => run_block(
                     ctx,
+                    self.fuse_min_bytes,
                     i * 5,
                     b,
                     x,
@@ -142,7 +146,9 @@ const BAND_BYTES: usize = 256 * 1024;
 /// Expand 1x1 and depthwise of block `b` in strips of output rows: the expanded rows a strip
 /// reads are computed into a band at the start of `expanded` (rows shared with the next strip
 /// are moved to its front, not recomputed), then the depthwise conv reads the band while it is
-/// in cache. Same arithmetic as the two whole-tensor passes. Returns the output size.
+/// in cache. Same arithmetic as the two whole-tensor passes. With `project` (blocks without
+/// SE) each strip's depthwise rows are also activated and projected into it while hot (see
+/// [`project_rows`]). Returns the output size.
 #[allow(clippy::too_many_arguments)]
 fn expand_depthwise_in_strips(
     ctx: &Ctx,
@@ -152,6 +158,7 @@ fn expand_depthwise_in_strips(
     xs: Shape,
     band: &mut [f32],
     out: &mut [f32],
+    mut project: Option<&mut [f32]>,
     scratch: &mut [f32],
 ) -> Result<(usize, usize), NnError> {
     let hidden = b.dw.cout;
@@ -189,6 +196,57 @@ fn expand_depthwise_in_strips(
             hidden,
             o0..o1,
         )?;
+        if let Some(pout) = project.as_deref_mut() {
+            project_rows(ctx, b, out, pout, o0..o1, g.ow, scratch)?;
+        }
+        o0 = o1;
+    }
+    Ok((g.oh, g.ow))
+}
+
+/// Post-depthwise activation and project 1x1 of output rows `rows` (`ow` pixels each) of a
+/// block without SE: `dw` holds the whole depthwise output (only `rows` are touched), `out`
+/// the whole block output. Row by row the same arithmetic as the whole-tensor passes.
+fn project_rows(
+    ctx: &Ctx,
+    b: &InvertedResidual,
+    dw: &mut [f32],
+    out: &mut [f32],
+    rows: std::ops::Range<usize>,
+    ow: usize,
+    scratch: &mut [f32],
+) -> Result<(), NnError> {
+    let (hidden, cout) = (b.dw.cout, b.project.cout);
+    let npix = rows.len() * ow;
+    let d = &mut dw[rows.start * ow * hidden..rows.end * ow * hidden];
+    ops::act_inplace(d, npix, hidden, hidden, b.post_se_act);
+    let o = &mut out[rows.start * ow * cout..];
+    b.project
+        .forward(ctx, d, rows.len(), ow, hidden, o, cout, scratch)?;
+    Ok(())
+}
+
+/// Depthwise (no expand) and [`project_rows`] of a block without SE in strips of output rows
+/// whose depthwise output fits [`BAND_BYTES`]. Returns the output size.
+#[allow(clippy::too_many_arguments)]
+fn depthwise_project_in_strips(
+    ctx: &Ctx,
+    b: &InvertedResidual,
+    x: &[f32],
+    xs: Shape,
+    dw: &mut [f32],
+    out: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<(usize, usize), NnError> {
+    let hidden = b.dw.cout;
+    let g = b.dw.geom(xs.h, xs.w);
+    let strip = (BAND_BYTES / (4 * g.ow * hidden).max(1)).max(1);
+    let mut o0 = 0;
+    while o0 < g.oh {
+        let o1 = (o0 + strip).min(g.oh);
+        let d = &mut dw[o0 * g.ow * hidden..];
+        b.dw.forward_depthwise_band(ctx, x, 0, xs.h, xs.w, xs.c, d, hidden, o0..o1)?;
+        project_rows(ctx, b, dw, out, o0..o1, g.ow, scratch)?;
         o0 = o1;
     }
     Ok((g.oh, g.ow))
@@ -197,6 +255,7 @@ fn expand_depthwise_in_strips(
 #[allow(clippy::too_many_arguments)]
 fn run_block(
     ctx: &Ctx,
+    fuse_min_bytes: usize,
     slot: usize,
     b: &InvertedResidual,
     x: &[f32],
@@ -207,15 +266,21 @@ fn run_block(
     scratch: &mut [f32],
 ) -> Result<(), NnError> {
     let hidden = b.dw.cout;
+    let g = b.dw.geom(xs.h, xs.w);
+    let band = b.dw.supports_depthwise_band();
+    let strip_expand = matches!(&b.expand, Some(conv)
+        if band && xs.npix() * hidden * 4 >= fuse_min_bytes && xs.c == conv.cin);
+    // Blocks without SE whose depthwise output is over L2 project each strip while hot.
+    let fuse_project = b.se.is_none() && g.oh * g.ow * hidden * 4 >= fuse_min_bytes;
+    let strip_dw = b.expand.is_none() && fuse_project && band && xs.c == hidden;
     let t = profile::span(slot + 1);
     let (oh, ow) = match &b.expand {
-        Some(conv)
-            if b.dw.supports_depthwise_band()
-                && xs.npix() * hidden * 4 >= FUSE_MIN_BYTES
-                && xs.c == conv.cin =>
-        {
-            // Profiled as one step (slot + 1): the two passes interleave.
-            let r = expand_depthwise_in_strips(ctx, b, conv, x, xs, expanded, depthwise, scratch);
+        Some(conv) if strip_expand => {
+            // Profiled as one step (slot + 1): the passes interleave.
+            let project = if fuse_project { Some(&mut *out) } else { None };
+            let r = expand_depthwise_in_strips(
+                ctx, b, conv, x, xs, expanded, depthwise, project, scratch,
+            );
             drop(t);
             r?
         }
@@ -227,6 +292,12 @@ fn run_block(
                 ctx, expanded, xs.h, xs.w, hidden, depthwise, hidden, scratch,
             )?
         }
+        None if strip_dw => {
+            drop(t);
+            // Profiled as the depthwise step (slot + 2): it includes the projection.
+            let _t = profile::span(slot + 2);
+            depthwise_project_in_strips(ctx, b, x, xs, depthwise, out, scratch)?
+        }
         None => {
             drop(t);
             let _t = profile::span(slot + 2);
@@ -234,15 +305,17 @@ fn run_block(
         }
     };
     let npix = oh * ow;
-    let t = profile::span(slot + 3);
-    match &b.se {
-        Some(se) => se.forward(ctx, depthwise, npix, hidden, scratch, b.post_se_act)?,
-        None => ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act),
+    if !(fuse_project && strip_expand || strip_dw) {
+        let t = profile::span(slot + 3);
+        match &b.se {
+            Some(se) => se.forward(ctx, depthwise, npix, hidden, scratch, b.post_se_act)?,
+            None => ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act),
+        }
+        drop(t);
+        let _t = profile::span(slot + 4);
+        b.project
+            .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
     }
-    drop(t);
-    let _t = profile::span(slot + 4);
-    b.project
-        .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
     if b.residual {
         let c = b.project.cout;
         ctx.kernels
@@ -253,4 +326,62 @@ fn run_block(
             })?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+    use std::path::Path;
+
+    use super::*;
+    use crate::nn::backbone::expected_backbone_tensors;
+    use crate::nn::weights::{BackboneKind, FileKind, ModelMeta, RawTensor, WeightStore};
+    use crate::util::rng::Rng;
+
+    /// Every block in row strips (expand + depthwise, depthwise + project, both) gives the
+    /// features of the whole-tensor passes.
+    #[test]
+    fn strips_equal_whole_tensor_passes() {
+        for kind in [BackboneKind::MobileNetV2, BackboneKind::MobileNetV3Large] {
+            let mut rng = Rng::new(11);
+            let mut tensors = BTreeMap::new();
+            for (name, shape) in expected_backbone_tensors(kind, "") {
+                let n = shape.iter().product();
+                let data = (0..n).map(|_| rng.range_f32(0.05, 0.6)).collect();
+                tensors.insert(name, RawTensor { shape, data });
+            }
+            let meta = ModelMeta {
+                kind: FileKind::Backbone,
+                backbone: kind,
+                input_size: 64,
+                ..ModelMeta::default()
+            };
+            let mut ws = WeightStore::from_tensors(tensors, meta, Path::new("<random>"));
+            let desc = BackboneDesc::load(&mut ws, kind, "");
+            let x: Vec<f32> = (0..64 * 64 * 3).map(|_| rng.f32()).collect();
+            let ctx = Ctx {
+                kernels: crate::kernels::best(),
+                ..Ctx::scalar()
+            };
+            let run = |fuse_min_bytes| {
+                let mut f = Features::new(desc.clone(), 64);
+                f.fuse_min_bytes = fuse_min_bytes;
+                f.forward(&ctx, &x).expect("forward");
+                (0..4).map(|i| f.feature(i).0.to_vec()).collect::<Vec<_>>()
+            };
+            let (whole, strips) = (run(usize::MAX), run(0));
+            for (i, (a, b)) in whole.iter().zip(&strips).enumerate() {
+                let scale = a.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
+                let err = a
+                    .iter()
+                    .zip(b)
+                    .map(|(p, q)| (p - q).abs())
+                    .fold(0.0, f32::max);
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{kind:?} feature {i}: {err} (scale {scale})"
+                );
+            }
+        }
+    }
 }
