@@ -83,7 +83,8 @@ pub struct Conv2d {
     pub bias: Vec<f32>,
     /// The kernels' GEMM weights (pointwise and dense).
     packed: Option<PackedWeights>,
-    /// The kernels' depthwise weights (symmetric padding; "SAME" runs the loop of `ops`).
+    /// The kernels' depthwise weights (symmetric padding, or "SAME" at stride 1, which is the same;
+    /// "SAME" at stride 2 pads asymmetrically and runs the loop of `ops`).
     dw: Option<DepthwiseWeights>,
     /// The kernels' dense 3x3 weights (symmetric padding; others use im2col + GEMM).
     conv3: Option<Conv3x3Weights>,
@@ -188,10 +189,17 @@ impl Conv2d {
                 PackedWeights::from_kn(&weight, kk * cin, cout, Some(&bias)).ok(),
                 None,
             ),
-            ConvKind::Depthwise if padding == Padding::Symmetric && (k == 3 || k == 5) => (
-                None,
-                DepthwiseWeights::from_pytorch(w, cout, k, Some(&bias)).ok(),
-            ),
+            // TF "SAME" at stride 1 with an odd kernel pads (k - 1) / 2 on every side: exactly
+            // the kernels' symmetric padding (EfficientNet-Lite0's stride-1 depthwise layers).
+            ConvKind::Depthwise
+                if (padding == Padding::Symmetric || (padding == Padding::Same && stride == 1))
+                    && (k == 3 || k == 5) =>
+            {
+                (
+                    None,
+                    DepthwiseWeights::from_pytorch(w, cout, k, Some(&bias)).ok(),
+                )
+            }
             ConvKind::Depthwise => (None, None),
         };
         let conv3 = (kind == ConvKind::Dense && k == 3 && padding == Padding::Symmetric)
