@@ -7,6 +7,101 @@ use std::arch::x86_64::*;
 
 use super::{scalar, DeprojectRowOut, DeprojectRowParams, GridCodeParams, PlaneLabelParams};
 
+/// The labelling state of one row, shared by [`plane_labels`] and [`plane_labels_mask`]: the
+/// broadcast constants and the per-lane on-plane / no-depth counts (each lane sees at most
+/// n / 8 pixels: no overflow).
+struct Labeller {
+    scale: __m256,
+    row_term: __m256,
+    d: __m256,
+    t0: __m256,
+    t1: __m256,
+    abs_mask: __m256,
+    two: __m256i,
+    one: __m256i,
+    zero: __m256i,
+    on_acc: __m256i,
+    nd_acc: __m256i,
+}
+
+impl Labeller {
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn new(p: PlaneLabelParams) -> Self {
+        Self {
+            scale: _mm256_set1_ps(p.scale_m),
+            row_term: _mm256_set1_ps(p.row_term),
+            d: _mm256_set1_ps(p.d),
+            t0: _mm256_set1_ps(p.threshold_m),
+            t1: _mm256_set1_ps(p.threshold_per_m),
+            abs_mask: _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff)),
+            two: _mm256_set1_epi32(2),
+            one: _mm256_set1_epi32(1),
+            zero: _mm256_setzero_si256(),
+            on_acc: _mm256_setzero_si256(),
+            nd_acc: _mm256_setzero_si256(),
+        }
+    }
+
+    /// Labels of 8 pixels (raw depth widened to i32, `col` their column terms) as i32 lanes.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn label8(&self, raw: __m256i, col: *const f32) -> __m256i {
+        let missing = _mm256_cmpeq_epi32(raw, self.zero);
+        let z = _mm256_mul_ps(_mm256_cvtepi32_ps(raw), self.scale);
+        let c = _mm256_loadu_ps(col);
+        let h = _mm256_add_ps(_mm256_mul_ps(z, _mm256_add_ps(c, self.row_term)), self.d);
+        let thr = _mm256_add_ps(self.t0, _mm256_mul_ps(self.t1, z));
+        let on = _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(h, self.abs_mask), thr);
+        // 2 + (-1 on the plane) = 1; then 0 where the depth is missing.
+        _mm256_andnot_si256(missing, _mm256_add_epi32(self.two, _mm256_castps_si256(on)))
+    }
+
+    /// Labels pixels `i..i + 16`: counts them, stores them to `labels` and returns them as bytes.
+    ///
+    /// # Safety
+    /// `i + 16 <= n`; `depth`, `col_term` and `labels` hold at least n entries.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn step16(
+        &mut self,
+        depth: &[u16],
+        col_term: &[f32],
+        labels: &mut [u8],
+        i: usize,
+    ) -> __m128i {
+        // SAFETY: the caller's bounds.
+        let raw = _mm256_loadu_si256(depth.as_ptr().add(i) as *const __m256i);
+        let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(raw));
+        let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(raw));
+        let la = self.label8(lo, col_term.as_ptr().add(i));
+        let lb = self.label8(hi, col_term.as_ptr().add(i + 8));
+        self.on_acc = _mm256_sub_epi32(self.on_acc, _mm256_cmpeq_epi32(la, self.one));
+        self.on_acc = _mm256_sub_epi32(self.on_acc, _mm256_cmpeq_epi32(lb, self.one));
+        self.nd_acc = _mm256_sub_epi32(self.nd_acc, _mm256_cmpeq_epi32(lo, self.zero));
+        self.nd_acc = _mm256_sub_epi32(self.nd_acc, _mm256_cmpeq_epi32(hi, self.zero));
+        // packs interleaves the 128-bit lanes: [a0-3, b0-3 | a4-7, b4-7]; restore the order.
+        let p16 = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(la, lb));
+        let p8 = _mm_packus_epi16(
+            _mm256_castsi256_si128(p16),
+            _mm256_extracti128_si256::<1>(p16),
+        );
+        _mm_storeu_si128(labels.as_mut_ptr().add(i) as *mut __m128i, p8);
+        p8
+    }
+
+    /// The (on-plane, no-depth) counts so far.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn counts(&self) -> (usize, usize) {
+        let sum = |v: __m256i| -> usize {
+            let mut a = [0u32; 8];
+            // SAFETY: `a` holds 8 u32, one 256-bit store.
+            _mm256_storeu_si256(a.as_mut_ptr() as *mut __m256i, v);
+            a.iter().map(|&x| x as usize).sum()
+        };
+        (sum(self.on_acc), sum(self.nd_acc))
+    }
+}
+
 /// Plane labels of one row, 16 pixels per step.
 ///
 /// # Safety
@@ -20,58 +115,17 @@ pub unsafe fn plane_labels(
 ) -> (usize, usize) {
     let n = depth.len();
     let body = n / 16 * 16;
-    let scale = _mm256_set1_ps(p.scale_m);
-    let row_term = _mm256_set1_ps(p.row_term);
-    let d = _mm256_set1_ps(p.d);
-    let t0 = _mm256_set1_ps(p.threshold_m);
-    let t1 = _mm256_set1_ps(p.threshold_per_m);
-    let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
-    let two = _mm256_set1_epi32(2);
-    let zero = _mm256_setzero_si256();
-    // Per-lane counts (each lane sees at most n / 8 pixels: no overflow).
-    let mut on_acc = _mm256_setzero_si256();
-    let mut nd_acc = _mm256_setzero_si256();
-    let label8 = |raw: __m256i, col: *const f32| -> __m256i {
-        let missing = _mm256_cmpeq_epi32(raw, zero);
-        let z = _mm256_mul_ps(_mm256_cvtepi32_ps(raw), scale);
-        let c = _mm256_loadu_ps(col);
-        let h = _mm256_add_ps(_mm256_mul_ps(z, _mm256_add_ps(c, row_term)), d);
-        let thr = _mm256_add_ps(t0, _mm256_mul_ps(t1, z));
-        let on = _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(h, abs_mask), thr);
-        // 2 + (-1 on the plane) = 1; then 0 where the depth is missing.
-        _mm256_andnot_si256(missing, _mm256_add_epi32(two, _mm256_castps_si256(on)))
-    };
-    let one = _mm256_set1_epi32(1);
+    let mut l = Labeller::new(p);
     let mut i = 0;
     while i < body {
         // SAFETY: i + 16 <= n; depth, col_term and labels hold at least n entries.
-        let raw = _mm256_loadu_si256(depth.as_ptr().add(i) as *const __m256i);
-        let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(raw));
-        let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(raw));
-        let la = label8(lo, col_term.as_ptr().add(i));
-        let lb = label8(hi, col_term.as_ptr().add(i + 8));
-        on_acc = _mm256_sub_epi32(on_acc, _mm256_cmpeq_epi32(la, one));
-        on_acc = _mm256_sub_epi32(on_acc, _mm256_cmpeq_epi32(lb, one));
-        nd_acc = _mm256_sub_epi32(nd_acc, _mm256_cmpeq_epi32(lo, zero));
-        nd_acc = _mm256_sub_epi32(nd_acc, _mm256_cmpeq_epi32(hi, zero));
-        // packs interleaves the 128-bit lanes: [a0-3, b0-3 | a4-7, b4-7]; restore the order.
-        let p16 = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(la, lb));
-        let p8 = _mm_packus_epi16(
-            _mm256_castsi256_si128(p16),
-            _mm256_extracti128_si256::<1>(p16),
-        );
-        _mm_storeu_si128(labels.as_mut_ptr().add(i) as *mut __m128i, p8);
+        l.step16(depth, col_term, labels, i);
         i += 16;
     }
-    let sum = |v: __m256i| -> usize {
-        let mut a = [0u32; 8];
-        // SAFETY: `a` holds 8 u32, one 256-bit store.
-        _mm256_storeu_si256(a.as_mut_ptr() as *mut __m256i, v);
-        a.iter().map(|&x| x as usize).sum()
-    };
+    let (on, nd) = l.counts();
     let (on_t, nd_t) =
         scalar::plane_labels(&depth[body..], &col_term[body..n], p, &mut labels[body..n]);
-    (sum(on_acc) + on_t, sum(nd_acc) + nd_t)
+    (on + on_t, nd + nd_t)
 }
 
 /// RGB8 masking, 16 pixels (48 bytes) per step.
@@ -211,26 +265,7 @@ pub unsafe fn plane_labels_mask(
 ) -> (usize, usize) {
     let n = depth.len();
     let body = n / 16 * 16;
-    let scale = _mm256_set1_ps(p.scale_m);
-    let row_term = _mm256_set1_ps(p.row_term);
-    let d = _mm256_set1_ps(p.d);
-    let t0 = _mm256_set1_ps(p.threshold_m);
-    let t1 = _mm256_set1_ps(p.threshold_per_m);
-    let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
-    let two = _mm256_set1_epi32(2);
-    let zero = _mm256_setzero_si256();
-    let mut on_acc = _mm256_setzero_si256();
-    let mut nd_acc = _mm256_setzero_si256();
-    let label8 = |raw: __m256i, col: *const f32| -> __m256i {
-        let missing = _mm256_cmpeq_epi32(raw, zero);
-        let z = _mm256_mul_ps(_mm256_cvtepi32_ps(raw), scale);
-        let c = _mm256_loadu_ps(col);
-        let h = _mm256_add_ps(_mm256_mul_ps(z, _mm256_add_ps(c, row_term)), d);
-        let thr = _mm256_add_ps(t0, _mm256_mul_ps(t1, z));
-        let on = _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(h, abs_mask), thr);
-        _mm256_andnot_si256(missing, _mm256_add_epi32(two, _mm256_castps_si256(on)))
-    };
-    let one = _mm256_set1_epi32(1);
+    let mut l = Labeller::new(p);
     let key = _mm_set1_epi8(super::LABEL_ON_PLANE as i8);
     let spread01 = _mm256_setr_epi8(
         0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5, 6, 6, 6, 7, 7, 7, 8, 8, 8, 9, 9, 9,
@@ -242,21 +277,7 @@ pub unsafe fn plane_labels_mask(
     let mut i = 0;
     while i < body {
         // SAFETY: i + 16 <= n; depth, col_term and labels hold n entries, color and out 3 n.
-        let raw = _mm256_loadu_si256(depth.as_ptr().add(i) as *const __m256i);
-        let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(raw));
-        let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(raw));
-        let la = label8(lo, col_term.as_ptr().add(i));
-        let lb = label8(hi, col_term.as_ptr().add(i + 8));
-        on_acc = _mm256_sub_epi32(on_acc, _mm256_cmpeq_epi32(la, one));
-        on_acc = _mm256_sub_epi32(on_acc, _mm256_cmpeq_epi32(lb, one));
-        nd_acc = _mm256_sub_epi32(nd_acc, _mm256_cmpeq_epi32(lo, zero));
-        nd_acc = _mm256_sub_epi32(nd_acc, _mm256_cmpeq_epi32(hi, zero));
-        let p16 = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(la, lb));
-        let p8 = _mm_packus_epi16(
-            _mm256_castsi256_si128(p16),
-            _mm256_extracti128_si256::<1>(p16),
-        );
-        _mm_storeu_si128(labels.as_mut_ptr().add(i) as *mut __m128i, p8);
+        let p8 = l.step16(depth, col_term, labels, i);
         let m = _mm_cmpeq_epi8(p8, key);
         let m01 = _mm256_shuffle_epi8(_mm256_broadcastsi128_si256(m), spread01);
         let m2 = _mm_shuffle_epi8(m, spread2);
@@ -268,12 +289,7 @@ pub unsafe fn plane_labels_mask(
         _mm_storeu_si128(o.add(32) as *mut __m128i, _mm_and_si128(c2, m2));
         i += 16;
     }
-    let sum = |v: __m256i| -> usize {
-        let mut a = [0u32; 8];
-        // SAFETY: `a` holds 8 u32, one 256-bit store.
-        _mm256_storeu_si256(a.as_mut_ptr() as *mut __m256i, v);
-        a.iter().map(|&x| x as usize).sum()
-    };
+    let (on, nd) = l.counts();
     let (on_t, nd_t) = scalar::plane_labels_mask(
         &depth[body..],
         &col_term[body..n],
@@ -282,7 +298,7 @@ pub unsafe fn plane_labels_mask(
         &mut labels[body..n],
         &mut out[3 * body..3 * n],
     );
-    (sum(on_acc) + on_t, sum(nd_acc) + nd_t)
+    (on + on_t, nd + nd_t)
 }
 
 /// Lane permutations that move the set lanes of an 8-bit mask to the front, in order.
