@@ -298,6 +298,7 @@ impl Pipeline {
             }
         };
         // The first frame.
+        let mut rejected_first = 0u64;
         let got = loop {
             if stop.load(Ordering::Relaxed) {
                 break Ok(false);
@@ -307,8 +308,15 @@ impl Pipeline {
                 Ok(Next::End) => break Ok(false),
                 Ok(Next::Idle) => continue,
                 Err(IngestError::FrameRejected { input, reason }) => {
-                    // A malformed first frame does not stop the service: wait for a good one.
-                    log::warn!("{input}: frame rejected before the first frame: {reason}");
+                    // A malformed first frame does not stop the service: wait for a good one
+                    // (logged on the first and every 100th, as the source stage does later).
+                    rejected_first += 1;
+                    if rejected_first == 1 || rejected_first.is_multiple_of(100) {
+                        log::warn!(
+                            "{input}: frame rejected before the first frame: {reason} \
+                             ({rejected_first} rejected)"
+                        );
+                    }
                     shared.reject(crate::publish::layout::FLAG_INPUT_INVALID);
                     parts.ring();
                 }
