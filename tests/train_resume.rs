@@ -149,3 +149,40 @@ fn committed_pair_resumes_exactly_and_checks_it_belongs() {
         "{err}"
     );
 }
+
+/// A run with a feature-space warm-up (`feature_warmup` 3 of 4 steps), stopped inside the warm-up
+/// at step 2 and resumed (the bank is rebuilt, the last warm-up step and the first image-space
+/// step follow), ends bit-identical to the uninterrupted run; and the warm-up changes the result.
+#[test]
+fn resume_inside_feature_warmup_continues_exactly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tex = dir.path().join("textures");
+    train_util::make_textures(&tex, 6, 2, 72, 3);
+    let warm = |steps| TrainConfig {
+        feature_warmup: 3,
+        ..cfg(&tex, steps, OptimizerKind::Adam)
+    };
+    let full = dir.path().join("full");
+    let half = dir.path().join("half");
+    let plain = dir.path().join("plain");
+    run(warm(4), &full, false, false).expect("full run");
+    run(warm(2), &half, false, false).expect("first half");
+    let s = run(warm(4), &half, true, false).expect("resumed half");
+    assert_eq!(s.steps, 4);
+    run(cfg(&tex, 4, OptimizerKind::Adam), &plain, false, false).expect("image-space run");
+    let a = read_safetensors(&state_path(&full)).expect("full state");
+    let b = read_safetensors(&state_path(&half)).expect("resumed state");
+    let c = read_safetensors(&state_path(&plain)).expect("plain state");
+    assert_eq!(a.tensors.len(), b.tensors.len());
+    for (name, t) in &a.tensors {
+        let u = b.tensors.get(name).expect("same tensors");
+        assert!(
+            t.data == u.data,
+            "{name} differs after resuming in the warm-up"
+        );
+    }
+    assert!(
+        a.tensors.iter().any(|(n, t)| c.tensors[n].data != t.data),
+        "the feature warm-up changed nothing"
+    );
+}

@@ -107,3 +107,55 @@ fn short_training_learns() {
         "held-out mIoU {after} not above chance {chance} (all-target {all_target}, untrained {before})"
     );
 }
+
+/// The same setup trained on feature-space collages only (`feature_warmup` = all steps: blended
+/// precomputed backbone features, no backbone forward per sample) must lower the loss too (15 %
+/// over 150 steps), and the head must carry over to the image-space evaluation: held-out mIoU
+/// above 0.36, the all-target mIoU of this evaluation set (0.310, see `short_training_learns`)
+/// plus 0.05.
+#[test]
+fn short_feature_warmup_lowers_the_loss() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tex = dir.path().join("textures");
+    train_util::make_textures_with(&tex, 40, 2, 160, 17, 0.0);
+    let holdout: Vec<String> = (35..40).map(|c| format!("c{c}")).collect();
+    let steps = 150;
+    let cfg = TrainConfig {
+        textures: tex.clone(),
+        holdout,
+        identity_mode: false,
+        backbone: "mobilenetv2".into(),
+        backbone_weights: Some(default_model()),
+        steps,
+        batch: 8,
+        size: 128,
+        threads: 2,
+        shared_embedding: true,
+        val_samples: 100,
+        feature_warmup: steps,
+        optim: mosts::train::optim::OptimConfig {
+            lr: 2e-3,
+            warmup: 10,
+            ..Default::default()
+        },
+        ..TrainConfig::default()
+    };
+    let mut t = Trainer::new(cfg).expect("trainer");
+    let mut losses = Vec::new();
+    for _ in 0..steps {
+        assert!(t.in_feature_phase());
+        losses.push(t.train_step().expect("step").loss);
+    }
+    let after = t.validate().expect("validate").expect("held-out").miou;
+    let first: f64 = losses[..30].iter().sum::<f64>() / 30.0;
+    let last: f64 = losses[losses.len() - 30..].iter().sum::<f64>() / 30.0;
+    eprintln!(
+        "feature space: loss {first:.4} -> {last:.4}; held-out mIoU {after:.4}; bank {:.2} s",
+        t.bank_build_s
+    );
+    assert!(last < first * 0.85, "loss did not drop: {first} -> {last}");
+    assert!(
+        after > 0.36,
+        "held-out mIoU {after} not above all-target + 0.05"
+    );
+}

@@ -59,6 +59,11 @@ pub struct Args {
     /// Linear learning-rate warm-up steps.
     #[arg(long, default_value_t = 0)]
     pub warmup: u64,
+    /// Warm start: the first N steps train on feature-space collages (backbone features of two
+    /// views of every training identity computed once, blended by the collage's masks; no
+    /// backbone forward per sample), then image-space collages as usual (0 = off).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub feature_warmup: u64,
     /// Training collages: perlin (the paper) or voronoi.
     #[arg(long, default_value = "perlin")]
     pub kind: CollageKind,
@@ -220,6 +225,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         checkpoint_every: a.checkpoint_every,
         log_every: a.log_every,
         max_side: a.max_side,
+        feature_warmup: a.feature_warmup,
         ..TrainConfig::default()
     })
 }

@@ -339,10 +339,7 @@ impl CollageGenerator {
         out.label.resize(n, 0);
         out.owner.resize(n, 0);
         let k = spec.layers.len().min(MAX_TEXTURES);
-        match spec.kind {
-            CollageKind::Perlin => self.perlin_owner(k, rng, &mut out.owner),
-            CollageKind::Voronoi => voronoi_owner(size, k, rng, &mut out.owner),
-        }
+        self.draw_owner(spec.kind, k, rng, &mut out.owner);
         for (t, l) in self.tables.iter_mut().zip(&spec.layers[..k]) {
             t.prepare(&set.images[l.image].image, &l.view);
         }
@@ -360,6 +357,18 @@ impl CollageGenerator {
         rt.prepare(&set.images[r.image].image, &r.view);
         rt.fill(&set.images[r.image].image, &mut out.reference);
         out.spec = Some(spec);
+    }
+
+    /// The owner map of a `k`-layer collage (`size * size`, layer shown at each pixel, 0 = the
+    /// target), drawn from `rng`: the mask step of [`CollageGenerator::render`], which draws nothing
+    /// else from `rng` after it. After [`CollageGenerator::draw_spec`] on the same `rng` this is
+    /// the mask of the image-space sample (used by the feature-space collages of
+    /// [`super::featspace`]).
+    pub fn draw_owner(&mut self, kind: CollageKind, k: usize, rng: &mut Rng, owner: &mut [u8]) {
+        match kind {
+            CollageKind::Perlin => self.perlin_owner(k, rng, owner),
+            CollageKind::Voronoi => voronoi_owner(self.cfg.size, k, rng, owner),
+        }
     }
 
     /// Perlin layering: owner 0 everywhere, then each layer 1..k covers where its mask is 1.

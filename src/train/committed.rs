@@ -321,6 +321,16 @@ mod tests {
     }
 
     #[test]
+    fn committed_companion_config_still_loads() {
+        // Written before `feature_warmup` existed: the field defaults to 0 (image space only).
+        let t =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/models/default.train.safetensors");
+        let cfg = read_pair_config(&t).expect("committed companion config");
+        assert_eq!(cfg.feature_warmup, 0);
+        assert!(cfg.steps > 0);
+    }
+
+    #[test]
     fn digest_depends_on_names_values_not_order() {
         let a = [1.0f32, 2.0].map(f32::to_le_bytes).concat();
         let b = [1.0f32, 2.5].map(f32::to_le_bytes).concat();

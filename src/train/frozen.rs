@@ -7,8 +7,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::collage::{Collage, CollageGenerator};
-use super::dataset::TextureSet;
+use super::augment::{View, ViewTables};
+use super::collage::{Collage, CollageGenerator, MAX_TEXTURES};
+use super::dataset::{RgbImage, TextureSet};
+use super::featspace::{blend_sample, FeatureBank};
 use super::metrics::EvalSampler;
 use super::trainer::TrainError;
 use crate::nn::backbone::{expected_backbone_tensors, BackboneDesc};
@@ -125,6 +127,10 @@ pub struct Worker {
     input: Vec<f32>,
     mean: [f32; 3],
     std: [f32; 3],
+    /// Single views (feature bank) and feature-space blending scratch.
+    view_tables: ViewTables,
+    view_rgb: Vec<u8>,
+    weights: Vec<f32>,
     /// Seconds spent making collages.
     pub data_s: f64,
     /// Seconds spent in the backbone.
@@ -142,9 +148,17 @@ impl Worker {
             input: vec![0.0; n * n * 3],
             mean: weights.mean,
             std: weights.std,
+            view_tables: ViewTables::new(n),
+            view_rgb: vec![0; n * n * 3],
+            weights: Vec::new(),
             data_s: 0.0,
             backbone_s: 0.0,
         }
+    }
+
+    /// The collage settings of this worker's generator.
+    pub fn collage_config(&self) -> &super::collage::CollageConfig {
+        self.generator.config()
     }
 
     /// Shapes of the four backbone features.
@@ -171,6 +185,49 @@ impl Worker {
         for (i, dst) in out.into_iter().enumerate() {
             dst.copy_from_slice(self.features.feature(i).0);
         }
+        Ok(())
+    }
+
+    /// Run the backbone over `view` of `img` (rendered at the generator's size, normalised);
+    /// the features stay in the plan ([`Worker::feature`]).
+    pub fn forward_view(&mut self, ctx: &Ctx, img: &RgbImage, view: &View) -> Result<(), NnError> {
+        let t0 = std::time::Instant::now();
+        self.view_tables.prepare(img, view);
+        let mut rgb = std::mem::take(&mut self.view_rgb);
+        self.view_tables.fill(img, &mut rgb);
+        self.prepare(&rgb);
+        self.view_rgb = rgb;
+        self.features.forward(ctx, &self.input)?;
+        self.backbone_s += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Feature `i` (stride 4, 8, 16, 32) of the last forward.
+    pub fn feature(&self, i: usize) -> &[f32] {
+        self.features.feature(i).0
+    }
+
+    /// Feature-space training sample from `rng` (a fresh `Rng::fork(seed, global sample index)`):
+    /// the spec and owner map the image path draws from the same `rng`, blended from `bank`
+    /// ([`super::featspace`]); no backbone forward.
+    pub fn feature_sample(
+        &mut self,
+        bank: &FeatureBank,
+        set: &TextureSet,
+        rng: &mut Rng,
+        out: SampleOut<'_>,
+    ) -> Result<(), TrainError> {
+        let t0 = std::time::Instant::now();
+        let spec = self.generator.draw_spec(set, rng)?;
+        let k = spec.layers.len().min(MAX_TEXTURES);
+        let size = self.generator.config().size;
+        let mut owner = std::mem::take(&mut self.collage.owner);
+        owner.resize(size * size, 0);
+        self.generator.draw_owner(spec.kind, k, rng, &mut owner);
+        let ids: Vec<usize> = spec.layers[..k].iter().map(|l| l.identity).collect();
+        blend_sample(bank, &ids, &owner, &mut self.weights, out);
+        self.collage.owner = owner;
+        self.data_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 

@@ -20,6 +20,7 @@ pub mod checkpoint;
 pub mod collage;
 pub mod committed;
 pub mod dataset;
+pub mod featspace;
 pub mod frozen;
 pub mod grad;
 pub mod head;

@@ -155,15 +155,25 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
         cfg.holdout,
         trainer.backbone.source
     );
+    // The feature warm-up's one-off bank, outside the timed steps.
+    let bank_s = trainer.prepare_feature_bank()?;
+    if let (Some(secs), true) = (bank_s, progress) {
+        eprintln!(
+            "feature bank for the warm-up (steps {}..{}) built in {secs:.2} s",
+            trainer.step, cfg.feature_warmup
+        );
+    }
     let mut csv = CsvLog::open(out, trainer.step)?;
     let (mut first_loss, mut last_loss, mut last_val) = (None, None, None);
     let mut window_loss = 0.0;
     let mut window_steps = 0u64;
+    let mut window_feature = 0u64;
     let mut window_start = Instant::now();
     let mut window_times = trainer.times;
     let mut train_wall = 0.0;
     let start_step = trainer.step;
     while trainer.step < cfg.steps {
+        window_feature += u64::from(trainer.in_feature_phase());
         let r = trainer.train_step()?;
         window_loss += r.loss;
         window_steps += 1;
@@ -208,8 +218,13 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
             })?;
             if progress {
                 eprintln!(
-                    "{}",
-                    progress_line(done, cfg.steps, loss, r.lr, sps, cfg.batch)
+                    "{}{}",
+                    progress_line(done, cfg.steps, loss, r.lr, sps, cfg.batch),
+                    match window_feature {
+                        0 => String::new(),
+                        f if f == window_steps => " [feature space]".into(),
+                        f => format!(" [feature space: {f} of {window_steps} steps]"),
+                    }
                 );
             }
             first_loss.get_or_insert(loss);
@@ -219,6 +234,7 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
             }
             window_loss = 0.0;
             window_steps = 0;
+            window_feature = 0;
             window_times = trainer.times;
             window_start = Instant::now();
         }

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::collage::{CollageConfig, CollageGenerator, CollageKind};
 use super::dataset::{ClassSelection, LabelMode, LoadOptions, TextureSet};
+use super::featspace::{feature_bank_limit, FeatureBank};
 use super::frozen::{BackboneWeights, SampleOut, Worker};
 use super::head::{BatchFeatures, TrainHead};
 use super::loss::combo_loss;
@@ -57,6 +58,24 @@ pub enum TrainError {
         value: String,
         /// What is accepted.
         expected: &'static str,
+    },
+    /// The feature bank of `--feature-warmup` would not fit in memory.
+    #[error(
+        "feature warm-up: the feature bank of {identities} identities at {size} px needs {:.2} GiB, \
+         more than the {:.2} GiB allowed (3/4 of the available memory); use a smaller --size or \
+         fewer textures, or leave out --feature-warmup",
+        *bytes as f64 / (1u64 << 30) as f64,
+        *limit as f64 / (1u64 << 30) as f64
+    )]
+    FeatureBankTooLarge {
+        /// Bytes the bank needs.
+        bytes: u64,
+        /// Bytes allowed.
+        limit: u64,
+        /// Training identities.
+        identities: usize,
+        /// Input side.
+        size: usize,
     },
     /// A checkpoint's contents do not fit.
     #[error("checkpoint {path}: {message}")]
@@ -110,6 +129,10 @@ pub struct TrainConfig {
     pub max_side: usize,
     /// Average the loss over this many steps for the log.
     pub log_every: u64,
+    /// Steps `0..feature_warmup` train on feature-space collages ([`super::featspace`]), the
+    /// rest on image-space collages (0 = image space throughout).
+    #[serde(default)]
+    pub feature_warmup: u64,
 }
 
 impl Default for TrainConfig {
@@ -134,6 +157,7 @@ impl Default for TrainConfig {
             checkpoint_every: 500,
             max_side: 0,
             log_every: 10,
+            feature_warmup: 0,
         }
     }
 }
@@ -260,6 +284,10 @@ pub struct Trainer {
     feats: BatchFeatures,
     labels: Vec<u8>,
     shapes: [Shape; 4],
+    /// Backbone features of the training identities while in the feature warm-up.
+    bank: Option<FeatureBank>,
+    /// Seconds spent building the feature bank in this process.
+    pub bank_build_s: f64,
     /// Accumulated part times.
     pub times: PartTimes,
 }
@@ -348,6 +376,8 @@ impl Trainer {
             workers,
             ctx,
             shapes,
+            bank: None,
+            bank_build_s: 0.0,
             times: PartTimes::default(),
         })
     }
@@ -369,25 +399,118 @@ impl Trainer {
         )
     }
 
+    /// Whether the next step trains on feature-space collages (`step < feature_warmup`).
+    pub fn in_feature_phase(&self) -> bool {
+        self.step < self.cfg.feature_warmup
+    }
+
+    /// Build the feature bank when the next step needs it and it is not built yet (train_step
+    /// does this itself; calling it first keeps the one-off cost out of the first step). Returns
+    /// the seconds spent, `None` when nothing was built.
+    pub fn prepare_feature_bank(&mut self) -> Result<Option<f64>, TrainError> {
+        if !self.in_feature_phase() || self.bank.is_some() {
+            return Ok(None);
+        }
+        self.build_bank().map(Some)
+    }
+
+    /// Build the feature bank (logging its size and build time); returns the seconds spent.
+    fn build_bank(&mut self) -> Result<f64, TrainError> {
+        let n = self.train_set.identities.len();
+        let bytes = FeatureBank::bytes_for(n, &self.shapes);
+        let limit = feature_bank_limit();
+        log::info!(
+            "feature warm-up (steps 0..{}): backbone features of {n} identities x (4 query maps \
+             + 1 reference map) = {} floats each, {:.1} MiB in all (limit {:.1} MiB)",
+            self.cfg.feature_warmup,
+            FeatureBank::floats_per_identity(&self.shapes),
+            bytes as f64 / (1 << 20) as f64,
+            limit as f64 / (1 << 20) as f64
+        );
+        let t0 = Instant::now();
+        let Some(first) = self.workers.first() else {
+            return Err(TrainError::Config {
+                field: "threads",
+                value: "0".into(),
+                expected: "at least one worker",
+            });
+        };
+        let aug = first.collage_config().augment.clone();
+        let bank = FeatureBank::build(
+            &mut self.workers,
+            self.ctx,
+            &self.train_set,
+            self.cfg.size,
+            &aug,
+            self.cfg.seed,
+            limit,
+        )?;
+        let secs = t0.elapsed().as_secs_f64();
+        log::info!(
+            "feature bank built in {secs:.2} s ({:.1} MiB)",
+            bank.bytes() as f64 / (1 << 20) as f64
+        );
+        self.bank = Some(bank);
+        self.bank_build_s += secs;
+        Ok(secs)
+    }
+
+    /// Fill the batch buffers with the samples of `step`: feature-space collages from the bank
+    /// when `feature_space` (building the bank first if needed), else image-space collages
+    /// through the backbone. Both draw sample `i` from `Rng::fork(seed, step * batch + i)` and
+    /// give the same labels.
+    pub fn fill_batch(&mut self, step: u64, feature_space: bool) -> Result<(), TrainError> {
+        let b = self.cfg.batch;
+        let seed = self.cfg.seed;
+        if feature_space && self.bank.is_none() {
+            self.build_bank()?;
+        }
+        let set = &self.train_set;
+        match (&self.bank, feature_space) {
+            (Some(bank), true) => fetch(
+                &mut self.workers,
+                &mut self.feats,
+                &mut self.labels,
+                self.shapes,
+                self.cfg.size,
+                self.ctx,
+                |w, _ctx, i, out| {
+                    let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
+                    w.feature_sample(bank, set, &mut rng, out)
+                },
+            ),
+            _ => fetch(
+                &mut self.workers,
+                &mut self.feats,
+                &mut self.labels,
+                self.shapes,
+                self.cfg.size,
+                self.ctx,
+                |w, ctx, i, out| {
+                    let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
+                    w.train_sample(ctx, set, &mut rng, out)
+                },
+            ),
+        }
+    }
+
+    /// The batch last filled: backbone (or blended) features and labels (`batch x size^2`).
+    pub fn batch(&self) -> (&BatchFeatures, &[u8]) {
+        (&self.feats, &self.labels)
+    }
+
     /// Run one training step.
     pub fn train_step(&mut self) -> Result<StepReport, TrainError> {
         let step = self.step;
         let b = self.cfg.batch;
-        let seed = self.cfg.seed;
+        let feature_space = self.in_feature_phase();
+        if !feature_space && self.bank.take().is_some() {
+            log::info!("feature warm-up done at step {step}: image-space collages from here");
+        }
+        self.prepare_feature_bank()?;
         let t0 = Instant::now();
         let (d0, k0) = self.worker_times();
-        fetch(
-            &mut self.workers,
-            &mut self.feats,
-            &mut self.labels,
-            self.shapes,
-            self.cfg.size,
-            self.ctx,
-            |w, ctx, i, out| {
-                let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
-                w.train_sample(ctx, &self.train_set, &mut rng, out)
-            },
-        )?;
+        self.fill_batch(step, feature_space)?;
         let (d1, k1) = self.worker_times();
         self.times.data_s += d1 - d0;
         self.times.backbone_s += k1 - k0;
