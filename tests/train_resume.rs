@@ -169,6 +169,11 @@ fn resume_inside_feature_warmup_continues_exactly() {
     run(warm(2), &half, false, false).expect("first half");
     let s = run(warm(4), &half, true, false).expect("resumed half");
     assert_eq!(s.steps, 4);
+    // The summary's per-step times are over the steps this invocation ran.
+    assert_eq!(s.steps_run, 2);
+    let per = s.per_step();
+    assert!(s.times.head_bwd_s > 0.0);
+    assert!((per.head_bwd_s * 2.0 - s.times.head_bwd_s).abs() < 1e-12);
     run(cfg(&tex, 4, OptimizerKind::Adam), &plain, false, false).expect("image-space run");
     let a = read_safetensors(&state_path(&full)).expect("full state");
     let b = read_safetensors(&state_path(&half)).expect("resumed state");
@@ -184,5 +189,46 @@ fn resume_inside_feature_warmup_continues_exactly() {
     assert!(
         a.tensors.iter().any(|(n, t)| c.tensors[n].data != t.data),
         "the feature warm-up changed nothing"
+    );
+}
+
+/// A companion copied beside another model is refused naming it before anything else is loaded:
+/// the texture folder given does not even exist.
+#[test]
+fn mismatched_pair_is_refused_before_loading_textures() {
+    use mosts::train::committed::{export_pair, train_path_for};
+    use mosts::train::run::{run_from, Overrides, Start};
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tex = dir.path().join("textures");
+    train_util::make_textures(&tex, 6, 2, 72, 3);
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    run(cfg(&tex, 1, OptimizerKind::Adam), &a, false, false).expect("run a");
+    let mut other = cfg(&tex, 1, OptimizerKind::Adam);
+    other.seed = 7;
+    run(other, &b, false, false).expect("run b");
+    let pa = export_pair(&a, &dir.path().join("pa").join("m.safetensors")).expect("export a");
+    let mb = dir.path().join("pb").join("m.safetensors");
+    export_pair(&b, &mb).expect("export b");
+    let wrong = train_path_for(&mb);
+    std::fs::copy(&pa.train, &wrong).expect("copy companion");
+    let err = run_from(
+        Start::ResumePair {
+            model: mb.clone(),
+            train: wrong.clone(),
+            steps: 2,
+            overrides: Overrides {
+                textures: Some(dir.path().join("no-such-textures")),
+                ..Overrides::default()
+            },
+        },
+        &dir.path().join("bad"),
+        false,
+    )
+    .expect_err("mismatched pair");
+    let msg = err.to_string();
+    assert!(
+        msg.contains(&wrong.display().to_string()) && msg.contains("does not belong"),
+        "{msg}"
     );
 }

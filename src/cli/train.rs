@@ -231,19 +231,23 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
 }
 
 fn report(s: &RunSummary, out: &Path) {
-    let t = s.times;
-    let per = |v: f64| v / s.steps.max(1) as f64;
+    let t = s.per_step();
+    let resumed = if s.steps_run == s.steps {
+        String::new()
+    } else {
+        format!(" ({} in this run)", s.steps_run)
+    };
     println!(
-        "done: {} steps, loss {:.4} -> {:.4}, {:.2} samples/s; per step: data {:.3} s, backbone {:.3} s (thread time), head forward {:.3} s, head backward {:.3} s, optimiser {:.3} s",
+        "done: {} steps{resumed}, loss {:.4} -> {:.4}, {:.2} samples/s; per step: data {:.3} s, backbone {:.3} s (thread time), head forward {:.3} s, head backward {:.3} s, optimiser {:.3} s",
         s.steps,
         s.first_loss.unwrap_or(f64::NAN),
         s.last_loss.unwrap_or(f64::NAN),
         s.samples_per_s,
-        per(t.data_s),
-        per(t.backbone_s),
-        per(t.head_fwd_s),
-        per(t.head_bwd_s),
-        per(t.optim_s)
+        t.data_s,
+        t.backbone_s,
+        t.head_fwd_s,
+        t.head_bwd_s,
+        t.optim_s
     );
     if let Some(v) = &s.last_val {
         println!("held-out mIoU {:.4} (val loss {:.4})", v.miou, v.loss);

@@ -225,13 +225,33 @@ pub fn read_pair_config(train: &Path) -> Result<TrainConfig, TrainError> {
     })
 }
 
-/// Restore `trainer` (built from the companion's config, possibly with other paths, size or
-/// threads) from model file `model` and companion `train`: head parameters and running
-/// statistics from the model, optimiser moments, step and optimiser step from the companion.
-/// Fails naming the companion when the two do not belong together.
-pub fn load_pair(trainer: &mut Trainer, model: &Path, train: &Path) -> Result<(), TrainError> {
+/// The head's parameter and running-statistic names for `cfg` (they depend on the embedding
+/// layout only, not on the backbone's channels, so a head with one-channel features names them).
+fn head_names(cfg: &TrainConfig) -> Vec<String> {
+    let one = crate::nn::features::Shape { h: 1, w: 1, c: 1 };
+    let head = super::head::TrainHead::new([one; 4], 32, cfg.shared_embedding, 0);
+    let ps = head.params;
+    ps.names.into_iter().chain(ps.buf_names).collect()
+}
+
+/// Fail, naming `train`, unless companion `train` belongs to model file `model` (its head digest
+/// is the model's), for a run with settings `cfg` (the companion's). Needs only the two files:
+/// `mosts train --resume` checks this before loading textures or building the trainer.
+pub fn check_pair(cfg: &TrainConfig, model: &Path, train: &Path) -> Result<(), TrainError> {
     let mf = read_safetensors(model)?;
     let tf = read_safetensors(train)?;
+    let names = head_names(cfg);
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    check_digest(&mf, &tf, &names, model, train)
+}
+
+fn check_digest(
+    mf: &SafetensorsFile,
+    tf: &SafetensorsFile,
+    names: &[&str],
+    model: &Path,
+    train: &Path,
+) -> Result<(), TrainError> {
     let stored = tf
         .metadata
         .get(DIGEST_KEY)
@@ -240,14 +260,7 @@ pub fn load_pair(trainer: &mut Trainer, model: &Path, train: &Path) -> Result<()
             message: format!("metadata {DIGEST_KEY} missing"),
         })?
         .clone();
-    let ps = &trainer.head.params;
-    let names: Vec<&str> = ps
-        .names
-        .iter()
-        .chain(&ps.buf_names)
-        .map(String::as_str)
-        .collect();
-    let got = file_digest(&mf, &names, model)?;
+    let got = file_digest(mf, names, model)?;
     if got != stored {
         return Err(TrainError::BadCheckpoint {
             path: train.to_path_buf(),
@@ -258,6 +271,24 @@ pub fn load_pair(trainer: &mut Trainer, model: &Path, train: &Path) -> Result<()
             ),
         });
     }
+    Ok(())
+}
+
+/// Restore `trainer` (built from the companion's config, possibly with other paths, size or
+/// threads) from model file `model` and companion `train`: head parameters and running
+/// statistics from the model, optimiser moments, step and optimiser step from the companion.
+/// Fails naming the companion when the two do not belong together.
+pub fn load_pair(trainer: &mut Trainer, model: &Path, train: &Path) -> Result<(), TrainError> {
+    let mf = read_safetensors(model)?;
+    let tf = read_safetensors(train)?;
+    let ps = &trainer.head.params;
+    let names: Vec<&str> = ps
+        .names
+        .iter()
+        .chain(&ps.buf_names)
+        .map(String::as_str)
+        .collect();
+    check_digest(&mf, &tf, &names, model, train)?;
     let get = |file: &SafetensorsFile, path: &Path, name: &str, len: usize| {
         let bad = |message: String| TrainError::BadCheckpoint {
             path: path.to_path_buf(),

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::checkpoint::{export_model, load_state, model_path, read_config, save_state};
-use super::committed::{load_pair, read_pair_config};
+use super::committed::{check_pair, load_pair, read_pair_config};
 use super::frozen::BackboneWeights;
 use super::log::{progress_line, CsvLog, LogRow};
 use super::trainer::{PartTimes, TrainConfig, TrainError, Trainer, ValReport};
@@ -15,6 +15,8 @@ use super::trainer::{PartTimes, TrainConfig, TrainError, Trainer, ValReport};
 pub struct RunSummary {
     /// Steps done in total.
     pub steps: u64,
+    /// Steps done by this invocation (`steps` less the step it resumed from).
+    pub steps_run: u64,
     /// Mean loss of the first logged window of this invocation.
     pub first_loss: Option<f64>,
     /// Mean loss of the last logged window.
@@ -25,6 +27,22 @@ pub struct RunSummary {
     pub samples_per_s: f64,
     /// Part times of this invocation.
     pub times: PartTimes,
+}
+
+impl RunSummary {
+    /// This invocation's part times per step it ran (all zero when it ran none).
+    pub fn per_step(&self) -> PartTimes {
+        let n = self.steps_run.max(1) as f64;
+        let t = self.times;
+        PartTimes {
+            data_s: t.data_s / n,
+            backbone_s: t.backbone_s / n,
+            fetch_wall_s: t.fetch_wall_s / n,
+            head_fwd_s: t.head_fwd_s / n,
+            head_bwd_s: t.head_bwd_s / n,
+            optim_s: t.optim_s / n,
+        }
+    }
 }
 
 /// Settings a resumed run may change: the stored paths are absolute to the machine that wrote
@@ -129,6 +147,8 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
             overrides,
         } => {
             let mut stored = read_pair_config(&train)?;
+            // A companion of another model is refused before textures and backbone are loaded.
+            check_pair(&stored, &model, &train)?;
             stored.steps = steps;
             stored.backbone_weights = Some(model.clone());
             overrides.apply(&mut stored);
@@ -252,6 +272,7 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
     let samples = (trainer.step - start_step) as f64 * cfg.batch as f64;
     Ok(RunSummary {
         steps: trainer.step,
+        steps_run: trainer.step - start_step,
         first_loss,
         last_loss,
         last_val,
