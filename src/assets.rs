@@ -187,8 +187,9 @@ pub fn render_synthetic_reference(
             expected: "0.1 to 5 metres",
         });
     }
-    // The same room without furniture and objects: the room's size and its floor and wall
-    // textures are drawn before any object, so only the objects (and their shadows) go.
+    // The same room without furniture, objects and floor patches: the room's size and its floor
+    // and wall textures are drawn before any object (patches from a stream of their own), so
+    // only the objects (and their shadows) and the patches go.
     let camera = SyntheticCamera::new(&empty_room(cfg))?;
     let scene = camera.scene();
     let base = cfg.intrinsics();
@@ -253,12 +254,13 @@ pub fn render_synthetic_reference(
     })
 }
 
-/// `cfg` with no tables, furniture or small objects.
+/// `cfg` with no tables, furniture, small objects or floor patches.
 fn empty_room(cfg: &SyntheticConfig) -> SyntheticConfig {
     SyntheticConfig {
         table_count: 0,
         furniture_count: 0,
         small_object_count: 0,
+        floor_patches_per_room: 0,
         ..cfg.clone()
     }
 }
@@ -311,11 +313,13 @@ mod tests {
             let cfg = SyntheticConfig {
                 seed,
                 floor_texture_size: 256,
+                floor_patches_per_room: 3,
                 ..SyntheticConfig::default()
             };
             let full = Scene::generate(&cfg, seed, &[]);
             let empty = Scene::generate(&empty_room(&cfg), seed, &[]);
             assert!(!full.objects.is_empty() && empty.objects.is_empty());
+            assert!(!full.floor_patches.is_empty() && empty.floor_patches.is_empty());
             assert_eq!(full.size, empty.size);
             assert_eq!(full.floor_pattern, empty.floor_pattern);
             let mut rng = Rng::new(seed);

@@ -9,7 +9,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use mosts::eval::das::{evaluate_das, ground_only_score, DasDataset, DasScore};
+use mosts::eval::das::{evaluate_das, evaluate_das_sweep, ground_only_score, DasDataset, DasScore};
 use mosts::eval::synthetic_das::{make_synthetic_das, SyntheticDasOptions};
 use mosts::eval::Predictor;
 use mosts::ingest::synthetic::SyntheticConfig;
@@ -151,6 +151,34 @@ fn synthetic_folder_scores_and_ground_only_matches_a_direct_count() {
     // Thread count does not matter.
     let one = evaluate_das(&ds, &random_model(), 1).expect("one thread");
     assert_eq!(one, report);
+
+    // Threshold sweep: the same pass, the main scores unchanged; t = 0.5 is the main score,
+    // t = 0 marks every ground pixel (the ground plane alone), higher t keeps fewer pixels.
+    let sweep = evaluate_das_sweep(&ds, &random_model(), 2, &[0.0, 0.3, 0.5, 0.7, 1.0])
+        .expect("sweep");
+    assert_eq!(sweep.sweep.len(), 5);
+    assert_eq!(
+        (&sweep.pipeline, &sweep.network, &sweep.ground),
+        (&report.pipeline, &report.network, &report.ground)
+    );
+    assert_eq!(sweep.sweep[2].threshold, 0.5);
+    assert_eq!(sweep.sweep[2].pipeline, report.pipeline);
+    assert_eq!(sweep.sweep[2].network, report.network);
+    assert_eq!(sweep.sweep[0].pipeline.confusion, report.ground.confusion);
+    let predicted = |s: &DasScore| s.confusion.count(1, 1) + s.confusion.count(0, 1);
+    for w in sweep.sweep.windows(2) {
+        assert!(predicted(&w[1].pipeline) <= predicted(&w[0].pipeline));
+        assert!(predicted(&w[1].network) <= predicted(&w[0].network));
+    }
+    let j = sweep.to_json("random", "model");
+    assert_eq!(j["thresholds"].as_array().map(|a| a.len()), Some(5));
+    assert_eq!(j["thresholds"][2]["pipeline"], j["pipeline"]);
+    assert!(report.to_json("random", "model").get("thresholds").is_none());
+    for bad in [-0.1f32, 1.5, f32::NAN] {
+        let err = evaluate_das_sweep(&ds, &Predictor::AllTarget, 1, &[0.5, bad])
+            .expect_err("out of range");
+        assert!(err.to_string().contains("threshold"), "{err}");
+    }
 }
 
 #[test]
@@ -291,4 +319,47 @@ fn cli_make_das_then_eval_das() {
         assert!((0.0..=1.0).contains(&m), "{key}: {m}");
     }
     assert_eq!(j["miou"], j["pipeline"]["miou"]);
+
+    // A threshold sweep on the command line; an out-of-range threshold is an error naming it.
+    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["eval-das", "--all-target", "--thresholds", "0.3,0.5", "--dataset"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        stdout.contains("t 0.300") && stdout.contains("t 0.500"),
+        "{stdout}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["eval-das", "--all-target", "--thresholds", "0.5,2", "--dataset"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("threshold"), "{stderr}");
+
+    // make-das --floor-patches overrides the configuration and reports the patch share.
+    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["make-das", "--synthetic", "--frames", "2", "--seed", "3"])
+        .args(["--reference-px", "64", "--floor-patches", "3", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(tmp.path().join("patches"))
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("floor patches"), "{stdout}");
+    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .args(["make-das", "--synthetic", "--floor-patches", "99", "--out"])
+        .arg(tmp.path().join("bad"))
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("floor_patches_per_room"),
+        "{stderr}"
+    );
 }

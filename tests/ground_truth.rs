@@ -68,11 +68,12 @@ fn run_sequence(seed: u64, width: u32, frames: u64, worst: &mut Worst) {
             if t & class::NO_DEPTH_FLAG != 0 || t == class::SMALL_OBJECT {
                 continue;
             }
-            let is_floor = t == class::FLOOR;
+            // Floor patches (other material, zero height) are floor to the ground stage.
+            let is_floor = class::is_floor_plane(t);
             let is_ground = l == Label::Ground as u8;
             inter += (is_floor && is_ground) as usize;
             uni += (is_floor || is_ground) as usize;
-            if t != class::FLOOR {
+            if !is_floor {
                 let h = height_above_truth(&frame, &truth, i).unwrap_or(0.0);
                 // Clearly off the floor (more than the largest ground threshold plus noise).
                 if h > 0.10 {

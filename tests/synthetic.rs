@@ -76,7 +76,7 @@ fn floor_pixels_lie_on_the_true_plane_and_small_objects_are_low() {
                     continue;
                 };
                 match truth.class_at(i) {
-                    TruthClass::Floor => {
+                    TruthClass::Floor | TruthClass::FloorPatch => {
                         floor_px += 1;
                         assert!(
                             h.abs() <= bound,
@@ -341,6 +341,7 @@ fn write_previews() {
                 TruthClass::SmallObject => [250, 220, 0],
                 TruthClass::LargeObstacle => [220, 40, 40],
                 TruthClass::WallOther => [150, 150, 150],
+                TruthClass::FloorPatch => [40, 200, 200],
                 TruthClass::NoDepth => [0, 0, 0],
             };
             label_rgb[i * 3..i * 3 + 3].copy_from_slice(&l);

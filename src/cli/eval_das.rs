@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mosts::eval::das::{evaluate_das, DasDataset};
+use mosts::eval::das::{evaluate_das_sweep, DasDataset};
 
 use super::eval_textures::PredictorArgs;
 
@@ -25,6 +25,11 @@ pub struct Args {
     /// Write the report as JSON.
     #[arg(long, value_name = "OUT.json")]
     pub json: Option<PathBuf>,
+    /// Also score the pipeline (ground && p >= t) and the network alone (p >= t) at these
+    /// thresholds, e.g. 0.3,0.4,0.5,0.6,0.7 (the main scores stay at 0.5). Choose one on a
+    /// validation set, not on the set you report.
+    #[arg(long, value_delimiter = ',', value_name = "T,...")]
+    pub thresholds: Vec<f32>,
 }
 
 /// Run `mosts eval-das`.
@@ -33,7 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("opening DAS folder {}", args.dataset.display()))?;
     let predictor = args.predictor.build()?;
     let t0 = std::time::Instant::now();
-    let report = evaluate_das(&ds, &predictor, args.threads)?;
+    let report = evaluate_das_sweep(&ds, &predictor, args.threads, &args.thresholds)?;
     let pct = |v: Option<f64>| match v {
         Some(v) => format!("{:.1}", 100.0 * v),
         None => "n/a".into(),
@@ -55,6 +60,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             pct(s.miou),
             pct(s.drivable_iou),
             pct(s.not_drivable_iou)
+        );
+    }
+    if !report.sweep.is_empty() {
+        println!("  threshold sweep:");
+    }
+    for s in &report.sweep {
+        println!(
+            "    t {:.3}  pipeline mIoU {} (drivable {}, not drivable {})  network alone mIoU {}",
+            s.threshold,
+            pct(s.pipeline.miou),
+            pct(s.pipeline.drivable_iou),
+            pct(s.pipeline.not_drivable_iou),
+            pct(s.network.miou)
         );
     }
     if let Some(path) = &args.json {

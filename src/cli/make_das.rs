@@ -36,6 +36,10 @@ pub struct Args {
     /// (e.g. `synthetic.texture_dir` for photographed floors).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Flat floor patches per room (rugs, mats, spills of another material: floor to the ground
+    /// stage, not drivable in the label); overrides `synthetic.floor_patches_per_room`.
+    #[arg(long, value_name = "N")]
+    pub floor_patches: Option<usize>,
 }
 
 /// Run `mosts make-das`.
@@ -43,10 +47,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.synthetic {
         anyhow::bail!("pass --synthetic: the synthetic camera is the only source of make-das");
     }
-    let cfg = match &args.config {
+    let mut cfg = match &args.config {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
+    if let Some(n) = args.floor_patches {
+        cfg.synthetic.floor_patches_per_room = n;
+        cfg.synthetic
+            .validate()
+            .context("--floor-patches with the [synthetic] settings")?;
+    }
     let opts = SyntheticDasOptions {
         synthetic: cfg.synthetic,
         ground: cfg.ground,
@@ -61,11 +71,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let s = make_synthetic_das(&opts, &args.out)
         .with_context(|| format!("writing DAS folder {}", args.out.display()))?;
     println!(
-        "wrote {} frames in {} scenes to {} (drivable fraction {:.3}; {:.1} s)",
+        "wrote {} frames in {} scenes to {} (drivable fraction {:.3}, floor patches {:.3} of the \
+         floor; {:.1} s)",
         s.frames,
         s.scenes.len(),
         args.out.display(),
         s.drivable_fraction,
+        s.floor_patch_fraction,
         t0.elapsed().as_secs_f64()
     );
     Ok(())

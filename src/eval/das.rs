@@ -21,7 +21,9 @@
 //! scored: the pipeline (`ground && p >= 0.5`: what the robot drives on, the network behind the
 //! ground stage), the network alone (`p >= 0.5`), and the ground plane alone (the mask). The
 //! network sees the masked query resized to its input and its probability map is resized back to
-//! the label's size (bilinear, align_corners = false).
+//! the label's size (bilinear, align_corners = false). [`evaluate_das_sweep`] also scores the
+//! pipeline and the network at other thresholds `t` (`ground && p >= t`, `p >= t`) in the same
+//! pass, for choosing the threshold on a validation set.
 
 use std::path::{Path, PathBuf};
 
@@ -190,6 +192,17 @@ impl DasScore {
     }
 }
 
+/// The scores at one threshold of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThresholdScore {
+    /// The threshold `t`.
+    pub threshold: f32,
+    /// The pipeline at `t` (`ground && p >= t`).
+    pub pipeline: DasScore,
+    /// The network alone at `t` (`p >= t`).
+    pub network: DasScore,
+}
+
 /// Result of a DAS evaluation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DasReport {
@@ -203,12 +216,14 @@ pub struct DasReport {
     pub network: DasScore,
     /// The ground plane alone.
     pub ground: DasScore,
+    /// Scores at the thresholds of a sweep, in the order asked (empty without one).
+    pub sweep: Vec<ThresholdScore>,
 }
 
 impl DasReport {
     /// The JSON report.
     pub fn to_json(&self, model: &str, method: &str) -> serde_json::Value {
-        serde_json::json!({
+        let mut j = serde_json::json!({
             "miou": self.pipeline.miou,
             "pipeline": self.pipeline.to_json(),
             "network_only": self.network.to_json(),
@@ -217,7 +232,22 @@ impl DasReport {
             "frames": self.frames,
             "model": model,
             "method": method,
-        })
+        });
+        if let (false, Some(o)) = (self.sweep.is_empty(), j.as_object_mut()) {
+            let sweep: Vec<serde_json::Value> = self
+                .sweep
+                .iter()
+                .map(|s| {
+                    serde_json::json!({
+                        "threshold": s.threshold,
+                        "pipeline": s.pipeline.to_json(),
+                        "network_only": s.network.to_json(),
+                    })
+                })
+                .collect();
+            o.insert("thresholds".into(), sweep.into());
+        }
+        j
     }
 }
 
@@ -227,14 +257,17 @@ struct Tally {
     pipeline: ConfusionMatrix,
     network: ConfusionMatrix,
     ground: ConfusionMatrix,
+    /// (pipeline, network) per threshold of the sweep.
+    sweep: Vec<(ConfusionMatrix, ConfusionMatrix)>,
 }
 
 impl Tally {
-    fn new() -> Self {
+    fn new(thresholds: usize) -> Self {
         Self {
             pipeline: ConfusionMatrix::new(1),
             network: ConfusionMatrix::new(1),
             ground: ConfusionMatrix::new(1),
+            sweep: vec![(ConfusionMatrix::new(1), ConfusionMatrix::new(1)); thresholds],
         }
     }
 }
@@ -312,6 +345,27 @@ pub fn evaluate_das(
     predictor: &Predictor,
     threads: usize,
 ) -> Result<DasReport, EvalError> {
+    evaluate_das_sweep(ds, predictor, threads, &[])
+}
+
+/// [`evaluate_das`], also scoring the pipeline and the network at each of `thresholds` (each in
+/// [0, 1]; the main scores stay at 0.5) from the same probability maps.
+pub fn evaluate_das_sweep(
+    ds: &DasDataset,
+    predictor: &Predictor,
+    threads: usize,
+    thresholds: &[f32],
+) -> Result<DasReport, EvalError> {
+    if let Some(t) = thresholds
+        .iter()
+        .find(|t| !(t.is_finite() && (0.0..=1.0).contains(*t)))
+    {
+        return Err(EvalError::OutOfRange {
+            field: "threshold",
+            value: t.to_string(),
+            expected: "a probability in [0, 1]",
+        });
+    }
     let n = ds.frames.len();
     let threads = threads.clamp(1, 64).min(n.max(1));
     let references: Vec<(Vec<u8>, usize, usize)> = ds
@@ -325,9 +379,10 @@ pub fn evaluate_das(
                 let mut predictor = predictor.clone();
                 let references = &references;
                 s.spawn(move || {
-                    let mut tally = Tally::new();
+                    let mut tally = Tally::new(thresholds.len());
                     let mut current = None;
                     let (mut prob, mut both, mut ground) = (Vec::new(), Vec::new(), Vec::new());
+                    let mut at = Vec::new();
                     for f in ds.frames.iter().skip(t).step_by(threads) {
                         if current != Some(f.scene) {
                             let (rgb, w, h) = &references[f.scene];
@@ -354,6 +409,21 @@ pub fn evaluate_das(
                         tally.network.add(0, &d.label, &prob)?;
                         tally.pipeline.add(0, &d.label, &both)?;
                         tally.ground.add(0, &d.label, &ground)?;
+                        for (&t, (pipe, net)) in thresholds.iter().zip(&mut tally.sweep) {
+                            let hard = |p: f32| if p >= t { 1.0 } else { 0.0 };
+                            at.clear();
+                            at.extend(prob.iter().map(|&p| hard(p)));
+                            net.add(0, &d.label, &at)?;
+                            at.clear();
+                            at.extend(prob.iter().zip(&d.ground).map(|(&p, &g)| {
+                                if g != 0 {
+                                    hard(p)
+                                } else {
+                                    0.0
+                                }
+                            }));
+                            pipe.add(0, &d.label, &at)?;
+                        }
                     }
                     Ok(tally)
                 })
@@ -364,12 +434,16 @@ pub fn evaluate_das(
             .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
             .collect()
     });
-    let mut total = Tally::new();
+    let mut total = Tally::new(thresholds.len());
     for r in results {
         let t = r?;
         total.pipeline.merge(&t.pipeline);
         total.network.merge(&t.network);
         total.ground.merge(&t.ground);
+        for (a, b) in total.sweep.iter_mut().zip(&t.sweep) {
+            a.0.merge(&b.0);
+            a.1.merge(&b.1);
+        }
     }
     Ok(DasReport {
         scenes: ds.scenes.len(),
@@ -377,5 +451,14 @@ pub fn evaluate_das(
         pipeline: DasScore::from_confusion(total.pipeline),
         network: DasScore::from_confusion(total.network),
         ground: DasScore::from_confusion(total.ground),
+        sweep: thresholds
+            .iter()
+            .zip(total.sweep)
+            .map(|(&threshold, (pipe, net))| ThresholdScore {
+                threshold,
+                pipeline: DasScore::from_confusion(pipe),
+                network: DasScore::from_confusion(net),
+            })
+            .collect(),
     })
 }

@@ -5,7 +5,9 @@
 //! * `query/NNNNNN.png`: the ground stage's masked image (camera resolution, non-ground black);
 //! * `ground/NNNNNN.png`: its ground mask (255 ground);
 //! * `label/NNNNNN.png`: the truth, 255 where the pixel shows the floor (with or without a depth
-//!   measurement), 0 on small objects, large obstacles, walls and everything else;
+//!   measurement), 0 on floor patches (flat rugs, mats, spills of another material, when
+//!   `synthetic.floor_patches_per_room` > 0), small objects, large obstacles, walls and everything
+//!   else;
 //! * `reference.png`: the room's floor texture itself, a `reference_extent_m` square patch around
 //!   the centre of the camera's path sampled at `reference_px` pixels (the renderer's mip
 //!   selection) and shaded as the renderer shades open floor (no objects, no ambient occlusion).
@@ -69,18 +71,21 @@ pub struct SyntheticDasSummary {
     pub frames: u64,
     /// Fraction of label pixels that are drivable.
     pub drivable_fraction: f64,
+    /// Fraction of the floor-plane pixels (open floor and floor patches, with or without depth)
+    /// that show a floor patch.
+    pub floor_patch_fraction: f64,
 }
 
-/// The drivable label of a truth image: 255 on floor (with or without depth), else 0.
+/// The drivable label of a truth image: 255 on open floor (with or without depth), else 0 (floor
+/// patches of another material are floor geometrically but not drivable).
 pub fn drivable_label(truth: &Truth, out: &mut Vec<u8>) {
     out.clear();
-    out.extend(truth.labels.iter().map(|&l| {
-        if l & !class::NO_DEPTH_FLAG == class::FLOOR {
-            255
-        } else {
-            0
-        }
-    }));
+    out.extend(
+        truth
+            .labels
+            .iter()
+            .map(|&l| if class::is_drivable(l) { 255 } else { 0 }),
+    );
 }
 
 /// Write the folder; `out` must not hold a DAS folder already (no file is overwritten).
@@ -118,8 +123,10 @@ pub fn make_synthetic_das(
         scenes: Vec::new(),
         frames: 0,
         drivable_fraction: 0.0,
+        floor_patch_fraction: 0.0,
     };
     let (mut drivable, mut pixels) = (0u64, 0u64);
+    let (mut plane, mut patch) = (0u64, 0u64);
     for k in 0..opts.scenes {
         let seed = opts.seed + k as u64;
         let name = format!("synthetic_{seed:04}");
@@ -166,11 +173,16 @@ pub fn make_synthetic_das(
             write_png(&dir.join("label").join(&file), &label, w, h, 1)?;
             drivable += label.iter().filter(|&&v| v != 0).count() as u64;
             pixels += label.len() as u64;
+            for &l in &truth.labels {
+                plane += u64::from(class::is_floor_plane(l));
+                patch += u64::from(l & !class::NO_DEPTH_FLAG == class::FLOOR_PATCH);
+            }
             summary.frames += 1;
         }
         summary.scenes.push(name);
     }
     summary.drivable_fraction = drivable as f64 / pixels.max(1) as f64;
+    summary.floor_patch_fraction = patch as f64 / plane.max(1) as f64;
     Ok(summary)
 }
 

@@ -117,6 +117,13 @@ pub struct SyntheticConfig {
     pub image_texture_probability: f32,
     /// Side of the floor area one image texture tile covers, metres.
     pub image_texture_tile_m: f32,
+    /// Flat floor patches per room (rugs, mats, carpet areas, spills: zero height, another
+    /// material; truth [`class::FLOOR_PATCH`]), placed on or near the camera's path; 0 = none.
+    pub floor_patches_per_room: usize,
+    /// Smallest floor-patch extent (its long side), metres.
+    pub floor_patch_min_m: f32,
+    /// Largest floor-patch extent, metres.
+    pub floor_patch_max_m: f32,
 }
 
 impl Default for SyntheticConfig {
@@ -162,6 +169,9 @@ impl Default for SyntheticConfig {
             texture_dir: String::new(),
             image_texture_probability: 0.5,
             image_texture_tile_m: 0.6,
+            floor_patches_per_room: 0,
+            floor_patch_min_m: 0.3,
+            floor_patch_max_m: 2.0,
         }
     }
 }
@@ -253,6 +263,19 @@ impl SyntheticConfig {
             0.05,
             10.0,
         )?;
+        check_range(
+            &f("floor_patches_per_room"),
+            self.floor_patches_per_room,
+            0,
+            16,
+        )?;
+        check_range(&f("floor_patch_min_m"), self.floor_patch_min_m, 0.05, 5.0)?;
+        check_range(
+            &f("floor_patch_max_m"),
+            self.floor_patch_max_m,
+            self.floor_patch_min_m,
+            5.0,
+        )?;
         Ok(())
     }
 
@@ -271,6 +294,25 @@ impl SyntheticConfig {
     }
 }
 
+/// A group per texture file: files of one subfolder (`DIR/<Class>/*.png`) share one, every file
+/// directly in `dir` has its own.
+fn texture_groups<'a>(dir: &std::path::Path, files: impl Iterator<Item = &'a std::path::Path>) -> Vec<usize> {
+    let mut folders: Vec<&std::path::Path> = Vec::new();
+    files
+        .enumerate()
+        .map(|(i, f)| match f.parent() {
+            Some(p) if p != dir => match folders.iter().position(|&q| q == p) {
+                Some(k) => k,
+                None => {
+                    folders.push(p);
+                    folders.len() - 1
+                }
+            },
+            _ => usize::MAX / 2 + i,
+        })
+        .collect()
+}
+
 /// The truth class of one pixel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TruthClass {
@@ -282,6 +324,8 @@ pub enum TruthClass {
     LargeObstacle,
     /// Wall, ceiling or other, with depth.
     WallOther,
+    /// Flat floor patch of another material (floor geometrically, not drivable), with depth.
+    FloorPatch,
     /// No depth measurement (whatever the surface).
     NoDepth,
 }
@@ -296,6 +340,7 @@ impl TruthClass {
             class::FLOOR => Self::Floor,
             class::SMALL_OBJECT => Self::SmallObject,
             class::LARGE_OBSTACLE => Self::LargeObstacle,
+            class::FLOOR_PATCH => Self::FloorPatch,
             _ => Self::WallOther,
         }
     }
@@ -313,10 +358,12 @@ pub struct Truth {
     /// Label image height, pixels.
     pub height: u32,
     /// Per-pixel label, row-major: the surface class ([`class::FLOOR`], [`class::SMALL_OBJECT`],
-    /// [`class::LARGE_OBSTACLE`], [`class::WALL_OTHER`]) or-ed with [`class::NO_DEPTH_FLAG`] where
+    /// [`class::LARGE_OBSTACLE`], [`class::WALL_OTHER`], [`class::FLOOR_PATCH`]) or-ed with
+    /// [`class::NO_DEPTH_FLAG`] where
     /// the depth image is 0. So `label == class::FLOOR` means "floor with depth".
     pub labels: Vec<u8>,
-    /// Per-pixel object id: 0 for floor / walls / ceiling, `1 + i` for `scene.objects[i]`
+    /// Per-pixel object id: 0 for floor (floor patches included) / walls / ceiling, `1 + i` for
+    /// `scene.objects[i]`
     /// (synthetic camera only; empty after a replay).
     pub instance: Vec<u8>,
     /// The floor's unit normal in the camera frame, pointing up (away from the floor).
@@ -385,6 +432,7 @@ impl SyntheticCamera {
     pub fn new(cfg: &SyntheticConfig) -> Result<Self, IngestError> {
         cfg.validate()?;
         let mut images = Vec::new();
+        let mut groups = Vec::new();
         let mut skipped = Vec::new();
         if !cfg.texture_dir.is_empty() {
             let found = texture::load_image_textures(std::path::Path::new(&cfg.texture_dir));
@@ -397,8 +445,12 @@ impl SyntheticCamera {
                 .iter()
                 .map(|(_, w, h, d)| Texture::from_rgb8(*w, *h, d, cfg.image_texture_tile_m))
                 .collect();
+            groups = texture_groups(
+                std::path::Path::new(&cfg.texture_dir),
+                found.tiles.iter().map(|t| t.0.as_path()),
+            );
         }
-        let scene = Scene::generate(cfg, cfg.seed, &images);
+        let scene = Scene::generate_grouped(cfg, cfg.seed, &images, &groups);
         let trajectory = Trajectory::new(cfg, &scene, cfg.seed);
         let intrinsics = cfg.intrinsics();
         let sensor = SensorModel::from_config(cfg);

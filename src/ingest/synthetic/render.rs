@@ -7,6 +7,7 @@
 //! intersected analytically for every pixel; objects are culled per 16 x 16 pixel tile by
 //! projecting their world bounding boxes (clipped at a near plane) once per frame, so a pixel tests
 //! only the few objects whose box covers its tile. Textures are pre-baked mip chains (one lookup).
+//! Flat floor patches replace the floor's material (and its truth class) where they cover it.
 //!
 //! Depth model: 0 (no measurement) below `min_range_m`, beyond `max_range_m`, at incidence angles
 //! beyond `grazing_angle_deg`, and with probability `dark_dropout` on surfaces darker than
@@ -320,7 +321,11 @@ impl Renderer {
                         match which {
                             0 => {
                                 ao = scene.floor_ao(p.x, p.y);
-                                (hit.normal, scene.floor_material, class::FLOOR, 0, p.x, p.y)
+                                let (material, label) = match scene.floor_patch_at(p.x, p.y) {
+                                    Some(m) => (m, class::FLOOR_PATCH),
+                                    None => (scene.floor_material, class::FLOOR),
+                                };
+                                (hit.normal, material, label, 0, p.x, p.y)
                             }
                             1 => (
                                 hit.normal,

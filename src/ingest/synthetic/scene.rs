@@ -1,6 +1,7 @@
 //! The synthetic room: a box-shaped room (floor, four walls, ceiling) holding furniture (boxes,
 //! upright cylinders, tables made of a top on four legs) and small low objects (flat boxes, cables
-//! lying down, discs), each with its own material, plus ray-primitive intersection.
+//! lying down, discs), each with its own material, optional flat floor patches (rugs, mats,
+//! spills: zero height, another material), plus ray-primitive intersection.
 //!
 //! World frame: x and y horizontal, z up, metres; the floor is the plane z = 0 and the room spans
 //! [0, size_x] x [0, size_y] x [0, height]. Every primitive is a box or a finite cylinder in its own
@@ -23,8 +24,24 @@ pub mod class {
     pub const LARGE_OBSTACLE: u8 = 3;
     /// Walls, ceiling and anything else that is not floor or an obstacle on it.
     pub const WALL_OTHER: u8 = 4;
+    /// A flat floor patch (rug, mat, spill; zero height) of another material than the floor:
+    /// geometrically floor, but not the drivable floor texture.
+    pub const FLOOR_PATCH: u8 = 5;
     /// Flag or-ed into the label where the depth image has no measurement.
     pub const NO_DEPTH_FLAG: u8 = 0x80;
+
+    /// Whether a label (with or without [`NO_DEPTH_FLAG`]) is a point of the floor plane: open
+    /// floor or a floor patch (what the ground stage should call ground).
+    pub const fn is_floor_plane(label: u8) -> bool {
+        let l = label & !NO_DEPTH_FLAG;
+        l == FLOOR || l == FLOOR_PATCH
+    }
+
+    /// Whether a label (with or without [`NO_DEPTH_FLAG`]) is drivable: open floor of the floor
+    /// texture only (a floor patch is not).
+    pub const fn is_drivable(label: u8) -> bool {
+        label & !NO_DEPTH_FLAG == FLOOR
+    }
 }
 
 /// Primitive shape in its local frame.
@@ -91,6 +108,68 @@ pub struct Object {
     pub aabb_max: Vec3,
 }
 
+/// Outline of a [`FloorPatch`] in its local frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PatchShape {
+    /// Rectangle with half extents `half` (a rug, a doormat, a carpet area).
+    Rect,
+    /// Ellipse with semi-axes `half` (a round rug).
+    Ellipse,
+    /// An irregular blob (a spill): the ellipse's radius times `1 + sum_k a_k cos(k theta +
+    /// phi_k)` for k = 2, 3, 4, with `wobble = [a2, phi2, a3, phi3, a4, phi4]`.
+    Blob {
+        /// Harmonic amplitudes and phases.
+        wobble: [f32; 6],
+    },
+}
+
+/// A flat floor patch: zero height (the floor plane itself), another material than the floor.
+/// Rendered in place of the floor where its outline covers the floor, with truth
+/// [`class::FLOOR_PATCH`]; it does not occlude anything and casts no shadow.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorPatch {
+    /// Outline.
+    pub shape: PatchShape,
+    /// Centre on the floor, world metres.
+    pub center: Vec2,
+    /// Half extents (rectangle) or semi-axes (ellipse, blob) along the local axes, metres.
+    pub half: Vec2,
+    /// Rotation about z: (cos yaw, sin yaw) of the local x axis in the world.
+    pub axis: Vec2,
+    /// Largest distance from the centre to the outline, metres.
+    pub radius: f32,
+    /// Index into [`Scene::materials`].
+    pub material: usize,
+}
+
+impl FloorPatch {
+    /// Whether the floor point (x, y) lies on the patch.
+    #[inline]
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        let d = Vec2::new(x - self.center.x, y - self.center.y);
+        if d.length_squared() > self.radius * self.radius {
+            return false;
+        }
+        let l = Vec2::new(
+            d.x * self.axis.x + d.y * self.axis.y,
+            d.y * self.axis.x - d.x * self.axis.y,
+        );
+        match self.shape {
+            PatchShape::Rect => l.x.abs() <= self.half.x && l.y.abs() <= self.half.y,
+            PatchShape::Ellipse => (l / self.half).length_squared() <= 1.0,
+            PatchShape::Blob { wobble } => {
+                let q = l / self.half;
+                let th = q.y.atan2(q.x);
+                let r = 1.0
+                    + wobble[0] * (2.0 * th + wobble[1]).cos()
+                    + wobble[2] * (3.0 * th + wobble[3]).cos()
+                    + wobble[4] * (4.0 * th + wobble[5]).cos();
+                q.length_squared() <= r * r
+            }
+        }
+    }
+}
+
 /// A generated room.
 #[derive(Debug, Clone)]
 pub struct Scene {
@@ -121,6 +200,9 @@ pub struct Scene {
     pub path_center: Vec2,
     /// Semi-axes of the camera path ellipse, metres.
     pub path_radii: Vec2,
+    /// Flat floor patches (none unless `floor_patches_per_room` > 0), drawn after everything
+    /// else from their own random stream, so they change nothing else in the room.
+    pub floor_patches: Vec<FloorPatch>,
 }
 
 /// A ray hit.
@@ -181,9 +263,166 @@ fn dist_to_ellipse(c: Vec2, r: Vec2, q: Vec2) -> f32 {
     best
 }
 
+/// Stream of [`Rng::fork`] for the floor patches (their own, so they change nothing else).
+const PATCH_RNG_STREAM: u64 = 0xF1A7_9A7C;
+
+/// Procedural patterns of floor patches (the floor's own pattern is left out per room; no dark
+/// rubber: a mat the depth camera cannot see is the ground stage's to reject, not the network's).
+const PATCH_PATTERNS: [Pattern; 8] = [
+    Pattern::Carpet,
+    Pattern::Fabric,
+    Pattern::Stripes,
+    Pattern::Checker,
+    Pattern::Tiles,
+    Pattern::WoodPlanks,
+    Pattern::Concrete,
+    Pattern::Plastic,
+];
+
+/// Side of a procedural floor-patch texture, texels (3 mm each).
+const PATCH_TEXTURE_SIZE: u32 = 256;
+
+/// Where the camera starts: floor position and unit heading (see [`place_floor_patches`]).
+struct StartView {
+    position: Vec2,
+    heading: Vec2,
+}
+
+/// The floor of a room, for choosing patch materials unlike it.
+struct FloorKind {
+    /// Procedural pattern of the floor, if procedural.
+    pattern: Option<Pattern>,
+    /// Image texture index of the floor, if an image.
+    image: Option<usize>,
+}
+
+/// Draw `cfg.floor_patches_per_room` flat patches (fewer when they do not fit), appending their
+/// materials to `materials`. A patch is a rectangle, an ellipse or a blob whose long side is drawn
+/// in `[floor_patch_min_m, floor_patch_max_m]` (the short side 0.5-1 times it, at least the
+/// minimum), inside the room and clear of the other patches. The first lies 1-2.5 m ahead of the
+/// camera's starting pose (in its first view, which short sequences such as a DAS scene keep; it
+/// falls back to the rule of the others where that does not fit); the others are centred on or
+/// within 0.75 m of the camera's path ellipse (three in four) or anywhere in the room. The
+/// material is an image texture of another group than the floor's (with
+/// `image_texture_probability`, when there is one) or a procedural pattern other than the floor's.
+#[allow(clippy::too_many_arguments)]
+fn place_floor_patches(
+    cfg: &SyntheticConfig,
+    seed: u64,
+    room: Vec2,
+    path_center: Vec2,
+    path_radii: Vec2,
+    start: &StartView,
+    floor: &FloorKind,
+    textures: &[Texture],
+    groups: &[usize],
+    materials: &mut Vec<Texture>,
+) -> Vec<FloorPatch> {
+    let mut out: Vec<FloorPatch> = Vec::new();
+    if cfg.floor_patches_per_room == 0 {
+        return out;
+    }
+    let mut rng = Rng::fork(seed, PATCH_RNG_STREAM);
+    let patterns: Vec<Pattern> = PATCH_PATTERNS
+        .iter()
+        .copied()
+        .filter(|&p| Some(p) != floor.pattern)
+        .collect();
+    let group = |i: usize| groups.get(i).copied().unwrap_or(usize::MAX - i);
+    let images: Vec<usize> = (0..textures.len())
+        .filter(|&i| floor.image.is_none_or(|f| i != f && group(i) != group(f)))
+        .collect();
+    let (lo, hi) = (cfg.floor_patch_min_m, cfg.floor_patch_max_m);
+    for j in 0..cfg.floor_patches_per_room {
+        for attempt in 0..40 {
+            // Later attempts try smaller patches, so a small room still gets some.
+            let shrink = 1.0 - 0.015 * attempt as f32;
+            let long = (rng.range_f32(lo, hi) * shrink).max(lo);
+            let short = (long * rng.range_f32(0.5, 1.0)).max(lo.min(long));
+            let yaw = rng.f32() * std::f32::consts::PI;
+            let axis = Vec2::new(yaw.cos(), yaw.sin());
+            let mut half = Vec2::new(long, short) * 0.5;
+            let (shape, radius) = match rng.below(3) {
+                0 => (PatchShape::Rect, half.length()),
+                1 => (PatchShape::Ellipse, half.x),
+                _ => {
+                    let tau = std::f32::consts::TAU;
+                    let wobble = [
+                        rng.range_f32(0.0, 0.15),
+                        rng.f32() * tau,
+                        rng.range_f32(0.0, 0.12),
+                        rng.f32() * tau,
+                        rng.range_f32(0.0, 0.08),
+                        rng.f32() * tau,
+                    ];
+                    // Scaled so the outline stays within the drawn extent.
+                    let r = half.x;
+                    half /= 1.0 + wobble[0] + wobble[2] + wobble[4];
+                    (PatchShape::Blob { wobble }, r)
+                }
+            };
+            let ahead = rng.range_f32(1.0, 2.5) * shrink;
+            let aside = rng.range_f32(-0.5, 0.5);
+            let center = if j == 0 && attempt < 20 {
+                let side = Vec2::new(-start.heading.y, start.heading.x);
+                start.position + start.heading * ahead + side * aside
+            } else if rng.chance(0.25) {
+                Vec2::new(rng.f32() * room.x, rng.f32() * room.y)
+            } else {
+                let a = rng.f32() * std::f32::consts::TAU;
+                let on = path_center + Vec2::new(path_radii.x * a.cos(), path_radii.y * a.sin());
+                let normal = Vec2::new(path_radii.y * a.cos(), path_radii.x * a.sin());
+                on + normal.normalize_or_zero() * rng.range_f32(-0.75, 0.75)
+            };
+            let inside = center.x - radius >= 0.05
+                && center.y - radius >= 0.05
+                && center.x + radius <= room.x - 0.05
+                && center.y + radius <= room.y - 0.05;
+            let clear = out
+                .iter()
+                .all(|q| q.center.distance(center) > q.radius + radius + 0.05);
+            if !(inside && clear) {
+                continue;
+            }
+            let texture = if !images.is_empty() && rng.chance(cfg.image_texture_probability) {
+                textures[images[rng.below(images.len())]].clone()
+            } else {
+                let p = patterns[rng.below(patterns.len())];
+                let tile = PATCH_TEXTURE_SIZE as f32 * 0.003;
+                Texture::procedural(p, PATCH_TEXTURE_SIZE, tile, &mut rng)
+            };
+            materials.push(texture);
+            out.push(FloorPatch {
+                shape,
+                center,
+                half,
+                axis,
+                radius,
+                material: materials.len() - 1,
+            });
+            break;
+        }
+    }
+    out
+}
+
 impl Scene {
-    /// Generate a room from `cfg` and `seed`. `textures` are optional image tiles (may be empty).
+    /// Generate a room from `cfg` and `seed`. `textures` are optional image tiles (may be empty),
+    /// each its own group (see [`Self::generate_grouped`]).
     pub fn generate(cfg: &SyntheticConfig, seed: u64, textures: &[Texture]) -> Self {
+        let groups: Vec<usize> = (0..textures.len()).collect();
+        Self::generate_grouped(cfg, seed, textures, &groups)
+    }
+
+    /// [`Self::generate`] with a group per image tile (`groups[i]` for `textures[i]`, e.g. the
+    /// texture folder's class): floor patches never take a tile of the floor's group. Tiles
+    /// without an entry are each their own group.
+    pub fn generate_grouped(
+        cfg: &SyntheticConfig,
+        seed: u64,
+        textures: &[Texture],
+        groups: &[usize],
+    ) -> Self {
         let mut rng = Rng::fork(seed, 0x5CE7E);
         let size = Vec2::new(
             rng.range_f32(cfg.room_size_min_m, cfg.room_size_max_m),
@@ -199,8 +438,11 @@ impl Scene {
             Pattern::Concrete,
         ];
         let use_image = !textures.is_empty() && trng.chance(cfg.image_texture_probability);
+        let mut floor_image = None;
         let floor_pattern = if use_image {
-            materials.push(textures[trng.below(textures.len())].clone());
+            let i = trng.below(textures.len());
+            materials.push(textures[i].clone());
+            floor_image = Some(i);
             None
         } else {
             let p = floor_patterns[trng.below(floor_patterns.len())];
@@ -469,8 +711,32 @@ impl Scene {
             ao_cell_m: 0.05,
             path_center,
             path_radii,
+            floor_patches: Vec::new(),
         };
         scene.bake_ao();
+        if cfg.floor_patches_per_room > 0 {
+            // The trajectory depends on the room only through its path ellipse.
+            let pose = super::motion::Trajectory::new(cfg, &scene, seed).pose(0.0);
+            let start = StartView {
+                position: pose.position.truncate(),
+                heading: Vec2::new(pose.yaw_rad.cos(), pose.yaw_rad.sin()),
+            };
+            scene.floor_patches = place_floor_patches(
+                cfg,
+                seed,
+                size,
+                path_center,
+                path_radii,
+                &start,
+                &FloorKind {
+                    pattern: floor_pattern,
+                    image: floor_image,
+                },
+                textures,
+                groups,
+                &mut scene.materials,
+            );
+        }
         scene
     }
 
@@ -539,6 +805,15 @@ impl Scene {
         let ix = ((x * inv + 0.5) as usize).min(self.ao_n.0 - 1);
         let iy = ((y * inv + 0.5) as usize).min(self.ao_n.1 - 1);
         self.ao[iy * self.ao_n.0 + ix]
+    }
+
+    /// Material of the floor patch at floor point (x, y), if one covers it (the first listed).
+    #[inline]
+    pub fn floor_patch_at(&self, x: f32, y: f32) -> Option<usize> {
+        self.floor_patches
+            .iter()
+            .find(|p| p.contains(x, y))
+            .map(|p| p.material)
     }
 
     /// Whether `p` (world) lies inside the room and outside every object (the camera must).
