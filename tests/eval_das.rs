@@ -154,8 +154,8 @@ fn synthetic_folder_scores_and_ground_only_matches_a_direct_count() {
 
     // Threshold sweep: the same pass, the main scores unchanged; t = 0.5 is the main score,
     // t = 0 marks every ground pixel (the ground plane alone), higher t keeps fewer pixels.
-    let sweep = evaluate_das_sweep(&ds, &random_model(), 2, &[0.0, 0.3, 0.5, 0.7, 1.0])
-        .expect("sweep");
+    let sweep =
+        evaluate_das_sweep(&ds, &random_model(), 2, &[0.0, 0.3, 0.5, 0.7, 1.0]).expect("sweep");
     assert_eq!(sweep.sweep.len(), 5);
     assert_eq!(
         (&sweep.pipeline, &sweep.network, &sweep.ground),
@@ -173,7 +173,10 @@ fn synthetic_folder_scores_and_ground_only_matches_a_direct_count() {
     let j = sweep.to_json("random", "model");
     assert_eq!(j["thresholds"].as_array().map(|a| a.len()), Some(5));
     assert_eq!(j["thresholds"][2]["pipeline"], j["pipeline"]);
-    assert!(report.to_json("random", "model").get("thresholds").is_none());
+    assert!(report
+        .to_json("random", "model")
+        .get("thresholds")
+        .is_none());
     for bad in [-0.1f32, 1.5, f32::NAN] {
         let err = evaluate_das_sweep(&ds, &Predictor::AllTarget, 1, &[0.5, bad])
             .expect_err("out of range");
@@ -322,23 +325,42 @@ fn cli_make_das_then_eval_das() {
 
     // A threshold sweep on the command line; an out-of-range threshold is an error naming it.
     let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
-        .args(["eval-das", "--all-target", "--thresholds", "0.3,0.5", "--dataset"])
+        .args([
+            "eval-das",
+            "--all-target",
+            "--thresholds",
+            "0.3,0.5",
+            "--dataset",
+        ])
         .arg(&dir)
         .output()
         .expect("runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(
         stdout.contains("t 0.300") && stdout.contains("t 0.500"),
         "{stdout}"
     );
     let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
-        .args(["eval-das", "--all-target", "--thresholds", "0.5,2", "--dataset"])
+        .args([
+            "eval-das",
+            "--all-target",
+            "--thresholds",
+            "0.5,2",
+            "--dataset",
+        ])
         .arg(&dir)
         .output()
         .expect("runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && stderr.contains("threshold"), "{stderr}");
+    assert!(
+        !out.status.success() && stderr.contains("threshold"),
+        "{stderr}"
+    );
 
     // make-das --floor-patches overrides the configuration and reports the patch share.
     let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
@@ -350,7 +372,11 @@ fn cli_make_das_then_eval_das() {
         .output()
         .expect("runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("floor patches"), "{stdout}");
     let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
         .args(["make-das", "--synthetic", "--floor-patches", "99", "--out"])

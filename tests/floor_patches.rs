@@ -46,8 +46,14 @@ fn patches_are_drawn_as_configured_and_fixed_by_the_seed() {
         assert_eq!(a.size, plain.size);
         assert_eq!(a.objects, plain.objects);
         assert_eq!(a.prims, plain.prims);
-        assert_eq!((a.path_center, a.path_radii), (plain.path_center, plain.path_radii));
-        assert_eq!(a.materials.len(), plain.materials.len() + a.floor_patches.len());
+        assert_eq!(
+            (a.path_center, a.path_radii),
+            (plain.path_center, plain.path_radii)
+        );
+        assert_eq!(
+            a.materials.len(),
+            plain.materials.len() + a.floor_patches.len()
+        );
         for p in &a.floor_patches {
             assert!(p.material >= plain.materials.len(), "own material");
             let extent = 2.0 * p.half.x.max(p.half.y);
@@ -129,11 +135,20 @@ fn patches_render_with_their_own_material_and_class() {
             }
         }
         assert!(on > 500, "{on} patch pixels under {patch:?}");
-        assert!(mismatch * 100 < on, "{mismatch} of {on} outline pixels disagree");
+        assert!(
+            mismatch * 100 < on,
+            "{mismatch} of {on} outline pixels disagree"
+        );
         assert!(checked > 100);
         // Texel-edge rounding between this ray and the renderer's costs a few pixels.
-        assert!(agree * 100 >= checked * 90, "{agree} of {checked} match the patch texture");
-        assert!(close * 100 >= checked * 80, "{close} of {checked} closer to the patch");
+        assert!(
+            agree * 100 >= checked * 90,
+            "{agree} of {checked} match the patch texture"
+        );
+        assert!(
+            close * 100 >= checked * 80,
+            "{close} of {checked} closer to the patch"
+        );
     }
 }
 
@@ -160,14 +175,20 @@ fn patches_only_relabel_floor_and_keep_depth_on_the_floor_plane() {
                         let (za, zb) = (fa.depth.data[i] as f32, fb.depth.data[i] as f32);
                         let z = zb * fb.depth.scale_m;
                         let tol = 2.0 * 3.47 * 0.005 * z * z / fb.depth.scale_m + 2.0;
-                        assert!((za - zb).abs() <= tol, "seed {seed} pixel {i}: {za} vs {zb}");
+                        assert!(
+                            (za - zb).abs() <= tol,
+                            "seed {seed} pixel {i}: {za} vs {zb}"
+                        );
                     }
                 } else {
                     assert_eq!(a, b, "seed {seed} pixel {i}");
                 }
             }
         }
-        assert!(patch_px > 1000, "seed {seed}: {patch_px} patch pixels in view");
+        assert!(
+            patch_px > 1000,
+            "seed {seed}: {patch_px} patch pixels in view"
+        );
     }
 }
 

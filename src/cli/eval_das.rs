@@ -27,7 +27,8 @@ pub struct Args {
     pub json: Option<PathBuf>,
     /// Also score the pipeline (ground && p >= t) and the network alone (p >= t) at these
     /// thresholds, e.g. 0.3,0.4,0.5,0.6,0.7 (the main scores stay at 0.5). Choose one on a
-    /// validation set, not on the set you report.
+    /// validation set, not on the set you report. The baseline's map is already thresholded by
+    /// its own rule (--baseline-threshold), so its sweep is flat.
     #[arg(long, value_delimiter = ',', value_name = "T,...")]
     pub thresholds: Vec<f32>,
 }

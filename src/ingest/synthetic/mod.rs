@@ -296,7 +296,10 @@ impl SyntheticConfig {
 
 /// A group per texture file: files of one subfolder (`DIR/<Class>/*.png`) share one, every file
 /// directly in `dir` has its own.
-fn texture_groups<'a>(dir: &std::path::Path, files: impl Iterator<Item = &'a std::path::Path>) -> Vec<usize> {
+fn texture_groups<'a>(
+    dir: &std::path::Path,
+    files: impl Iterator<Item = &'a std::path::Path>,
+) -> Vec<usize> {
     let mut folders: Vec<&std::path::Path> = Vec::new();
     files
         .enumerate()
@@ -618,6 +621,22 @@ impl Source for SyntheticCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn texture_groups_are_the_subfolders() {
+        let dir = std::path::Path::new("tex");
+        let files = [
+            "tex/a.png",
+            "tex/Wood/b.png",
+            "tex/Wood/c.png",
+            "tex/d.png",
+            "tex/Rug/e.png",
+        ]
+        .map(std::path::PathBuf::from);
+        let g = texture_groups(dir, files.iter().map(|p| p.as_path()));
+        assert_eq!((g[1], g[2], g[4]), (0, 0, 1));
+        assert!(g[0] != g[3] && g[0] > 1 && g[3] > 1);
+    }
 
     #[test]
     fn default_intrinsics_equal_frame_default() {

@@ -960,6 +960,36 @@ mod tests {
     use super::*;
 
     #[test]
+    fn floor_patches_take_images_of_another_group_than_the_floor() {
+        // Four flat-colour tiles, groups [0, 0, 1, 1]: a patch never shows the floor's group.
+        let colours = [[200u8, 0, 0], [190, 0, 0], [0, 0, 200], [0, 0, 190]];
+        let tiles: Vec<Texture> = colours
+            .iter()
+            .map(|c| Texture::from_rgb8(4, 4, &c.repeat(16), 0.6))
+            .collect();
+        let groups = [0, 0, 1, 1];
+        for seed in 1..=8u64 {
+            let cfg = SyntheticConfig {
+                floor_texture_size: 64,
+                image_texture_probability: 1.0,
+                floor_patches_per_room: 3,
+                ..SyntheticConfig::default()
+            };
+            let scene = Scene::generate_grouped(&cfg, seed, &tiles, &groups);
+            let colour_of = |m: usize| scene.materials[m].sample(0.1, 0.1, 0.0);
+            let group_of = |c: [u8; 3]| {
+                let i = colours.iter().position(|&k| k == c).expect("an image tile");
+                groups[i]
+            };
+            let floor = group_of(colour_of(scene.floor_material));
+            assert!(!scene.floor_patches.is_empty());
+            for p in &scene.floor_patches {
+                assert_ne!(group_of(colour_of(p.material)), floor, "seed {seed}");
+            }
+        }
+    }
+
+    #[test]
     fn box_and_cylinder_hits() {
         let b = Primitive {
             center: Vec3::new(0.0, 0.0, 0.5),
