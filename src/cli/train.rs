@@ -38,9 +38,10 @@ pub struct Args {
     /// Samples per step.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
-    /// Learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f32,
+    /// Learning rate [default: 0.001]; with --resume: the new base learning rate from the resume
+    /// step on (the continuation then differs from an uninterrupted run).
+    #[arg(long)]
+    pub lr: Option<f32>,
     /// Optimiser.
     #[arg(long, default_value = "adam")]
     pub optimizer: OptimizerKind,
@@ -78,7 +79,7 @@ pub struct Args {
     /// Continue a run: a run directory (trains on in DIR), or a committed pair's companion
     /// `M.train.safetensors` beside `M.safetensors` (trains into --out; the backbone comes from
     /// the model file unless --backbone-weights names the same one). The stored settings are
-    /// used; --steps sets the new total; --textures, --backbone-weights, --size and --threads
+    /// used; --steps sets the new total; --textures, --backbone-weights, --size, --threads and --lr
     /// replace the stored ones when given.
     #[arg(long, value_name = "DIR|FILE")]
     pub resume: Option<PathBuf>,
@@ -138,6 +139,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         backbone_weights: a.backbone_weights.clone(),
         size: a.size,
         threads: a.threads,
+        lr: a.lr,
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -211,7 +213,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         seed: a.seed,
         optim: OptimConfig {
             kind: a.optimizer,
-            lr: a.lr,
+            lr: a.lr.unwrap_or(1e-3),
             weight_decay: a.weight_decay,
             momentum: a.momentum,
             step_every: a.lr_step,

@@ -48,7 +48,8 @@ impl RunSummary {
 /// Settings a resumed run may change: the stored paths are absolute to the machine that wrote
 /// them, and the input size and thread count do not change the head's parameters (a different
 /// thread count or size gives a different, equally valid continuation; the same ones continue bit
-/// for bit).
+/// for bit). A new base learning rate (e.g. lower, to settle a long constant-rate run) applies
+/// from the resume step on and is stored with the run.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Overrides {
     /// Texture folder.
@@ -59,6 +60,8 @@ pub struct Overrides {
     pub size: Option<usize>,
     /// Threads.
     pub threads: Option<usize>,
+    /// Base learning rate (the schedule's `lr`).
+    pub lr: Option<f32>,
 }
 
 impl Overrides {
@@ -74,6 +77,9 @@ impl Overrides {
         }
         if let Some(t) = self.threads {
             cfg.threads = t;
+        }
+        if let Some(lr) = self.lr {
+            cfg.optim.lr = lr;
         }
     }
 }
@@ -302,5 +308,28 @@ fn check_same_backbone(trainer: &Trainer, model: &Path) -> Result<(), TrainError
                 other.unwrap_or_else(|| "mean/std".into())
             ),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_replace_only_what_is_given() {
+        let mut cfg = TrainConfig::default();
+        let before = cfg.clone();
+        Overrides::default().apply(&mut cfg);
+        assert_eq!(cfg, before);
+        Overrides {
+            lr: Some(2.5e-4),
+            threads: Some(1),
+            ..Overrides::default()
+        }
+        .apply(&mut cfg);
+        assert_eq!(cfg.optim.lr, 2.5e-4);
+        assert_eq!(cfg.threads, 1);
+        assert_eq!(cfg.optim.warmup, before.optim.warmup);
+        assert_eq!(cfg.textures, before.textures);
     }
 }
