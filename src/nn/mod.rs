@@ -107,7 +107,9 @@ pub struct NetworkConfig {
     pub reference_paths: Vec<PathBuf>,
     /// Capacity of the cached-reference store (references can be swapped at run time).
     pub max_references: usize,
-    /// Probability at or above which a pixel counts as drivable.
+    /// Probability at or above which a ground pixel counts as drivable (0.1 for the default model
+    /// v2: chosen on a synthetic DAS validation set, `fixtures/models/README.md`; the paper uses
+    /// 0.5; re-validate with `mosts eval-das --thresholds` for another model).
     pub drivable_threshold: f32,
 }
 
@@ -120,7 +122,7 @@ impl Default for NetworkConfig {
             model_path: None,
             reference_paths: Vec::new(),
             max_references: 4,
-            drivable_threshold: 0.5,
+            drivable_threshold: 0.1,
         }
     }
 }
