@@ -18,7 +18,7 @@ use mosts::train::dataset::{fold_classes, ClassSelection, LabelMode, LoadOptions
 /// What is evaluated (shared by `eval-textures` and `eval-das`).
 #[derive(Debug, clap::Args)]
 pub struct PredictorArgs {
-    /// Model file (safetensors). Absent: the embedded default model (none in this build yet).
+    /// Model file (safetensors). Absent: the embedded default model (fixtures/models/default.safetensors at build time).
     /// With --baseline: any file with backbone weights (a backbone file from
     /// deploy/fetch-backbones.sh or a MOSTS model).
     #[arg(long, value_name = "M.safetensors")]
