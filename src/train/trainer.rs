@@ -466,32 +466,22 @@ impl Trainer {
             self.build_bank()?;
         }
         let set = &self.train_set;
-        match (&self.bank, feature_space) {
-            (Some(bank), true) => fetch(
-                &mut self.workers,
-                &mut self.feats,
-                &mut self.labels,
-                self.shapes,
-                self.cfg.size,
-                self.ctx,
-                |w, _ctx, i, out| {
-                    let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
-                    w.feature_sample(bank, set, &mut rng, out)
-                },
-            ),
-            _ => fetch(
-                &mut self.workers,
-                &mut self.feats,
-                &mut self.labels,
-                self.shapes,
-                self.cfg.size,
-                self.ctx,
-                |w, ctx, i, out| {
-                    let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
-                    w.train_sample(ctx, set, &mut rng, out)
-                },
-            ),
-        }
+        let bank = self.bank.as_ref().filter(|_| feature_space);
+        fetch(
+            &mut self.workers,
+            &mut self.feats,
+            &mut self.labels,
+            self.shapes,
+            self.cfg.size,
+            self.ctx,
+            |w, ctx, i, out| {
+                let mut rng = Rng::fork(seed, step * b as u64 + i as u64);
+                match bank {
+                    Some(bank) => w.feature_sample(bank, set, &mut rng, out),
+                    None => w.train_sample(ctx, set, &mut rng, out),
+                }
+            },
+        )
     }
 
     /// The batch last filled: backbone (or blended) features and labels (`batch x size^2`).
