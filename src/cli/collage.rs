@@ -80,6 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         max_side: args.max_side,
         trim_white_margins: !args.keep_white_margins,
+        ..LoadOptions::default()
     };
     let set = TextureSet::load(&args.textures, &opts)
         .with_context(|| format!("loading textures from {}", args.textures.display()))?;

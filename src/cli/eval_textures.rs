@@ -126,7 +126,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         select: ClassSelection::Only(classes.clone()),
         mode: LabelMode::Class,
         max_side: args.max_side,
-        trim_white_margins: true,
+        ..LoadOptions::default()
     };
     let set = TextureSet::load(&args.textures, &opts)
         .with_context(|| format!("loading textures from {}", args.textures.display()))?;

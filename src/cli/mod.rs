@@ -7,6 +7,7 @@ pub mod config_cmd;
 pub mod convert;
 pub mod demo;
 pub mod eval_das;
+pub mod eval_real;
 pub mod eval_textures;
 pub mod fake_publisher;
 pub mod ground;
@@ -58,6 +59,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Texture mIoU on held-out classes by the authors' DTD protocol (a model or the baseline).
     EvalTextures(Box<eval_textures::Args>),
+    /// Texture mIoU on the real held-out photo sets (fabric classes, floor photos) no training sees.
+    EvalReal(Box<eval_real::Args>),
     /// Drivable-area mIoU over (masked query, reference, label) triples, ISOD-style.
     EvalDas(eval_das::Args),
     /// Write a drivable-area evaluation folder from the synthetic camera and the ground stage.
@@ -82,6 +85,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Segment(a) => segment::run(a),
         Command::Bench(a) => bench::run(a),
         Command::EvalTextures(a) => eval_textures::run(*a),
+        Command::EvalReal(a) => eval_real::run(*a),
         Command::EvalDas(a) => eval_das::run(a),
         Command::MakeDas(a) => make_das::run(a),
         Command::Run(a) => run::run(a),

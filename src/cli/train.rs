@@ -4,10 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use mosts::eval::real::evaluate_real;
+use mosts::eval::{Baseline, BaselineConfig, Predictor};
 use mosts::train::collage::CollageKind;
 use mosts::train::committed::{export_pair, model_path_for};
 use mosts::train::dataset::fold_classes;
 use mosts::train::optim::{OptimConfig, OptimizerKind};
+use mosts::train::realsets::RealValOptions;
 use mosts::train::run::{Overrides, RunSummary, Start};
 use mosts::train::trainer::TrainConfig;
 
@@ -115,6 +118,23 @@ pub struct Args {
     /// Downscale texture images whose longer side exceeds this (0 = native size).
     #[arg(long, default_value_t = 0)]
     pub max_side: usize,
+    /// Also train on the real photos under this root (`../shared/textures`: its `indoor-floors`
+    /// and `fabric-patterns`, without the real held-out files); with --resume: added from there on.
+    #[arg(long, value_name = "ROOT")]
+    pub real_train: Option<PathBuf>,
+    /// Validate on the real held-out sets under this root at every validation point
+    /// (`real_val.csv`, `real_curves.png`, the best model as `best.safetensors`); with --resume:
+    /// added from there on. The training-free baseline of the same sets is written first
+    /// (`real_baseline.csv`).
+    #[arg(long, value_name = "ROOT")]
+    pub real_val: Option<PathBuf>,
+    /// Samples per real validation set (0 = one per held-out image: 504, 208, 208).
+    #[arg(long, default_value_t = 0)]
+    pub real_val_samples: usize,
+    /// Split training photos into two disjoint halves of one identity (target and reference
+    /// never share pixels); with --resume: switched on from there on.
+    #[arg(long)]
+    pub split_halves: bool,
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -140,6 +160,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         size: a.size,
         threads: a.threads,
         lr: a.lr,
+        real_train: a.real_train.clone(),
+        real_val: a.real_val.clone(),
+        split_halves: a.split_halves.then_some(true),
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -184,9 +207,63 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )
         }
     };
+    write_real_baseline(&a, &start, &out)?;
     let s = mosts::train::run::run_from(start, &out, !a.quiet)
         .with_context(|| format!("training into {}", out.display()))?;
     report(&s, &out);
+    Ok(())
+}
+
+/// Before a run validated on the real sets starts, write the training-free baseline of its
+/// backbone on the same sets to `OUT/real_baseline.csv` (`set,miou`), once per run directory, so
+/// `real_curves.png` shows what the head must beat.
+fn write_real_baseline(a: &Args, start: &Start, out: &Path) -> anyhow::Result<()> {
+    let path = out.join("real_baseline.csv");
+    if path.exists() {
+        return Ok(());
+    }
+    let (root, backbone, size) = match start {
+        Start::New(cfg) => (cfg.real_val.clone(), cfg.backbone_weights.clone(), cfg.size),
+        Start::ResumePair { model, .. } => (
+            a.real_val.clone(),
+            Some(a.backbone_weights.clone().unwrap_or(model.clone())),
+            a.size.unwrap_or(256),
+        ),
+        Start::ResumeDir { .. } => {
+            let stored = mosts::train::checkpoint::read_config(out)?;
+            (
+                a.real_val.clone().or(stored.real_val),
+                a.backbone_weights.clone().or(stored.backbone_weights),
+                a.size.unwrap_or(stored.size),
+            )
+        }
+    };
+    let (Some(root), Some(backbone)) = (root, backbone) else {
+        return Ok(());
+    };
+    let b = Baseline::load(&backbone, BaselineConfig::default(), 1)
+        .with_context(|| format!("loading backbone weights from {}", backbone.display()))?;
+    let predictor = Predictor::Baseline(Box::new(b));
+    let opts = RealValOptions {
+        size,
+        samples: (a.real_val_samples > 0).then_some(a.real_val_samples),
+        ..RealValOptions::default()
+    };
+    let threads = a.threads.unwrap_or(2);
+    let reports = evaluate_real(&root, opts, threads, &predictor)
+        .with_context(|| format!("baseline on the real sets of {}", root.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut text = String::from("set,miou\n");
+    for r in &reports {
+        let m = r.report.miou.unwrap_or(0.0);
+        eprintln!(
+            "training-free baseline on {}: mIoU {:.1}",
+            r.name,
+            100.0 * m
+        );
+        text.push_str(&format!("{},{m:.6}\n", r.name));
+    }
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
@@ -228,6 +305,10 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         log_every: a.log_every,
         max_side: a.max_side,
         feature_warmup: a.feature_warmup,
+        real_train: a.real_train.clone(),
+        real_val: a.real_val.clone(),
+        real_val_samples: a.real_val_samples,
+        split_halves: a.split_halves,
         ..TrainConfig::default()
     })
 }

@@ -6,6 +6,8 @@
 //!   held-out classes), with [`AMBIENTCG_HOLDOUT`] as the project's standard hold-out list.
 //! * [`baseline`]: the training-free baseline (cosine similarity of the query's backbone features
 //!   with the reference's pooled features, thresholded) that every trained model must beat.
+//! * [`real`]: the real held-out photo sets (fabric classes, floor photos) that training never
+//!   sees, for every model and the baseline.
 //! * [`das`]: drivable-area segmentation on a folder of (masked query, reference, label) triples
 //!   laid out like the paper's ISOD set: mIoU over drivable and non-drivable, for the network
 //!   behind the ground stage and for the ground plane alone.
@@ -23,6 +25,7 @@
 pub mod baseline;
 pub mod das;
 pub mod predictor;
+pub mod real;
 pub mod synthetic_das;
 pub mod textures;
 
@@ -39,7 +42,7 @@ use crate::train::TrainDataError;
 /// snow, speckled terrazzo, wood-grain floors; 157 tiles). Trainers must leave them out; texture
 /// evaluations report mIoU over them. Folders such as Carpet, Tiles, Metal or Fabric were not
 /// chosen: their tiles look nothing alike, so "another image of the class" is often no match.
-pub const AMBIENTCG_HOLDOUT: [&str; 5] = ["Asphalt", "Grass", "Snow", "Terrazzo", "WoodFloor"];
+pub use crate::train::realsets::AMBIENTCG_HOLDOUT;
 
 /// Errors of the evaluation subsystem; each names the offending file or value.
 #[derive(Debug, thiserror::Error)]

@@ -113,9 +113,20 @@ pub fn evaluate_textures(
         });
     }
     let sampler = EvalSampler::new(set, opts.collage.clone(), opts.samples, opts.seed)?;
+    evaluate_sampler(set, &sampler, opts.threads, predictor)
+}
+
+/// Run a planned evaluation set ([`EvalSampler`], any label mode) with `predictor` on `threads`
+/// workers; classes are the sampler's.
+pub fn evaluate_sampler(
+    set: &TextureSet,
+    sampler: &EvalSampler,
+    threads: usize,
+    predictor: &Predictor,
+) -> Result<TextureReport, EvalError> {
     let n = sampler.len();
-    let threads = opts.threads.clamp(1, 64).min(n.max(1));
-    let classes = set.classes.len();
+    let threads = threads.clamp(1, 64).min(n.max(1));
+    let classes = sampler.class_names().len();
     let results: Vec<Result<(ConfusionMatrix, f64), EvalError>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
@@ -154,7 +165,7 @@ pub fn evaluate_textures(
         fraction += f;
     }
     Ok(TextureReport {
-        classes: set.classes.clone(),
+        classes: sampler.class_names().to_vec(),
         per_class: confusion.per_class_iou(),
         miou: confusion.miou(),
         fb_iou: confusion.fb_iou(),

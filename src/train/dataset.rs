@@ -85,11 +85,43 @@ pub enum LabelMode {
     Identity,
 }
 
+/// Which files of the selected classes to load, by `class/file name` (e.g.
+/// `carpet/validation_3.jpg`): a fixed held-out list is excluded from training and evaluated alone.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum FileSelection {
+    /// Every image file.
+    #[default]
+    All,
+    /// Every file except these.
+    Exclude(Vec<String>),
+    /// Only these files (those absent from the folder are logged).
+    Only(Vec<String>),
+}
+
+impl FileSelection {
+    /// Whether `class/name` is selected.
+    pub fn keeps(&self, class: &str, name: &str) -> bool {
+        let is = |k: &String| {
+            k.len() == class.len() + 1 + name.len()
+                && k.starts_with(class)
+                && k.as_bytes()[class.len()] == b'/'
+                && k.ends_with(name)
+        };
+        match self {
+            Self::All => true,
+            Self::Exclude(v) => !v.iter().any(is),
+            Self::Only(v) => v.iter().any(is),
+        }
+    }
+}
+
 /// Options of [`TextureSet::load`].
 #[derive(Debug, Clone)]
 pub struct LoadOptions {
     /// Which classes to load.
     pub select: ClassSelection,
+    /// Which files of those classes.
+    pub files: FileSelection,
     /// How images are grouped into identities.
     pub mode: LabelMode,
     /// Downscale (box filter) images whose longer side exceeds this; `None` keeps native size.
@@ -105,6 +137,7 @@ impl Default for LoadOptions {
     fn default() -> Self {
         Self {
             select: ClassSelection::All,
+            files: FileSelection::All,
             mode: LabelMode::Class,
             max_side: None,
             trim_white_margins: true,
@@ -358,10 +391,13 @@ impl TextureSet {
             }
             let class = classes.len();
             let mut n_ok = 0usize;
-            for file in sorted_entries(dir)?
-                .into_iter()
-                .filter(|p| p.is_file() && is_image_file(p))
-            {
+            for file in sorted_entries(dir)?.into_iter().filter(|p| {
+                p.is_file()
+                    && is_image_file(p)
+                    && opts
+                        .files
+                        .keeps(&name, &p.file_name().unwrap_or_default().to_string_lossy())
+            }) {
                 match decode_rgb(&file) {
                     Ok(img) => {
                         let img = if opts.trim_white_margins {
@@ -517,6 +553,157 @@ impl TextureSet {
     /// Index of a class by name.
     pub fn class_index(&self, name: &str) -> Option<usize> {
         self.classes.iter().position(|c| c == name)
+    }
+
+    /// Cut the top `fraction` of every image's rows off (floor photos taken from robot height show
+    /// a wall, furniture or a door at the top of some frames; the lower part is floor). Images keep
+    /// at least [`MIN_SIDE`] rows.
+    pub fn drop_top(&mut self, fraction: f32) {
+        let fraction = fraction.clamp(0.0, 0.9);
+        for t in &mut self.images {
+            let img = &mut t.image;
+            let cut = ((img.height as f32 * fraction) as usize)
+                .min(img.height - MIN_SIDE.min(img.height));
+            if cut > 0 {
+                img.data.drain(..cut * img.width * 3);
+                img.height -= cut;
+            }
+        }
+    }
+
+    /// Split every image whose halves keep a shorter side of at least `min_side` px into two
+    /// disjoint halves across its longer side (left / right of a wide image, top / bottom of a
+    /// tall one). In [`LabelMode::Identity`] the two halves form one identity, so a collage's target
+    /// layer and its reference come from *different pixels* of the same photo (spec_for draws two
+    /// different images of an identity when it has two): the network cannot match pixels and must
+    /// match texture. Images too small to split stay whole, one image per identity. In
+    /// [`LabelMode::Class`] the halves simply join their class.
+    pub fn split_halves(self, min_side: usize) -> Self {
+        let mut images = Vec::with_capacity(self.images.len() * 2);
+        let mut groups: Vec<Vec<usize>> = Vec::with_capacity(self.images.len());
+        for t in self.images {
+            let (w, h) = (t.image.width, t.image.height);
+            let halves = if w >= h {
+                (w / 2 >= min_side && h >= min_side).then(|| {
+                    let hw = w / 2;
+                    let mut a = Vec::with_capacity(hw * h * 3);
+                    let mut b = Vec::with_capacity((w - hw) * h * 3);
+                    for row in t.image.data.chunks_exact(w * 3) {
+                        a.extend_from_slice(&row[..hw * 3]);
+                        b.extend_from_slice(&row[hw * 3..]);
+                    }
+                    (
+                        RgbImage {
+                            width: hw,
+                            height: h,
+                            data: a,
+                        },
+                        RgbImage {
+                            width: w - hw,
+                            height: h,
+                            data: b,
+                        },
+                    )
+                })
+            } else {
+                (h / 2 >= min_side && w >= min_side).then(|| {
+                    let hh = h / 2;
+                    let (a, b) = t.image.data.split_at(hh * w * 3);
+                    (
+                        RgbImage {
+                            width: w,
+                            height: hh,
+                            data: a.to_vec(),
+                        },
+                        RgbImage {
+                            width: w,
+                            height: h - hh,
+                            data: b.to_vec(),
+                        },
+                    )
+                })
+            };
+            match halves {
+                Some((a, b)) => {
+                    groups.push(vec![images.len(), images.len() + 1]);
+                    for image in [a, b] {
+                        images.push(TextureImage {
+                            image,
+                            class: t.class,
+                            path: t.path.clone(),
+                        });
+                    }
+                }
+                None => {
+                    groups.push(vec![images.len()]);
+                    images.push(t);
+                }
+            }
+        }
+        let identities = match self.mode {
+            LabelMode::Class => (0..self.classes.len())
+                .map(|c| Identity {
+                    class: c,
+                    images: (0..images.len())
+                        .filter(|&i| images[i].class == c)
+                        .collect(),
+                })
+                .collect(),
+            LabelMode::Identity => groups
+                .into_iter()
+                .map(|g| Identity {
+                    class: images[g[0]].class,
+                    images: g,
+                })
+                .collect(),
+        };
+        Self {
+            images,
+            identities,
+            ..self
+        }
+    }
+
+    /// One set from several (training on ambientCG plus real photo folders): classes of every
+    /// set after the first are named `<its root folder>/<class>`, indices renumbered; all sets must
+    /// share one [`LabelMode`]. The root is the first set's.
+    pub fn merge(sets: Vec<TextureSet>) -> Result<Self, TrainDataError> {
+        let mut it = sets.into_iter();
+        let Some(mut out) = it.next() else {
+            return Err(TrainDataError::Empty {
+                path: PathBuf::from("<merge>"),
+                detail: "no sets given".into(),
+            });
+        };
+        for s in it {
+            if s.mode != out.mode {
+                return Err(TrainDataError::OutOfRange {
+                    field: "label mode",
+                    value: format!("{:?} and {:?}", out.mode, s.mode),
+                    expected: "one label mode for all merged sets",
+                });
+            }
+            let prefix = s
+                .root
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let c0 = out.classes.len();
+            let i0 = out.images.len();
+            out.classes
+                .extend(s.classes.iter().map(|c| format!("{prefix}/{c}")));
+            out.images.extend(s.images.into_iter().map(|mut t| {
+                t.class += c0;
+                t
+            }));
+            out.identities
+                .extend(s.identities.into_iter().map(|id| Identity {
+                    class: id.class + c0,
+                    images: id.images.iter().map(|i| i + i0).collect(),
+                }));
+            out.skipped.extend(s.skipped);
+        }
+        Ok(out)
     }
 }
 

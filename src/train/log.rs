@@ -8,6 +8,13 @@
 //!
 //! `curves.png`: left panel the loss, right panel the validation mIoU (0..1), x = step; drawn with
 //! tiny-skia (no text: the CSV has the numbers).
+//!
+//! `real_val.csv` (runs validated on the real held-out sets, [`super::realsets`]): one row per set
+//! and validation point, columns `step,samples,set,miou,loss,per_class` (`per_class` is
+//! `class=iou` pairs joined by `;`). `real_curves.png`: the mIoU of each set over the steps (0..1;
+//! blue `fabric3`, green `floors3`, red `floor-same`), with the training-free baseline of each set
+//! as a thin horizontal line of the same colour when `real_baseline.csv` (`set,miou`, written by
+//! `mosts train` before the first step) is in the run directory.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -229,6 +236,195 @@ pub fn plot_png(loss: &[(f64, f64)], miou: &[(f64, f64)]) -> Option<Vec<u8>> {
     pix.encode_png().ok()
 }
 
+/// Header of `real_val.csv`.
+pub const REAL_CSV_HEADER: &str = "step,samples,set,miou,loss,per_class";
+
+/// One row of `real_val.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RealRow {
+    /// Steps done.
+    pub step: u64,
+    /// Samples seen.
+    pub samples: u64,
+    /// Name of the real set.
+    pub set: String,
+    /// Its mIoU (0..1).
+    pub miou: f64,
+    /// Its mean validation loss.
+    pub loss: f64,
+    /// `class=iou` pairs joined by `;`.
+    pub per_class: String,
+}
+
+impl RealRow {
+    fn to_csv(&self) -> String {
+        format!(
+            "{},{},{},{:.6},{:.6},{}",
+            self.step, self.samples, self.set, self.miou, self.loss, self.per_class
+        )
+    }
+
+    fn parse(line: &str) -> Option<Self> {
+        let f: Vec<&str> = line.splitn(6, ',').collect();
+        if f.len() != 6 {
+            return None;
+        }
+        Some(Self {
+            step: f[0].parse().ok()?,
+            samples: f[1].parse().ok()?,
+            set: f[2].to_string(),
+            miou: f[3].parse().ok()?,
+            loss: f[4].parse().ok()?,
+            per_class: f[5].to_string(),
+        })
+    }
+}
+
+/// `real_val.csv` of a run directory and its plot.
+#[derive(Debug)]
+pub struct RealLog {
+    path: PathBuf,
+    /// Rows so far.
+    pub rows: Vec<RealRow>,
+}
+
+/// Colours of the real sets in `real_curves.png`, by name.
+const REAL_COLORS: [(&str, [u8; 3]); 3] = [
+    ("fabric3", [30, 90, 200]),
+    ("floors3", [30, 150, 60]),
+    ("floor-same", [200, 40, 40]),
+];
+
+impl RealLog {
+    /// Open `dir/real_val.csv`, keeping the rows up to `step`.
+    pub fn open(dir: &Path, step: u64) -> Result<Self, TrainError> {
+        let path = dir.join("real_val.csv");
+        let rows = match std::fs::read_to_string(&path) {
+            Ok(text) => text
+                .lines()
+                .skip(1)
+                .filter_map(RealRow::parse)
+                .filter(|r| r.step <= step)
+                .collect(),
+            Err(_) => Vec::new(),
+        };
+        let log = Self { path, rows };
+        let mut text = String::from(REAL_CSV_HEADER);
+        text.push('\n');
+        for r in &log.rows {
+            text.push_str(&r.to_csv());
+            text.push('\n');
+        }
+        std::fs::write(&log.path, text).map_err(|source| TrainError::Io {
+            path: log.path.clone(),
+            source,
+        })?;
+        Ok(log)
+    }
+
+    /// Append a row.
+    pub fn push(&mut self, row: RealRow) -> Result<(), TrainError> {
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&self.path)
+            .map_err(|source| TrainError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+        writeln!(f, "{}", row.to_csv()).map_err(|source| TrainError::Io {
+            path: self.path.clone(),
+            source,
+        })?;
+        self.rows.push(row);
+        Ok(())
+    }
+
+    /// Draw `real_curves.png` next to the CSV (baselines from `real_baseline.csv` when present).
+    pub fn plot(&self) -> Result<PathBuf, TrainError> {
+        let path = self.path.with_file_name("real_curves.png");
+        let baselines: Vec<(String, f64)> =
+            std::fs::read_to_string(self.path.with_file_name("real_baseline.csv"))
+                .map(|t| {
+                    t.lines()
+                        .skip(1)
+                        .filter_map(|l| {
+                            let (a, b) = l.split_once(',')?;
+                            Some((a.to_string(), b.trim().parse().ok()?))
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+        let mut pix = Pixmap::new(W, H).ok_or_else(|| TrainError::Config {
+            field: "plot",
+            value: "real_curves.png".into(),
+            expected: "a drawable size",
+        })?;
+        pix.fill(Color::WHITE);
+        let (xmin, xmax) = self.rows.iter().fold((f64::MAX, f64::MIN), |(a, b), r| {
+            (a.min(r.step as f64), b.max(r.step as f64))
+        });
+        let (w, h) = (W as f32 - 2.0 * MARGIN, H as f32 - 2.0 * MARGIN);
+        let sx = |x: f64| MARGIN + (w as f64 * (x - xmin) / (xmax - xmin).max(1e-9)) as f32;
+        let sy = |y: f64| MARGIN + h - (h as f64 * y.clamp(0.0, 1.0)) as f32;
+        let mut paint = Paint {
+            anti_alias: true,
+            ..Paint::default()
+        };
+        let mut axis = PathBuilder::new();
+        axis.move_to(MARGIN, MARGIN);
+        axis.line_to(MARGIN, MARGIN + h);
+        axis.line_to(MARGIN + w, MARGIN + h);
+        paint.set_color(Color::from_rgba8(90, 90, 90, 255));
+        if let Some(p) = axis.finish() {
+            pix.stroke_path(&p, &paint, &Stroke::default(), Transform::identity(), None);
+        }
+        for (name, [r, g, b]) in REAL_COLORS {
+            paint.set_color(Color::from_rgba8(r, g, b, 255));
+            let pts: Vec<(f64, f64)> = self
+                .rows
+                .iter()
+                .filter(|row| row.set == name)
+                .map(|row| (row.step as f64, row.miou))
+                .collect();
+            if let Some(first) = pts.first() {
+                let mut pb = PathBuilder::new();
+                pb.move_to(sx(first.0), sy(first.1));
+                for p in &pts[1..] {
+                    pb.line_to(sx(p.0), sy(p.1));
+                }
+                if pts.len() == 1 {
+                    pb.line_to(sx(first.0) + 2.0, sy(first.1));
+                }
+                if let Some(p) = pb.finish() {
+                    let stroke = Stroke {
+                        width: 2.0,
+                        ..Stroke::default()
+                    };
+                    pix.stroke_path(&p, &paint, &stroke, Transform::identity(), None);
+                }
+            }
+            if let Some((_, v)) = baselines.iter().find(|(s, _)| s == name) {
+                let mut pb = PathBuilder::new();
+                pb.move_to(MARGIN, sy(*v));
+                pb.line_to(MARGIN + w, sy(*v));
+                if let Some(p) = pb.finish() {
+                    pix.stroke_path(&p, &paint, &Stroke::default(), Transform::identity(), None);
+                }
+            }
+        }
+        let png = pix.encode_png().map_err(|e| TrainError::Config {
+            field: "plot",
+            value: e.to_string(),
+            expected: "an encodable PNG",
+        })?;
+        std::fs::write(&path, png).map_err(|source| TrainError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(path)
+    }
+}
+
 /// The progress line: `step 120/1000 loss 2.9100 lr 1.0e-3 12.3 samples/s ETA 5m10s`.
 pub fn progress_line(step: u64, steps: u64, loss: f64, lr: f32, sps: f64, batch: usize) -> String {
     let left = steps.saturating_sub(step) as f64 * batch as f64 / sps.max(1e-9);
@@ -268,5 +464,34 @@ mod tests {
         assert_eq!(again.rows[1].step, 20);
         assert_eq!(again.rows[1].val_miou, Some(0.3));
         assert!(dir.path().join("curves.png").exists());
+    }
+
+    #[test]
+    fn real_log_round_trip_and_plot() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        std::fs::write(
+            dir.path().join("real_baseline.csv"),
+            "set,miou\nfabric3,0.4\n",
+        )
+        .unwrap();
+        let mut log = RealLog::open(dir.path(), 0).expect("open");
+        for s in 1..=3u64 {
+            for set in ["fabric3", "floor-same"] {
+                log.push(RealRow {
+                    step: s * 100,
+                    samples: s * 800,
+                    set: set.into(),
+                    miou: 0.3 + 0.05 * s as f64,
+                    loss: 1.0,
+                    per_class: "a=0.5;b=0.25".into(),
+                })
+                .expect("push");
+            }
+        }
+        log.plot().expect("plot");
+        let again = RealLog::open(dir.path(), 200).expect("reopen");
+        assert_eq!(again.rows.len(), 4);
+        assert_eq!(again.rows[3].per_class, "a=0.5;b=0.25");
+        assert!(dir.path().join("real_curves.png").exists());
     }
 }

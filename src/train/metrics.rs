@@ -164,6 +164,7 @@ pub struct EvalItem {
 pub struct EvalSampler {
     items: Vec<EvalItem>,
     generator: CollageGenerator,
+    class_names: Vec<String>,
 }
 
 impl EvalSampler {
@@ -206,7 +207,71 @@ impl EvalSampler {
                 mask_seed: rng.next_u64(),
             });
         }
-        Ok(Self { items, generator })
+        Ok(Self {
+            items,
+            generator,
+            class_names: set.classes.clone(),
+        })
+    }
+
+    /// A fixed evaluation set over chosen target identities of any set (either label mode):
+    /// sample `i` targets `targets[i mod n].0` and is counted in confusion class
+    /// `targets[i mod n].1` (an index into `class_names`); the other 1-4 textures are drawn
+    /// from the whole set, identities of other classes first ([`CollageGenerator::draw_others`]).
+    /// Default count: one sample per target. Used for real floor photos, whose reference is a
+    /// disjoint half of the same photo ([`TextureSet::split_halves`]) and whose other regions are
+    /// other real photos, other floors included.
+    pub fn for_targets(
+        set: &TextureSet,
+        cfg: CollageConfig,
+        targets: &[(usize, usize)],
+        class_names: Vec<String>,
+        samples: Option<usize>,
+        seed: u64,
+    ) -> Result<Self, TrainDataError> {
+        let generator = CollageGenerator::new(cfg)?;
+        if set.identities.len() < 2 || targets.is_empty() {
+            return Err(TrainDataError::TooFewTextures {
+                found: set.identities.len().min(targets.len()),
+            });
+        }
+        if let Some(&(t, c)) = targets
+            .iter()
+            .find(|&&(t, c)| t >= set.identities.len() || c >= class_names.len())
+        {
+            return Err(TrainDataError::OutOfRange {
+                field: "evaluation target",
+                value: format!("identity {t}, class {c}"),
+                expected: "an identity of the set and a class index below class_names.len()",
+            });
+        }
+        let count = samples.unwrap_or(targets.len());
+        let mut rng = Rng::new(seed);
+        let c = generator.config();
+        let span = c.max_textures - c.min_textures + 1;
+        let min_t = c.min_textures;
+        let mut items = Vec::with_capacity(count);
+        for i in 0..count {
+            let (target, class) = targets[i % targets.len()];
+            let k = min_t + rng.below(span);
+            let others = generator.draw_others(set, target, k - 1, None, &mut rng);
+            let spec = generator.spec_for(set, target, &others, &mut rng);
+            items.push(EvalItem {
+                class,
+                spec,
+                mask_seed: rng.next_u64(),
+            });
+        }
+        Ok(Self {
+            items,
+            generator,
+            class_names,
+        })
+    }
+
+    /// Names of the confusion-matrix classes, in order.
+    pub fn class_names(&self) -> &[String] {
+        &self.class_names
     }
 
     /// The protocol's collage options: Voronoi (as the authors' released loader), no augmentation.

@@ -32,6 +32,7 @@ pub mod metrics;
 pub mod optim;
 pub mod params;
 pub mod perlin;
+pub mod realsets;
 pub mod run;
 pub mod trainer;
 

@@ -7,7 +7,7 @@ use std::time::Instant;
 use super::checkpoint::{export_model, load_state, model_path, read_config, save_state};
 use super::committed::{check_pair, load_pair, read_pair_config};
 use super::frozen::BackboneWeights;
-use super::log::{progress_line, CsvLog, LogRow};
+use super::log::{progress_line, CsvLog, LogRow, RealLog, RealRow};
 use super::trainer::{PartTimes, TrainConfig, TrainError, Trainer, ValReport};
 
 /// What a finished run reports.
@@ -62,6 +62,12 @@ pub struct Overrides {
     pub threads: Option<usize>,
     /// Base learning rate (the schedule's `lr`).
     pub lr: Option<f32>,
+    /// Add the real training photos of this root (changes the data stream from here on).
+    pub real_train: Option<PathBuf>,
+    /// Validate on the real held-out sets of this root.
+    pub real_val: Option<PathBuf>,
+    /// Split photos into disjoint halves (changes the data stream from here on).
+    pub split_halves: Option<bool>,
 }
 
 impl Overrides {
@@ -80,6 +86,15 @@ impl Overrides {
         }
         if let Some(lr) = self.lr {
             cfg.optim.lr = lr;
+        }
+        if let Some(r) = &self.real_train {
+            cfg.real_train = Some(r.clone());
+        }
+        if let Some(r) = &self.real_val {
+            cfg.real_val = Some(r.clone());
+        }
+        if let Some(s) = self.split_halves {
+            cfg.split_halves = s;
         }
     }
 }
@@ -190,6 +205,12 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
         );
     }
     let mut csv = CsvLog::open(out, trainer.step)?;
+    let mut real_log = if cfg.real_val.is_some() {
+        Some(RealLog::open(out, trainer.step)?)
+    } else {
+        None
+    };
+    let mut best = read_best(out);
     let (mut first_loss, mut last_loss, mut last_val) = (None, None, None);
     let mut window_loss = 0.0;
     let mut window_steps = 0u64;
@@ -219,11 +240,8 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
                 per(t.head_bwd_s, window_times.head_bwd_s),
                 per(t.optim_s, window_times.optim_s),
             ];
-            let val = if (cfg.val_every > 0 && done % cfg.val_every == 0) || last {
-                trainer.validate()?
-            } else {
-                None
-            };
+            let val_point = (cfg.val_every > 0 && done % cfg.val_every == 0) || last;
+            let val = if val_point { trainer.validate()? } else { None };
             if let Some(v) = &val {
                 log::info!(
                     "step {done}: held-out mIoU {:.4}, loss {:.4} ({:?})",
@@ -231,6 +249,39 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
                     v.loss,
                     v.per_class
                 );
+            }
+            if let (true, Some(log)) = (val_point, real_log.as_mut()) {
+                let real = trainer.validate_real()?;
+                let mut line = format!("step {done}: real held-out mIoU");
+                for (name, v) in &real {
+                    line.push_str(&format!(" {name} {:.1}", 100.0 * v.miou));
+                    log.push(RealRow {
+                        step: done,
+                        samples: done * cfg.batch as u64,
+                        set: name.to_string(),
+                        miou: v.miou,
+                        loss: v.loss,
+                        per_class: v
+                            .per_class
+                            .iter()
+                            .map(|(c, x)| format!("{c}={:.4}", x.unwrap_or(f64::NAN)))
+                            .collect::<Vec<_>>()
+                            .join(";"),
+                    })?;
+                }
+                log.plot()?;
+                let score =
+                    real.iter().map(|(_, v)| v.miou).sum::<f64>() / real.len().max(1) as f64;
+                if best.as_ref().is_none_or(|(_, b)| score > *b) {
+                    export_model(&trainer, &out.join(BEST_MODEL))?;
+                    write_best(out, done, score, &real)?;
+                    best = Some((done, score));
+                    line.push_str(" (best so far: best.safetensors)");
+                }
+                log::info!("{line}");
+                if progress {
+                    eprintln!("{line}");
+                }
             }
             csv.push(LogRow {
                 step: done,
@@ -285,6 +336,36 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
         samples_per_s: samples / train_wall.max(1e-9),
         times: trainer.times,
     })
+}
+
+/// The model of the best real validation so far, in the run directory.
+pub const BEST_MODEL: &str = "best.safetensors";
+
+/// `(step, score)` of `best.json` in `out`, when there is one.
+fn read_best(out: &Path) -> Option<(u64, f64)> {
+    let text = std::fs::read_to_string(out.join("best.json")).ok()?;
+    let j: serde_json::Value = serde_json::from_str(&text).ok()?;
+    Some((j["step"].as_u64()?, j["score"].as_f64()?))
+}
+
+/// Write `best.json`: the step, the score (mean mIoU over the real sets) and each set's mIoU.
+fn write_best(
+    out: &Path,
+    step: u64,
+    score: f64,
+    real: &[(&'static str, ValReport)],
+) -> Result<(), TrainError> {
+    let sets: serde_json::Map<String, serde_json::Value> = real
+        .iter()
+        .map(|(n, v)| (n.to_string(), serde_json::json!(v.miou)))
+        .collect();
+    let j = serde_json::json!({ "step": step, "score": score, "sets": sets, "model": BEST_MODEL });
+    let path = out.join("best.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&j).unwrap_or_default() + "\n",
+    )
+    .map_err(|source| TrainError::Io { path, source })
 }
 
 /// Fail unless `trainer`'s backbone (loaded from an override) has the same tensors as the one in

@@ -22,6 +22,10 @@ use super::head::{BatchFeatures, TrainHead};
 use super::loss::combo_loss;
 use super::metrics::{ConfusionMatrix, EvalSampler};
 use super::optim::{OptimConfig, Optimizer};
+use super::realsets::{
+    load_real_training, load_real_validation, RealSet, RealTrainOptions, RealValOptions,
+    SPLIT_MIN_SIDE,
+};
 use super::TrainDataError;
 use crate::nn::features::Shape;
 use crate::nn::ops::{Ctx, PAR_MIN_MACS};
@@ -133,6 +137,21 @@ pub struct TrainConfig {
     /// rest on image-space collages (0 = image space throughout).
     #[serde(default)]
     pub feature_warmup: u64,
+    /// Root of the real photos (`../shared/textures`): training adds its floor photos and
+    /// fabric patterns, without the real held-out files ([`super::realsets::load_real_training`]).
+    #[serde(default)]
+    pub real_train: Option<PathBuf>,
+    /// Root of the real photos to validate on at every validation point
+    /// ([`super::realsets::load_real_validation`]: `fabric3`, `floors3`, `floor-same`).
+    #[serde(default)]
+    pub real_val: Option<PathBuf>,
+    /// Samples per real validation set (0 = one per held-out image: 504, 208, 208).
+    #[serde(default)]
+    pub real_val_samples: usize,
+    /// Split training photos large enough into two disjoint halves of one identity, so a
+    /// collage's target and its reference never share pixels ([`TextureSet::split_halves`]).
+    #[serde(default)]
+    pub split_halves: bool,
 }
 
 impl Default for TrainConfig {
@@ -158,6 +177,10 @@ impl Default for TrainConfig {
             max_side: 0,
             log_every: 10,
             feature_warmup: 0,
+            real_train: None,
+            real_val: None,
+            real_val_samples: 0,
+            split_halves: false,
         }
     }
 }
@@ -279,6 +302,8 @@ pub struct Trainer {
     /// Held-out textures (class mode), when any.
     pub val_set: Option<TextureSet>,
     val_sampler: Option<EvalSampler>,
+    /// The real held-out sets validated on ([`TrainConfig::real_val`]).
+    pub real_sets: Vec<RealSet>,
     workers: Vec<Worker>,
     ctx: Ctx,
     feats: BatchFeatures,
@@ -323,7 +348,44 @@ impl Trainer {
         } else {
             LabelMode::Class
         };
-        let train_set = load_set(&cfg, ClassSelection::Exclude(cfg.holdout.clone()), mode)?;
+        let mut train_set = load_set(&cfg, ClassSelection::Exclude(cfg.holdout.clone()), mode)?;
+        if cfg.split_halves && mode == LabelMode::Identity {
+            train_set = train_set.split_halves(SPLIT_MIN_SIDE);
+        }
+        if let Some(root) = &cfg.real_train {
+            let real = load_real_training(
+                root,
+                RealTrainOptions {
+                    split_halves: cfg.split_halves,
+                    max_side: (cfg.max_side > 0).then_some(cfg.max_side),
+                },
+            )?;
+            log::info!(
+                "real training photos from {}: {} images, {} identities (held-out files excluded)",
+                root.display(),
+                real.images.len(),
+                real.identities.len()
+            );
+            if mode != LabelMode::Identity {
+                return Err(TrainError::Config {
+                    field: "real_train",
+                    value: root.display().to_string(),
+                    expected: "identity mode (the real photos are one identity each)",
+                });
+            }
+            train_set = TextureSet::merge(vec![train_set, real])?;
+        }
+        let real_sets = match &cfg.real_val {
+            Some(root) => load_real_validation(
+                root,
+                RealValOptions {
+                    size: cfg.size,
+                    samples: (cfg.real_val_samples > 0).then_some(cfg.real_val_samples),
+                    ..RealValOptions::default()
+                },
+            )?,
+            None => Vec::new(),
+        };
         let val_set = if cfg.holdout.is_empty() {
             None
         } else {
@@ -373,6 +435,7 @@ impl Trainer {
             train_set,
             val_set,
             val_sampler,
+            real_sets,
             workers,
             ctx,
             shapes,
@@ -551,6 +614,25 @@ impl Trainer {
         result.map(Some)
     }
 
+    /// Evaluate every real held-out set (eval-mode BatchNorm): `(name, report)` each, empty
+    /// without [`TrainConfig::real_val`].
+    pub fn validate_real(&mut self) -> Result<Vec<(&'static str, ValReport)>, TrainError> {
+        let mut sets = std::mem::take(&mut self.real_sets);
+        let mut out = Vec::with_capacity(sets.len());
+        let mut result = Ok(());
+        for r in &mut sets {
+            match self.validate_with(&mut r.sampler, &r.set) {
+                Ok(v) => out.push((r.name, v)),
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
+        }
+        self.real_sets = sets;
+        result.map(|()| out)
+    }
+
     fn validate_with(
         &mut self,
         sampler: &mut EvalSampler,
@@ -559,7 +641,7 @@ impl Trainer {
         let b = self.cfg.batch;
         let npx = self.cfg.size * self.cfg.size;
         let total = sampler.len();
-        let mut cm = ConfusionMatrix::new(set.classes.len());
+        let mut cm = ConfusionMatrix::new(sampler.class_names().len());
         let mut prob = vec![0.0f32; b * npx];
         let mut loss = 0.0;
         let mut scratch = vec![0.0f32; npx];
@@ -596,8 +678,8 @@ impl Trainer {
             }
             start += b;
         }
-        let per_class = set
-            .classes
+        let per_class = sampler
+            .class_names()
             .iter()
             .cloned()
             .zip(cm.per_class_iou())

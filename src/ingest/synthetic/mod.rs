@@ -110,7 +110,8 @@ pub struct SyntheticConfig {
     pub gyro_bias_radps: f32,
     /// Side of the baked floor texture, texels (3 mm each; a power of two).
     pub floor_texture_size: u32,
-    /// Optional folder of PNG textures (`DIR/*.png` and `DIR/<Class>/*.png`), empty = none.
+    /// Optional folder of PNG or JPEG textures (`DIR/*.png` and `DIR/<Class>/*.jpg`, any of
+    /// `.png`, `.jpg`, `.jpeg`), empty = none.
     /// Unreadable files are reported and skipped.
     pub texture_dir: String,
     /// Probability that the floor uses an image texture when `texture_dir` has any.

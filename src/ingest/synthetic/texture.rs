@@ -484,7 +484,7 @@ pub struct ImageTextures {
     pub skipped: Vec<(PathBuf, String)>,
 }
 
-/// Collect `*.png` files in `dir` and its direct subfolders (`dir/<Class>/*.png`), sorted by path so
+/// Collect PNG and JPEG files in `dir` and its direct subfolders (`dir/<Class>/*.png`), sorted by path so
 /// that a seed picks the same files on every machine. Unreadable files are listed in `skipped`.
 pub fn load_image_textures(dir: &Path) -> ImageTextures {
     let mut files = Vec::new();
@@ -502,7 +502,11 @@ pub fn load_image_textures(dir: &Path) -> ImageTextures {
             let p = e.path();
             if p.is_dir() && depth == 0 {
                 sub.push(p);
-            } else if p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")) {
+            } else if p.extension().is_some_and(|x| {
+                ["png", "jpg", "jpeg"]
+                    .iter()
+                    .any(|e| x.eq_ignore_ascii_case(e))
+            }) {
                 files.push(p);
             }
         }
