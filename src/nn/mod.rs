@@ -111,6 +111,8 @@ pub struct NetworkConfig {
     /// v2: chosen on a synthetic DAS validation set, `fixtures/models/README.md`; the paper uses
     /// 0.5; re-validate with `mosts eval-das --thresholds` for another model).
     pub drivable_threshold: f32,
+    /// When the fusion ignores the network for a frame (`[network.fail_safe]`).
+    pub fail_safe: FailSafeConfig,
 }
 
 impl Default for NetworkConfig {
@@ -123,6 +125,7 @@ impl Default for NetworkConfig {
             reference_paths: Vec::new(),
             max_references: 4,
             drivable_threshold: 0.1,
+            fail_safe: FailSafeConfig::default(),
         }
     }
 }
@@ -143,6 +146,7 @@ impl NetworkConfig {
             0.0,
             1.0,
         )?;
+        self.fail_safe.validate()?;
         if self.reference_paths.len() > self.max_references {
             return Err(ConfigError::OutOfRange {
                 field: "network.reference_paths".into(),
@@ -160,6 +164,161 @@ impl NetworkConfig {
             kernels: self.kernels,
             gemm: self.gemm,
             max_references: self.max_references,
+        }
+    }
+}
+
+/// Largest `network.fail_safe.min_ground_px` accepted (more pixels than any camera image has).
+pub const MAX_FAIL_SAFE_GROUND_PX: u32 = 1 << 24;
+
+/// Configuration section `[network.fail_safe]`: when the fusion publishes the ground plane's
+/// drivable map (geometry only) instead of the network's verdict for a frame.
+///
+/// The network can only ever take drivable floor away (a ground pixel is drivable when its texture
+/// probability is at least `drivable_threshold`). A reference that matches nothing, a broken model
+/// or a lighting change can make it veto the whole floor, and the robot would then see a wall of
+/// texture obstacles. Two tests over the ground-stage ground pixels, on the probabilities the
+/// fusion itself uses (the network's map bilinearly upsampled to camera pixels):
+/// * **front veto**: in the region straight in front of the robot (a bottom-centre box of the
+///   image: the bottom `front_rows_fraction` of the rows, the middle `front_cols_fraction` of the
+///   columns), more than `max_front_veto_fraction` of the ground pixels are vetoed. The floor the
+///   robot is about to drive on is almost always drivable (it came from there); the service takes
+///   no reference crop of its own, so the region is configured here.
+/// * **degenerate output**: more than `degenerate_fraction` of all ground pixels are below
+///   `degenerate_low` (uninformative, everything vetoed) or above `degenerate_high`
+///   (uninformative, everything accepted).
+///
+/// A front veto or an all-low output makes the frame fall back to geometry; an all-high output
+/// is only flagged, never a fallback: its map already equals the geometry-only one except for the
+/// few pixels the network did veto (a small obstacle on a clean floor), which a fallback would
+/// erase. Each test decides only with at least `min_ground_px` ground pixels (in the front region
+/// for the veto, in the image for the degenerate test). Flags: `FLAG_NETWORK_VETO_FRONT`,
+/// `FLAG_NETWORK_DEGENERATE`, `FLAG_GEOMETRY_FALLBACK`; fallback frames are counted in
+/// `Status::network_fallbacks`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FailSafeConfig {
+    /// Run the tests (default true). Off: the network's verdict is always published.
+    pub enabled: bool,
+    /// Height of the front region as a fraction of the image rows, from the bottom (0.25).
+    pub front_rows_fraction: f32,
+    /// Width of the front region as a fraction of the image columns, centred (0.5).
+    pub front_cols_fraction: f32,
+    /// Fraction of the front region's ground pixels the network may veto before the frame falls
+    /// back to geometry (0.6: more than 60 % vetoed is a fallback).
+    pub max_front_veto_fraction: f32,
+    /// Probability below which a ground pixel counts as "near 0" for the degenerate test (0.02).
+    pub degenerate_low: f32,
+    /// Probability above which a ground pixel counts as "near 1" for the degenerate test (0.98).
+    pub degenerate_high: f32,
+    /// Fraction of the ground pixels that must be near 0 (or near 1) for the output to be
+    /// degenerate (0.98).
+    pub degenerate_fraction: f32,
+    /// Fewest ground pixels for a test to decide: in the front region for the front veto, in the
+    /// whole image for the degenerate test (1000; fewer: no decision, the network's map stands).
+    pub min_ground_px: u32,
+}
+
+impl Default for FailSafeConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            front_rows_fraction: 0.25,
+            front_cols_fraction: 0.5,
+            max_front_veto_fraction: 0.6,
+            degenerate_low: 0.02,
+            degenerate_high: 0.98,
+            degenerate_fraction: 0.98,
+            min_ground_px: 1000,
+        }
+    }
+}
+
+impl FailSafeConfig {
+    /// Check value ranges.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let p = "network.fail_safe.";
+        for (key, v) in [
+            ("front_rows_fraction", self.front_rows_fraction),
+            ("front_cols_fraction", self.front_cols_fraction),
+        ] {
+            check_range(&format!("{p}{key}"), v, 0.01, 1.0)?;
+        }
+        check_range(
+            &format!("{p}max_front_veto_fraction"),
+            self.max_front_veto_fraction,
+            0.0,
+            1.0,
+        )?;
+        // Low at most 0.5 and high at least 0.5 (both strict comparisons), and a fraction above
+        // one half: a pixel is never both, and an output is never degenerate both ways.
+        check_range(&format!("{p}degenerate_low"), self.degenerate_low, 0.0, 0.5)?;
+        check_range(
+            &format!("{p}degenerate_high"),
+            self.degenerate_high,
+            0.5,
+            1.0,
+        )?;
+        check_range(
+            &format!("{p}degenerate_fraction"),
+            self.degenerate_fraction,
+            0.5,
+            1.0,
+        )?;
+        check_range(
+            &format!("{p}min_ground_px"),
+            self.min_ground_px,
+            1,
+            MAX_FAIL_SAFE_GROUND_PX,
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fail_safe_defaults_validate_and_ranges_are_named() {
+        assert!(NetworkConfig::default().validate().is_ok());
+        let bad = [
+            FailSafeConfig {
+                front_rows_fraction: 0.0,
+                ..FailSafeConfig::default()
+            },
+            FailSafeConfig {
+                front_cols_fraction: 1.5,
+                ..FailSafeConfig::default()
+            },
+            FailSafeConfig {
+                max_front_veto_fraction: f32::NAN,
+                ..FailSafeConfig::default()
+            },
+            FailSafeConfig {
+                degenerate_low: 0.6,
+                ..FailSafeConfig::default()
+            },
+            FailSafeConfig {
+                degenerate_high: 0.4,
+                ..FailSafeConfig::default()
+            },
+            FailSafeConfig {
+                degenerate_fraction: 0.3,
+                ..FailSafeConfig::default()
+            },
+            FailSafeConfig {
+                min_ground_px: 0,
+                ..FailSafeConfig::default()
+            },
+        ];
+        for fs in bad {
+            let cfg = NetworkConfig {
+                fail_safe: fs,
+                ..NetworkConfig::default()
+            };
+            let err = cfg.validate().expect_err("out of range");
+            assert!(err.to_string().contains("network.fail_safe."), "{err}");
         }
     }
 }
