@@ -77,7 +77,7 @@ fn ready_watchdog_status_stopping() {
         .iter()
         .find(|m| m.starts_with("STATUS="))
         .expect("STATUS");
-    for key in ["fps=", "e2e_p50_ms=", "e2e_p99_ms=", "drops="] {
+    for key in ["fps=", "e2e_p50_ms=", "e2e_p99_ms=", "drops=", "fallbacks="] {
         assert!(status_line.contains(key), "{status_line}");
     }
 }

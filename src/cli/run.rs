@@ -133,19 +133,20 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
     })
 }
 
-/// One line: fps, end-to-end p50/p99, drops, rejected input frames, frames.
+/// One line: fps, end-to-end p50/p99, drops, rejected input frames, fail-safe fallbacks, frames.
 pub fn status_line(s: &Status) -> String {
     let e = STAGE_END_TO_END as usize;
     let drops: u64 = s.drops[e];
     let mut line = format!(
         "fps={:.1} e2e_p50_ms={:.1} e2e_p99_ms={:.1} frames_in={} published={} drops={drops} \
-         rejected={}",
+         rejected={} fallbacks={}",
         s.fps,
         s.latency_p50_ms[e],
         s.latency_p99_ms[e],
         s.frames_in,
         s.frames_published,
-        s.frames_rejected
+        s.frames_rejected,
+        s.network_fallbacks
     );
     for (i, name) in STAGE_NAMES.iter().enumerate().take(e) {
         line.push_str(&format!(" {name}_p50_ms={:.1}", s.latency_p50_ms[i]));

@@ -13,7 +13,9 @@
 //! * **network** runs the MOSTS engine on the masked image against the cached reference(s); a
 //!   new reference (from a planner, via the publisher thread) takes effect on its next frame.
 //! * **publisher** owns the other iceoryx2 ports ([`Publisher`](crate::publish::Publisher); ports
-//!   are not `Send`), fuses geometry and texture straight into the loaned traversability image,
+//!   are not `Send`), fuses geometry and texture straight into the loaned traversability image
+//!   (falling back to geometry alone when the network vetoes the floor in front or its output is
+//!   degenerate: [`failsafe`]),
 //!   projects the bird's-eye grid straight into its loan, publishes status, and receives
 //!   references.
 //!
@@ -24,6 +26,7 @@
 
 pub mod affinity;
 pub mod birdseye;
+pub mod failsafe;
 pub mod fusion;
 pub mod looped;
 mod publisher;
@@ -200,6 +203,8 @@ pub struct Shared {
     pub rejected_flags: std::sync::atomic::AtomicU32,
     /// Per-frame publish failures (logged, not fatal).
     pub publish_errors: AtomicU64,
+    /// Frames whose network verdict the fail-safe replaced by geometry (`failsafe`).
+    pub network_fallbacks: AtomicU64,
     /// The publisher thread has ended.
     pub finished: AtomicBool,
     /// The latest status report.

@@ -1,7 +1,9 @@
 //! The publisher thread of [`super::Pipeline`]: owns the iceoryx2 ports of the fused outputs
 //! (ports are not `Send`), fuses geometry and texture straight into the loaned traversability
-//! image, projects the bird's-eye grid straight into its loan, publishes status reports and
-//! receives reference images from planners (handed to the network thread).
+//! image (with the fail-safe of [`super::failsafe`]: geometry only when the network vetoes the
+//! floor in front or its output is degenerate), projects the bird's-eye grid straight into its
+//! loan, publishes status reports and receives reference images from planners (handed to the
+//! network thread).
 //!
 //! The obstacle grid and ground plane do not pass through here: the ground thread publishes them
 //! itself ([`crate::publish::GroundPublisher`]), writing the grid in place.
@@ -12,7 +14,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use super::birdseye::BirdsEye;
-use super::fusion::{fuse_geometry_only, quantize_probabilities, ProbUpsampler};
+use super::failsafe::{FailSafe, Verdict};
+use super::fusion::{fuse_geometry_only, quantize_probabilities, GroundCounts, ProbUpsampler};
 use super::slot::{Bell, Slot, Take};
 use super::stages::{copy_into, FrameMeta, FramePacket, GroundPacket, RefPacket, TravPacket};
 use super::stats::StageStats;
@@ -28,6 +31,7 @@ pub(super) struct PublisherThread {
     pub(super) pipeline: PipelineConfig,
     pub(super) grid: crate::cloud::GridConfig,
     pub(super) threshold: f32,
+    pub(super) fail_safe: crate::nn::FailSafeConfig,
     pub(super) shared: Arc<Shared>,
     pub(super) frames: Arc<Slot<FramePacket>>,
     pub(super) ground: Arc<Slot<GroundPacket>>,
@@ -39,6 +43,7 @@ pub(super) struct PublisherThread {
 /// Buffers and tables of the publisher thread, built with the first frame.
 struct Fusion {
     up: ProbUpsampler,
+    fail_safe: FailSafe,
     birdseye: BirdsEye,
 }
 
@@ -186,6 +191,7 @@ impl PublisherThread {
         if rebuild {
             *fusion = Some(Fusion {
                 up: ProbUpsampler::new(k.width, k.height, net.max(1)),
+                fail_safe: FailSafe::new(&self.fail_safe, k.width, k.height),
                 birdseye: BirdsEye::new(&k, &self.grid),
             });
         }
@@ -210,23 +216,24 @@ impl PublisherThread {
             Ok(l) => l,
             Err(e) => return self.failed(e),
         };
-        for fh in [image.frame_mut(), grid.frame_mut()] {
-            fh.source_frame_id = g.meta.seq;
-            fh.capture_ns = g.meta.capture_ns;
-            fh.status_flags = flags;
-            fh.reference_id = tp.reference_id;
-            fh.reference_hash = tp.reference_hash;
-        }
         {
             let tf = Instant::now();
             let (classes, probs) = image.planes_mut();
             if net > 0 {
-                fu.up.fuse(&g.labels, &tp.prob, self.threshold, classes);
+                let (verdict, counts) =
+                    fu.fail_safe
+                        .fuse(&mut fu.up, &g.labels, &tp.prob, self.threshold, classes);
+                flags |= verdict.flags();
+                if verdict.fallback() {
+                    self.fell_back(g.meta.seq, &verdict, &counts, fu.fail_safe.config());
+                }
                 if with_prob {
+                    // The network's map goes out as it was, also on a fallback (diagnosis).
                     quantize_probabilities(&tp.prob, probs);
                 }
             } else {
                 fuse_geometry_only(&g.labels, classes);
+                flags |= FLAG_GEOMETRY_FALLBACK;
             }
             fu.birdseye.project(
                 classes,
@@ -236,6 +243,14 @@ impl PublisherThread {
                 grid.data_mut(),
             );
             fusion_ns += tf.elapsed().as_nanos() as u64;
+        }
+        // Stamped after the fusion: the fail-safe's flags are part of them.
+        for fh in [image.frame_mut(), grid.frame_mut()] {
+            fh.source_frame_id = g.meta.seq;
+            fh.capture_ns = g.meta.capture_ns;
+            fh.status_flags = flags;
+            fh.reference_id = tp.reference_id;
+            fh.reference_hash = tp.reference_hash;
         }
         if let Err(e) = image.send() {
             self.failed(e);
@@ -260,6 +275,34 @@ impl PublisherThread {
             rep.last_report.elapsed().as_millis() as u64 >= self.pipeline.status_interval_ms as u64;
         if due {
             self.report(publisher, rep, false);
+        }
+    }
+
+    /// Count a fail-safe fallback; log the first and every 100th (never per frame).
+    fn fell_back(&self, seq: u64, v: &Verdict, c: &GroundCounts, cfg: &crate::nn::FailSafeConfig) {
+        let n = self
+            .shared
+            .network_fallbacks
+            .fetch_add(1, Ordering::Relaxed)
+            + 1;
+        if n == 1 || n.is_multiple_of(100) {
+            let why = if v.veto_front {
+                "the network vetoed the floor in front"
+            } else {
+                "the network's output is degenerate"
+            };
+            log::warn!(
+                "frame {seq}: {why}: publishing the geometry-only drivable map \
+                 (front region: {} of {} ground px vetoed; image: {} of {} ground px below {}, \
+                 {} above {}) ({n} fallback frames)",
+                c.front_vetoed,
+                c.front_ground,
+                c.low,
+                c.ground,
+                cfg.degenerate_low,
+                c.high,
+                cfg.degenerate_high
+            );
         }
     }
 
@@ -300,6 +343,7 @@ impl PublisherThread {
             drops,
             frames_rejected: self.shared.frames_rejected.load(Ordering::Relaxed),
             publish_errors: self.shared.publish_errors.load(Ordering::Relaxed),
+            network_fallbacks: self.shared.network_fallbacks.load(Ordering::Relaxed),
         };
         if let Err(e) = publisher.publish_status(&status) {
             self.failed(e);

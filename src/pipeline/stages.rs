@@ -241,6 +241,7 @@ impl Parts {
             pipeline: cfg.pipeline.clone(),
             grid: cfg.ground.grid.clone(),
             threshold: cfg.network.drivable_threshold,
+            fail_safe: cfg.network.fail_safe.clone(),
             shared: shared.clone(),
             frames: self.frames.clone(),
             ground: self.ground.clone(),

@@ -14,10 +14,12 @@
 
 /// Version of every payload layout; bumped whenever a struct, a constant's meaning or a service's
 /// element type changes. It is the first field of every payload and is also part of every iceoryx2
-/// type name (`mosts/v2/...`), so a process with another layout gets `IncompatibleTypes` on open.
+/// type name (`mosts/v3/...`), so a process with another layout gets `IncompatibleTypes` on open.
 ///
-/// History: 1 first release; 2 `Status` gained `frames_rejected` and `publish_errors`.
-pub const LAYOUT_VERSION: u32 = 2;
+/// History: 1 first release; 2 `Status` gained `frames_rejected` and `publish_errors`; 3 `Status`
+/// gained `network_fallbacks`, flags `FLAG_NETWORK_VETO_FRONT`, `FLAG_NETWORK_DEGENERATE` and
+/// `FLAG_GEOMETRY_FALLBACK`.
+pub const LAYOUT_VERSION: u32 = 3;
 
 // ---- Status flags (FrameHeader::status_flags) ----------------------------------------------------
 
@@ -44,6 +46,19 @@ pub const FLAG_INPUT_INVALID: u32 = 1 << 7;
 pub const FLAG_NO_TEXTURE: u32 = 1 << 8;
 /// At least one frame was dropped between the previous published frame and this one.
 pub const FLAG_FRAMES_DROPPED: u32 = 1 << 9;
+/// The network vetoed more than `network.fail_safe.max_front_veto_fraction` of the ground pixels
+/// in the front region (bottom centre of the image); the frame falls back to geometry
+/// (`FLAG_GEOMETRY_FALLBACK`).
+pub const FLAG_NETWORK_VETO_FRONT: u32 = 1 << 10;
+/// The network's output over the ground pixels was degenerate: almost all near 0 (the frame falls
+/// back to geometry, `FLAG_GEOMETRY_FALLBACK`) or almost all near 1 (uninformative; flagged only,
+/// the network's map is kept). Without `FLAG_GEOMETRY_FALLBACK` it is the near-1 case.
+pub const FLAG_NETWORK_DEGENERATE: u32 = 1 << 11;
+/// This frame's drivable map is geometry only: every ground pixel is drivable, no texture
+/// obstacles. Set when the fail-safe replaced the network's verdict (`FLAG_NETWORK_VETO_FRONT` or
+/// `FLAG_NETWORK_DEGENERATE`; counted in `Status::network_fallbacks`) and when the network did not
+/// run (`FLAG_NO_TEXTURE`).
+pub const FLAG_GEOMETRY_FALLBACK: u32 = 1 << 12;
 
 // ---- Per-pixel classes of the traversability image ---------------------------------------------
 
@@ -140,21 +155,21 @@ pub const SERVICE_CAMERA_EVENTS: &str = "camera/events";
 // ---- iceoryx2 type names (must match `#[type_name]` in payload.rs; a test checks) ---------------
 
 /// Type name of `FrameHeader`.
-pub const TYPE_FRAME_HEADER: &str = "mosts/v2/FrameHeader";
+pub const TYPE_FRAME_HEADER: &str = "mosts/v3/FrameHeader";
 /// Type name of `TraversabilityImageHeader`.
-pub const TYPE_TRAVERSABILITY_IMAGE_HEADER: &str = "mosts/v2/TraversabilityImageHeader";
+pub const TYPE_TRAVERSABILITY_IMAGE_HEADER: &str = "mosts/v3/TraversabilityImageHeader";
 /// Type name of `GridHeader`.
-pub const TYPE_GRID_HEADER: &str = "mosts/v2/GridHeader";
+pub const TYPE_GRID_HEADER: &str = "mosts/v3/GridHeader";
 /// Type name of `GroundPlane`.
-pub const TYPE_GROUND_PLANE: &str = "mosts/v2/GroundPlane";
+pub const TYPE_GROUND_PLANE: &str = "mosts/v3/GroundPlane";
 /// Type name of `Status`.
-pub const TYPE_STATUS: &str = "mosts/v2/Status";
+pub const TYPE_STATUS: &str = "mosts/v3/Status";
 /// Type name of `ReferenceHeader`.
-pub const TYPE_REFERENCE_HEADER: &str = "mosts/v2/ReferenceHeader";
+pub const TYPE_REFERENCE_HEADER: &str = "mosts/v3/ReferenceHeader";
 /// Type name of `ShmImuSample`.
-pub const TYPE_IMU_SAMPLE: &str = "mosts/v2/ImuSample";
+pub const TYPE_IMU_SAMPLE: &str = "mosts/v3/ImuSample";
 /// Type name of `CameraFrameHeader`.
-pub const TYPE_CAMERA_FRAME_HEADER: &str = "mosts/v2/CameraFrameHeader";
+pub const TYPE_CAMERA_FRAME_HEADER: &str = "mosts/v3/CameraFrameHeader";
 /// Type name iceoryx2 gives the `u8` slice element.
 pub const TYPE_ELEMENT_U8: &str = "u8";
 /// Type name iceoryx2 gives the `i8` slice element.
@@ -386,6 +401,12 @@ pub const STRUCTS: &[CStruct] = &[
                 U64,
                 "samples that could not be loaned or sent since start",
             ),
+            f(
+                "network_fallbacks",
+                U64,
+                "frames whose network verdict the fail-safe replaced by geometry \
+                 (MOSTS_FLAG_GEOMETRY_FALLBACK with the network run) since start",
+            ),
         ],
     },
     CStruct {
@@ -606,6 +627,24 @@ pub const CONSTANTS: &[(&str, i64, &str, &str)] = &[
         FLAG_FRAMES_DROPPED as i64,
         "u",
         "frames dropped since the previous output",
+    ),
+    (
+        "FLAG_NETWORK_VETO_FRONT",
+        FLAG_NETWORK_VETO_FRONT as i64,
+        "u",
+        "network vetoed the floor in front of the robot",
+    ),
+    (
+        "FLAG_NETWORK_DEGENERATE",
+        FLAG_NETWORK_DEGENERATE as i64,
+        "u",
+        "network output almost all near 0 or near 1",
+    ),
+    (
+        "FLAG_GEOMETRY_FALLBACK",
+        FLAG_GEOMETRY_FALLBACK as i64,
+        "u",
+        "drivable map is geometry only",
     ),
     ("CLASS_UNKNOWN", CLASS_UNKNOWN as i64, "u", "no depth"),
     (

@@ -11,7 +11,7 @@
 //! No pointers, no `bool`, no enums: only fixed-width integers, `f32` and arrays of those, with
 //! explicit `reserved` fields so no struct has implicit padding (C and Rust then agree by
 //! construction; `layout.rs` describes every field and the tests below check it exhaustively).
-//! Type names carry the layout version (`mosts/v2/...`), see [`super::layout`].
+//! Type names carry the layout version (`mosts/v3/...`), see [`super::layout`].
 
 use iceoryx2::prelude::*;
 
@@ -21,7 +21,7 @@ use super::layout;
 /// the reference image in use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/FrameHeader")]
+#[type_name("mosts/v3/FrameHeader")]
 pub struct FrameHeader {
     /// [`layout::LAYOUT_VERSION`] of the writer.
     pub layout_version: u32,
@@ -63,7 +63,7 @@ impl FrameHeader {
 /// probability bytes (`p = value / 255`) starting at `prob_offset`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/TraversabilityImageHeader")]
+#[type_name("mosts/v3/TraversabilityImageHeader")]
 pub struct TraversabilityImageHeader {
     /// Common header.
     pub header: FrameHeader,
@@ -90,7 +90,7 @@ pub struct TraversabilityImageHeader {
 /// `[col, col+1) x [row, row+1)` times `resolution_m` in grid coordinates.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/GridHeader")]
+#[type_name("mosts/v3/GridHeader")]
 pub struct GridHeader {
     /// Common header.
     pub header: FrameHeader,
@@ -113,7 +113,7 @@ pub struct GridHeader {
 /// `layout::FLAG_NO_PLANE` is set.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/GroundPlane")]
+#[type_name("mosts/v3/GroundPlane")]
 pub struct GroundPlane {
     /// Common header.
     pub header: FrameHeader,
@@ -141,7 +141,7 @@ pub const STAGES: usize = layout::STAGE_COUNT as usize;
 /// Pipeline health. Arrays are indexed by `layout::STAGE_*`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/Status")]
+#[type_name("mosts/v3/Status")]
 pub struct Status {
     /// Common header (`status_flags`: the flags of the last frame).
     pub header: FrameHeader,
@@ -164,6 +164,9 @@ pub struct Status {
     pub frames_rejected: u64,
     /// Samples that could not be loaned or sent since start (logged, never fatal).
     pub publish_errors: u64,
+    /// Frames whose network verdict the fail-safe replaced by the geometry-only map since start
+    /// (`layout::FLAG_GEOMETRY_FALLBACK` with the network run; `[network.fail_safe]`).
+    pub network_fallbacks: u64,
 }
 
 /// User header of a reference image sent by a planner; the payload is `width * height * 3` RGB8
@@ -171,7 +174,7 @@ pub struct Status {
 /// payload.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/ReferenceHeader")]
+#[type_name("mosts/v3/ReferenceHeader")]
 pub struct ReferenceHeader {
     /// Common header.
     pub header: FrameHeader,
@@ -184,7 +187,7 @@ pub struct ReferenceHeader {
 /// One IMU reading in the camera optical frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/ImuSample")]
+#[type_name("mosts/v3/ImuSample")]
 pub struct ShmImuSample {
     /// CLOCK_MONOTONIC, ns.
     pub stamp_ns: u64,
@@ -201,7 +204,7 @@ pub const IMU_CAPACITY: usize = layout::MAX_IMU_SAMPLES as usize;
 /// native-endian `u16` depth image at byte offset `depth_offset`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("mosts/v2/CameraFrameHeader")]
+#[type_name("mosts/v3/CameraFrameHeader")]
 pub struct CameraFrameHeader {
     /// Common header (`source_frame_id`: the driver's frame counter; `capture_ns`: its stamp).
     pub header: FrameHeader,
@@ -394,7 +397,8 @@ pub fn rust_layouts() -> Vec<RustLayout> {
             frames_published,
             drops,
             frames_rejected,
-            publish_errors
+            publish_errors,
+            network_fallbacks
         }),
         rust_layout!(ReferenceHeader {
             header,
@@ -496,7 +500,7 @@ mod tests {
             )));
         }
         assert!(h.contains("#define MOSTS_CELL_UNKNOWN (-1)"));
-        assert!(h.contains("#define MOSTS_LAYOUT_VERSION 2u"));
+        assert!(h.contains("#define MOSTS_LAYOUT_VERSION 3u"));
     }
 
     #[test]

@@ -20,7 +20,10 @@ use mosts::nn::model::expected_tensors;
 use mosts::nn::weights::ModelMeta;
 use mosts::nn::Engine;
 use mosts::pipeline::birdseye::BirdsEye;
-use mosts::pipeline::fusion::{fuse_geometry_only, quantize_probabilities, ProbUpsampler};
+use mosts::pipeline::failsafe::{FailSafe, Verdict};
+use mosts::pipeline::fusion::{
+    fuse_geometry_only, quantize_probabilities, GroundCounts, ProbUpsampler,
+};
 use mosts::pipeline::stages::cache_reference;
 use mosts::pipeline::StartReference;
 use mosts::publish::PublishConfig;
@@ -174,6 +177,22 @@ impl Drop for Service {
 
 /// A seeded random MOSTS model (MobileNetV3-Large at 256) written as safetensors.
 pub fn write_random_model(path: &Path, seed: u64) {
+    write_model_with(path, seed, |_, _| {});
+}
+
+/// A random model whose output is the constant `sigmoid(logit)` at every pixel, whatever the
+/// query and reference (the output 1x1 conv's weights zero, its bias `logit`): a network that
+/// vetoes everything (`logit` very negative) or accepts everything (very positive).
+pub fn write_constant_model(path: &Path, seed: u64, logit: f32) {
+    write_model_with(path, seed, |name, data| match name {
+        "decode4.3.weight" => data.fill(0.0),
+        "decode4.3.bias" => data.fill(logit),
+        _ => {}
+    });
+}
+
+/// A seeded random model, each tensor passed through `edit(name, data)` before it is written.
+pub fn write_model_with(path: &Path, seed: u64, mut edit: impl FnMut(&str, &mut [f32])) {
     let meta = ModelMeta::default();
     let mut rng = Rng::new(seed);
     let tensors: Vec<(String, Vec<usize>, Vec<f32>)> = expected_tensors(&meta)
@@ -181,7 +200,7 @@ pub fn write_random_model(path: &Path, seed: u64) {
         .map(|(name, shape)| {
             let count: usize = shape.iter().product();
             let fan_in: usize = shape.iter().skip(1).product::<usize>().max(1);
-            let data = (0..count)
+            let mut data: Vec<f32> = (0..count)
                 .map(|_| {
                     if name.ends_with("running_var") {
                         rng.range_f32(0.5, 2.0)
@@ -196,6 +215,7 @@ pub fn write_random_model(path: &Path, seed: u64) {
                     }
                 })
                 .collect();
+            edit(&name, &mut data);
             (name, shape, data)
         })
         .collect();
@@ -231,16 +251,24 @@ pub struct Maps {
     pub obstacle_grid: Vec<i8>,
 }
 
-/// The test's own sequential pipeline: ground stage, network, fusion, bird's-eye grid.
+/// The test's own sequential pipeline: ground stage, network, fusion (with the fail-safe),
+/// bird's-eye grid.
 pub struct Expected {
     stage: GroundStage,
     out: GroundOutput,
     engine: Engine,
     input: Vec<f32>,
     up: ProbUpsampler,
+    fail_safe: FailSafe,
     be: BirdsEye,
     threshold: f32,
     pub reference_id: u64,
+    /// The fail-safe's verdict on the last frame (default when the network did not run).
+    pub verdict: Verdict,
+    /// The counts it was made from.
+    pub counts: GroundCounts,
+    /// The geometry-only classes of the last frame (what a fallback publishes).
+    pub geometry: Vec<u8>,
 }
 
 impl Expected {
@@ -260,10 +288,14 @@ impl Expected {
             out: GroundOutput::new(&cfg.ground, &k),
             input: vec![0.0; n * n * 3],
             up: ProbUpsampler::new(k.width, k.height, n as u32),
+            fail_safe: FailSafe::new(&cfg.network.fail_safe, k.width, k.height),
             be: BirdsEye::new(&k, &cfg.ground.grid),
             engine,
             threshold: cfg.network.drivable_threshold,
             reference_id: 0,
+            verdict: Verdict::default(),
+            counts: GroundCounts::default(),
+            geometry: Vec::new(),
         }
     }
 
@@ -284,6 +316,10 @@ impl Expected {
         let n = o.labels.len();
         let mut classes = vec![0u8; n];
         let mut prob = Vec::new();
+        self.verdict = Verdict::default();
+        self.counts = GroundCounts::default();
+        self.geometry.resize(n, 0);
+        fuse_geometry_only(&o.labels, &mut self.geometry);
         if o.plane.is_some() {
             let m = &o.masked_net;
             self.engine
@@ -295,7 +331,9 @@ impl Expected {
                 )
                 .expect("prepare");
             let p = self.engine.forward_query(&self.input).expect("forward");
-            self.up.fuse(&o.labels, p, self.threshold, &mut classes);
+            (self.verdict, self.counts) =
+                self.fail_safe
+                    .fuse(&mut self.up, &o.labels, p, self.threshold, &mut classes);
             prob = vec![0u8; p.len()];
             quantize_probabilities(p, &mut prob);
         } else {
