@@ -1,6 +1,8 @@
 //! The threaded pipeline allocates nothing in the steady state: a global allocator counts every
 //! allocation of every thread (this binary holds this one test only) while 200 frames go
-//! source -> ground -> network -> fusion -> iceoryx2. Frames are rendered before counting and
+//! source -> ground -> network -> fusion -> iceoryx2, twice: with a random model (the network's
+//! verdict published) and with a model that vetoes everything (the fail-safe's geometry fallback
+//! on every frame the network runs on). Frames are rendered before counting and
 //! played by `LoopSource`; the handover is lossless so every frame crosses every stage.
 //!
 //! The one exception is inside iceoryx2 0.10: each loaned sample boxes a 48-byte shared state
@@ -17,8 +19,8 @@ use std::time::{Duration, Instant};
 use mosts::config::Config;
 use mosts::ingest::synthetic::{SyntheticCamera, SyntheticConfig, Truth};
 use mosts::ingest::Frame;
-use mosts::nn::model::random_store;
-use mosts::nn::weights::ModelMeta;
+use mosts::nn::model::{expected_tensors, random_store, random_tensor};
+use mosts::nn::weights::{ModelMeta, RawTensor, WeightStore};
 use mosts::nn::{Engine, EngineOptions};
 use mosts::pipeline::looped::LoopSource;
 use mosts::pipeline::{Pipeline, StartReference};
@@ -113,17 +115,50 @@ fn wait_published(p: &Pipeline, n: u64) {
     }
 }
 
+/// A random model whose output 1x1 conv is zero with bias -30: probability ~0 everywhere, so the
+/// fail-safe falls back to geometry on every frame the network runs on.
+fn all_vetoing_store(meta: &ModelMeta, seed: u64) -> WeightStore {
+    let mut rng = mosts::util::rng::Rng::new(seed);
+    let mut tensors = std::collections::BTreeMap::new();
+    for (name, shape) in expected_tensors(meta) {
+        let mut data = random_tensor(&name, &shape, &mut rng);
+        match name.as_str() {
+            "decode4.3.weight" => data.fill(0.0),
+            "decode4.3.bias" => data.fill(-30.0),
+            _ => {}
+        }
+        tensors.insert(name, RawTensor { shape, data });
+    }
+    WeightStore::from_tensors(tensors, meta.clone(), std::path::Path::new("<all vetoing>"))
+}
+
 #[test]
 fn steady_state_allocates_nothing() {
     TRACE.store(
         std::env::var_os("MOSTS_ALLOC_TRACE").is_some(),
         Ordering::Relaxed,
     );
+    // The network's verdict published, then (the fail-safe's path) geometry on every frame.
+    let plain = measure("plain", random_store(&ModelMeta::default(), 3));
+    assert_eq!(
+        plain, 0,
+        "the random model trips the fail-safe: the plain path is not measured"
+    );
+    let fallbacks = measure("fallback", all_vetoing_store(&ModelMeta::default(), 3));
+    assert!(fallbacks >= 150, "{fallbacks} fallback frames");
+}
+
+/// Run 240 frames with the model in `store`, count the allocations of frames 30..230 and check
+/// them; returns the number of fail-safe fallback frames.
+fn measure(label: &str, store: WeightStore) -> u64 {
+    COUNT.store(0, Ordering::SeqCst);
+    PUBLISHER.store(0, Ordering::SeqCst);
+    PUBLISHER_SIZE.store(0, Ordering::SeqCst);
     let pid = std::process::id();
     let mut cfg = Config {
         publish: PublishConfig::with_prefix_and_root(
-            &format!("palloc{pid}/"),
-            &format!("/tmp/mosts-test-palloc-{pid}"),
+            &format!("palloc{pid}{label}/"),
+            &format!("/tmp/mosts-test-palloc-{pid}-{label}"),
         ),
         synthetic: SyntheticConfig {
             seed: 4,
@@ -152,11 +187,7 @@ fn steady_state_allocates_nothing() {
             image::Rgb([(x * 4) as u8, (y * 4) as u8, 90])
         })],
     };
-    let engine = Engine::from_store(
-        random_store(&ModelMeta::default(), 3),
-        &EngineOptions::default(),
-    )
-    .expect("engine");
+    let engine = Engine::from_store(store, &EngineOptions::default()).expect("engine");
     let total = 240;
     let source = Box::new(LoopSource::new(frames, 0.0, total).expect("loop"));
     let stop = Arc::new(AtomicBool::new(false));
@@ -174,22 +205,25 @@ fn steady_state_allocates_nothing() {
     assert_eq!(summary.status.frames_published, total);
     assert_eq!(
         n, 0,
-        "{n} allocations in the stage threads during {frames} frames"
+        "{label}: {n} allocations in the stage threads during {frames} frames"
     );
     // iceoryx2 0.10 boxes one small shared state (`Rc<ChunkMutInnerSharedState>`) per loaned
     // sample; that is all the port-owning threads may allocate: at most 5 loans per frame
     // (traversability image and grid and status on the publisher thread, obstacle grid and
     // ground plane on the ground thread), never a map buffer.
     let size = PUBLISHER_SIZE.load(Ordering::SeqCst);
+    let fallbacks = summary.status.network_fallbacks;
     println!(
-        "publisher and ground threads: {on_publisher} allocations of {size} bytes in {frames} frames"
+        "{label}: publisher and ground threads: {on_publisher} allocations of {size} bytes in \
+         {frames} frames ({fallbacks} fail-safe fallback frames)"
     );
     assert!(
         on_publisher <= 5 * (frames + 2),
-        "{on_publisher} allocations on the publisher and ground threads in {frames} frames"
+        "{label}: {on_publisher} allocations on the publisher and ground threads in {frames} frames"
     );
     assert!(
         size <= 256,
-        "a {size}-byte allocation on the publisher or ground thread"
+        "{label}: a {size}-byte allocation on the publisher or ground thread"
     );
+    fallbacks
 }
