@@ -59,6 +59,10 @@ pub struct Args {
     /// Downscale images on load so their longer side is at most this many pixels.
     #[arg(long)]
     pub max_side: Option<usize>,
+    /// Probability that a layer or the reference is a perspective view (a floor seen from a
+    /// robot's camera).
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub perspective: f32,
 }
 
 /// Run `mosts collage`.
@@ -101,6 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.upscale_small {
         augment.small_image = SmallImage::Upscale;
     }
+    augment.perspective = args.perspective;
     let cfg = CollageConfig {
         size: args.size,
         kind: args.kind,

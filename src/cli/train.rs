@@ -135,6 +135,14 @@ pub struct Args {
     /// never share pixels); with --resume: switched on from there on.
     #[arg(long)]
     pub split_halves: bool,
+    /// With --real-train: a fabric photo's reference is another photo of its pattern class
+    /// (class identities) instead of another crop of itself; with --resume: switched on there.
+    #[arg(long)]
+    pub real_fabric_classes: bool,
+    /// Probability that a collage layer or reference is a perspective view (a floor seen from
+    /// a robot's camera, up to 4x foreshortened at the top) [default: 0]; with --resume: from there on.
+    #[arg(long, value_name = "P")]
+    pub perspective: Option<f32>,
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -163,6 +171,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         real_train: a.real_train.clone(),
         real_val: a.real_val.clone(),
         split_halves: a.split_halves.then_some(true),
+        real_fabric_classes: a.real_fabric_classes.then_some(true),
+        perspective: a.perspective,
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -309,6 +319,8 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         real_val: a.real_val.clone(),
         real_val_samples: a.real_val_samples,
         split_halves: a.split_halves,
+        real_fabric_classes: a.real_fabric_classes,
+        perspective: a.perspective.unwrap_or(0.0),
         ..TrainConfig::default()
     })
 }

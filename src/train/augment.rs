@@ -12,6 +12,16 @@
 //! extended by mirror tiling (`abc|cba|abc`), which keeps the texture's scale and has no seams of
 //! colour; with [`SmallImage::Upscale`] the crop is shrunk to fit and stretched (the authors resize
 //! every image to 256 x 256).
+//!
+//! Perspective (opt-in, [`AugmentConfig::perspective`]): with that probability a view shows the
+//! texture as a floor seen from a robot's camera instead: rows near the top are farther away, so
+//! one output pixel there covers `tilt` times more source pixels (horizontally and along the
+//! floor) than at the bottom row, with `tilt` drawn in `[1.5, perspective_max_tilt]`. Output row
+//! `y` (0 = top) at `t = y / (size - 1)` has the depth factor `d(t) = 1 / (1 - (1 - 1/tilt) (1 - t))`
+//! (1 at the bottom, `tilt` at the top, the inverse-linear foreshortening of a plane); its source
+//! row is the bottom-up running sum of `d` times the scale, its source columns are spread by `d`
+//! about the crop's centre. Flips and rotations are not applied to perspective views (the horizon
+//! stays at the top, as on a camera).
 
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +55,18 @@ pub struct AugmentConfig {
     pub brightness: f32,
     /// Images smaller than the crop.
     pub small_image: SmallImage,
+    /// Probability that a view is a perspective (floor-from-a-robot) view; 0 = never (and no
+    /// random number is drawn for it, so streams without it are unchanged).
+    #[serde(default)]
+    pub perspective: f32,
+    /// Largest foreshortening of a perspective view (source scale at the top row over the
+    /// bottom row's).
+    #[serde(default = "default_max_tilt")]
+    pub perspective_max_tilt: f32,
+}
+
+fn default_max_tilt() -> f32 {
+    4.0
 }
 
 impl Default for AugmentConfig {
@@ -57,6 +79,8 @@ impl Default for AugmentConfig {
             scale_max: 1.25,
             brightness: 0.15,
             small_image: SmallImage::MirrorTile,
+            perspective: 0.0,
+            perspective_max_tilt: default_max_tilt(),
         }
     }
 }
@@ -71,6 +95,8 @@ impl AugmentConfig {
             scale_max: 1.0,
             brightness: 0.0,
             small_image: SmallImage::MirrorTile,
+            perspective: 0.0,
+            perspective_max_tilt: default_max_tilt(),
         }
     }
 
@@ -91,6 +117,20 @@ impl AugmentConfig {
         }
         if !(0.0..=0.9).contains(&self.brightness) {
             return Err(bad("brightness", self.brightness, "in [0, 0.9]"));
+        }
+        if !(0.0..=1.0).contains(&self.perspective) {
+            return Err(bad(
+                "perspective",
+                self.perspective,
+                "a probability in [0, 1]",
+            ));
+        }
+        if !(1.5..=16.0).contains(&self.perspective_max_tilt) {
+            return Err(bad(
+                "perspective_max_tilt",
+                self.perspective_max_tilt,
+                "in [1.5, 16]",
+            ));
         }
         Ok(())
     }
@@ -113,6 +153,8 @@ pub struct View {
     pub flip_y: bool,
     /// Brightness gain.
     pub gain: f32,
+    /// Perspective foreshortening (top row's scale over the bottom row's); 0 = a flat view.
+    pub tilt: f32,
 }
 
 impl View {
@@ -142,7 +184,18 @@ impl View {
         };
         let origin_x = pick(w, ox_draw);
         let origin_y = pick(h, oy_draw);
+        let tilt = if cfg.perspective > 0.0 {
+            let (on, t) = (rng.f32(), rng.f32());
+            if on < cfg.perspective {
+                1.5 + (cfg.perspective_max_tilt - 1.5) * t
+            } else {
+                0.0
+            }
+        } else {
+            0.0
+        };
         Self {
+            tilt,
             origin_x,
             origin_y,
             scale,
@@ -163,6 +216,7 @@ impl View {
             flip_x: false,
             flip_y: false,
             gain: 1.0,
+            tilt: 0.0,
         }
     }
 }
@@ -202,6 +256,32 @@ pub struct ViewTables {
     swap: bool,
     /// Brightness gain in 1/256 units.
     gain: u32,
+    /// Perspective view: per output row the source row tap, the source x of column 0 and the
+    /// source pixels per output column; `None` for flat views.
+    persp: Option<Persp>,
+    /// Source width (for the per-pixel column taps of perspective views).
+    src_w: usize,
+}
+
+/// Per-row tables of a perspective view.
+#[derive(Debug, Clone, Default)]
+struct Persp {
+    row: Vec<Tap>,
+    x0: Vec<f32>,
+    dx: Vec<f32>,
+}
+
+/// Bilinear tap at source coordinate `f` along an axis of `extent` samples `stride` bytes apart.
+#[inline]
+fn tap_at(f: f32, extent: usize, stride: usize) -> Tap {
+    let i0 = f.floor();
+    let a = ((f - i0) * WEIGHT_ONE as f32).round() as u32;
+    let i0 = i0 as i64;
+    Tap {
+        o0: (mirror(i0, extent) * stride) as u32,
+        o1: (mirror(i0 + 1, extent) * stride) as u32,
+        w: a.min(WEIGHT_ONE),
+    }
 }
 
 impl ViewTables {
@@ -216,6 +296,8 @@ impl ViewTables {
             tv: z,
             swap: false,
             gain: WEIGHT_ONE,
+            persp: None,
+            src_w: 0,
         }
     }
 
@@ -223,16 +305,15 @@ impl ViewTables {
     pub fn prepare(&mut self, img: &RgbImage, view: &View) {
         let (w, h, n) = (img.width, img.height, self.size);
         let last = n - 1;
+        self.src_w = w;
+        self.gain = (view.gain.max(0.0) * WEIGHT_ONE as f32).round() as u32;
+        if view.tilt > 0.0 {
+            self.prepare_perspective(h, view);
+            return;
+        }
+        self.persp = None;
         let axis = |origin: f32, t: usize, extent: usize, stride: usize| {
-            let f = origin + (t as f32 + 0.5) * view.scale - 0.5;
-            let i0 = f.floor();
-            let a = ((f - i0) * WEIGHT_ONE as f32).round() as u32;
-            let i0 = i0 as i64;
-            Tap {
-                o0: (mirror(i0, extent) * stride) as u32,
-                o1: (mirror(i0 + 1, extent) * stride) as u32,
-                w: a.min(WEIGHT_ONE),
-            }
+            tap_at(origin + (t as f32 + 0.5) * view.scale - 0.5, extent, stride)
         };
         for t in 0..n {
             self.tu[t] = axis(view.origin_x, t, w, 3);
@@ -252,13 +333,48 @@ impl ViewTables {
             self.col[t] = c;
             self.row[t] = r;
         }
-        self.gain = (view.gain.max(0.0) * WEIGHT_ONE as f32).round() as u32;
+    }
+
+    /// The per-row tables of a perspective view (see the module doc).
+    fn prepare_perspective(&mut self, h: usize, view: &View) {
+        let n = self.size;
+        let w = self.src_w;
+        let mut p = self.persp.take().unwrap_or_default();
+        p.row.resize(n, Tap::default());
+        p.x0.resize(n, 0.0);
+        p.dx.resize(n, 0.0);
+        let k = 1.0 - 1.0 / view.tilt;
+        let depth = |y: usize| {
+            let t = if n > 1 {
+                y as f32 / (n - 1) as f32
+            } else {
+                1.0
+            };
+            1.0 / (1.0 - k * (1.0 - t))
+        };
+        // Source rows from the bottom up: the bottom row sits at the crop's bottom, each row above
+        // advances by its own depth factor.
+        let centre_x = view.origin_x + 0.5 * n as f32 * view.scale;
+        let mut v = view.origin_y + n as f32 * view.scale;
+        for y in (0..n).rev() {
+            let d = depth(y) * view.scale;
+            v -= d;
+            p.row[y] = tap_at(v + 0.5 * d - 0.5, h, w * 3);
+            p.dx[y] = d;
+            p.x0[y] = centre_x - 0.5 * n as f32 * d;
+        }
+        self.persp = Some(p);
     }
 
     /// RGB of output pixel `(x, y)` from `img` (the image the tables were prepared for).
     #[inline]
     pub fn pixel(&self, img: &RgbImage, x: usize, y: usize) -> [u8; 3] {
-        let (sx, sy) = if self.swap {
+        let (sx, sy) = if let Some(p) = &self.persp {
+            (
+                tap_at(p.x0[y] + (x as f32 + 0.5) * p.dx[y] - 0.5, self.src_w, 3),
+                p.row[y],
+            )
+        } else if self.swap {
             (self.row[y], self.col[x])
         } else {
             (self.col[x], self.row[y])
@@ -379,5 +495,54 @@ mod tests {
         };
         let v = View::random(&img, 128, &cfg, &mut Rng::new(1));
         assert!((v.scale - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn perspective_view_foreshortens_towards_the_top() {
+        let img = ramp(200, 200);
+        let flat = View {
+            origin_x: 40.0,
+            origin_y: 30.0,
+            ..View::identity()
+        };
+        let persp = View { tilt: 3.0, ..flat };
+        let (mut a, mut b) = (ViewTables::new(64), ViewTables::new(64));
+        a.prepare(&img, &flat);
+        b.prepare(&img, &persp);
+        // The bottom row is the flat view's bottom row.
+        for x in [0usize, 17, 31, 63] {
+            assert_eq!(a.pixel(&img, x, 63), b.pixel(&img, x, 63), "x {x}");
+        }
+        // Towards the top one output pixel spans `tilt` source pixels: the ramp's x steps by ~3.
+        let top = |x| b.pixel(&img, x, 0)[0] as i32;
+        let step = (top(40) - top(20)) as f32 / 20.0;
+        assert!((step - 3.0).abs() < 0.2, "x step {step}");
+        // Rows advance faster near the top than near the bottom.
+        let row = |y| b.pixel(&img, 32, y)[1] as i32;
+        assert!(
+            row(62) - row(63) < row(0) - row(1),
+            "{} {}",
+            row(62),
+            row(0)
+        );
+        // Default and none() configs never draw perspective (and draw no extra numbers).
+        let mut r1 = Rng::new(5);
+        let mut r2 = Rng::new(5);
+        let v = View::random(&img, 64, &AugmentConfig::default(), &mut r1);
+        assert_eq!(v.tilt, 0.0);
+        let on = AugmentConfig {
+            perspective: 1.0,
+            ..AugmentConfig::default()
+        };
+        let w = View::random(&img, 64, &on, &mut r2);
+        assert!((1.5..=4.0).contains(&w.tilt));
+        assert_eq!((v.origin_x, v.scale), (w.origin_x, w.scale));
+        assert!(on.validate().is_ok());
+        assert!(AugmentConfig {
+            perspective: 1.5,
+            ..on.clone()
+        }
+        .validate()
+        .is_err());
     }
 }

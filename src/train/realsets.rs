@@ -273,6 +273,33 @@ pub struct RealTrainOptions {
     pub split_halves: bool,
     /// Downscale images whose longer side exceeds this (`None`: native size).
     pub max_side: Option<usize>,
+    /// Fabric photos match their whole class ([`class_identities_by_image`]: the reference is
+    /// another photo of the pattern class, as in the DTD protocol); off: each photo is its own
+    /// identity.
+    pub fabric_by_class: bool,
+}
+
+/// Regroup a set so that every image's identity is its whole class: one identity per *image*
+/// (so a class is drawn as target as often as it has images, as before), each holding all images
+/// of its class (so the reference is usually another image of the class). The label mode stays
+/// as it was; only the grouping changes.
+pub fn class_identities_by_image(mut set: TextureSet) -> TextureSet {
+    let by_class: Vec<Vec<usize>> = (0..set.classes.len())
+        .map(|c| {
+            (0..set.images.len())
+                .filter(|&i| set.images[i].class == c)
+                .collect()
+        })
+        .collect();
+    set.identities = set
+        .images
+        .iter()
+        .map(|t| Identity {
+            class: t.class,
+            images: by_class[t.class].clone(),
+        })
+        .collect();
+    set
 }
 
 /// The real training photos under `root`: `indoor-floors` without the held-out files (top rows
@@ -300,12 +327,15 @@ pub fn load_real_training(
     )?;
     floors.drop_top(FLOOR_TOP_DROP);
     let floors = class_per_identity(split(floors));
-    let fabric = split(load_sized(
+    let mut fabric = split(load_sized(
         &fabric_dir,
         ClassSelection::Exclude(FABRIC_HOLDOUT.map(String::from).to_vec()),
         FileSelection::All,
         opts.max_side,
     )?);
+    if opts.fabric_by_class {
+        fabric = class_identities_by_image(fabric);
+    }
     // merge() prefixes the second set's classes with its folder; the first's get it here.
     let mut merged = TextureSet::merge(vec![floors, fabric])?;
     let prefix = FLOORS_DIR;
@@ -409,6 +439,25 @@ mod tests {
     }
 
     #[test]
+    fn class_identities_keep_one_entry_per_image() {
+        let set = TextureSet::from_images(
+            vec![
+                ("a".into(), img(8, 8, 0)),
+                ("b".into(), img(8, 8, 1)),
+                ("a".into(), img(8, 8, 2)),
+            ],
+            LabelMode::Identity,
+        )
+        .unwrap();
+        let g = class_identities_by_image(set);
+        assert_eq!(g.identities.len(), 3);
+        assert_eq!(g.identities[0].images, vec![0, 2]);
+        assert_eq!(g.identities[1].images, vec![1]);
+        assert_eq!(g.identities[2].images, vec![0, 2]);
+        assert_eq!(g.mode, LabelMode::Identity);
+    }
+
+    #[test]
     fn drop_top_keeps_the_lower_rows() {
         let mut set =
             TextureSet::from_images(vec![("a".into(), img(10, 100, 3))], LabelMode::Class).unwrap();
@@ -434,6 +483,7 @@ mod tests {
             RealTrainOptions {
                 split_halves: true,
                 max_side: None,
+                fabric_by_class: false,
             },
         )
         .unwrap();

@@ -68,6 +68,10 @@ pub struct Overrides {
     pub real_val: Option<PathBuf>,
     /// Split photos into disjoint halves (changes the data stream from here on).
     pub split_halves: Option<bool>,
+    /// Fabric photos match their whole class (changes the data stream from here on).
+    pub real_fabric_classes: Option<bool>,
+    /// Perspective-view probability (changes the data stream from here on).
+    pub perspective: Option<f32>,
 }
 
 impl Overrides {
@@ -95,6 +99,12 @@ impl Overrides {
         }
         if let Some(s) = self.split_halves {
             cfg.split_halves = s;
+        }
+        if let Some(f) = self.real_fabric_classes {
+            cfg.real_fabric_classes = f;
+        }
+        if let Some(p) = self.perspective {
+            cfg.perspective = p;
         }
     }
 }

@@ -152,6 +152,14 @@ pub struct TrainConfig {
     /// collage's target and its reference never share pixels ([`TextureSet::split_halves`]).
     #[serde(default)]
     pub split_halves: bool,
+    /// Real fabric photos match their whole pattern class (the reference is another photo of
+    /// the class) instead of only themselves ([`super::realsets::class_identities_by_image`]).
+    #[serde(default)]
+    pub real_fabric_classes: bool,
+    /// Probability that a collage layer or reference is seen in perspective, as a floor from a
+    /// robot's camera ([`super::augment::AugmentConfig::perspective`]); 0 = never.
+    #[serde(default)]
+    pub perspective: f32,
 }
 
 impl Default for TrainConfig {
@@ -181,6 +189,8 @@ impl Default for TrainConfig {
             real_val: None,
             real_val_samples: 0,
             split_halves: false,
+            real_fabric_classes: false,
+            perspective: 0.0,
         }
     }
 }
@@ -358,6 +368,7 @@ impl Trainer {
                 RealTrainOptions {
                     split_halves: cfg.split_halves,
                     max_side: (cfg.max_side > 0).then_some(cfg.max_side),
+                    fabric_by_class: cfg.real_fabric_classes,
                 },
             )?;
             log::info!(
@@ -404,11 +415,12 @@ impl Trainer {
             )?),
             None => None,
         };
-        let collage = CollageConfig {
+        let mut collage = CollageConfig {
             size: cfg.size,
             kind: cfg.kind,
             ..CollageConfig::default()
         };
+        collage.augment.perspective = cfg.perspective;
         let generator = CollageGenerator::new(collage)?;
         let features = backbone.features(cfg.size)?;
         let shapes = features.feature_shapes();
