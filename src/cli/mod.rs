@@ -17,6 +17,7 @@ pub mod record;
 pub mod reference;
 pub mod run;
 pub mod segment;
+pub mod threshold;
 pub mod train;
 
 use clap::{Parser, Subcommand};
@@ -69,6 +70,8 @@ pub enum Command {
     Reference(reference::Args),
     /// Train the MOSTS head on a frozen backbone from a texture folder (CPU).
     Train(Box<train::Args>),
+    /// Print or set the operating threshold stored in a model file's metadata.
+    Threshold(threshold::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -92,5 +95,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Demo(a) => demo::run(a),
         Command::Reference(a) => reference::run(a),
         Command::Train(a) => train::run(*a),
+        Command::Threshold(a) => threshold::run(a),
     }
 }

@@ -23,6 +23,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{check_range, ConfigError};
+use weights::ModelMeta;
 
 /// Which kernel set the engine uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
@@ -107,10 +108,11 @@ pub struct NetworkConfig {
     pub reference_paths: Vec<PathBuf>,
     /// Capacity of the cached-reference store (references can be swapped at run time).
     pub max_references: usize,
-    /// Probability at or above which a ground pixel counts as drivable (0.1 for the default model
-    /// v2: chosen on a synthetic DAS validation set, `fixtures/models/README.md`; the paper uses
-    /// 0.5; re-validate with `mosts eval-das --thresholds` for another model).
-    pub drivable_threshold: f32,
+    /// Probability at or above which a ground pixel counts as drivable. Absent (the default): the
+    /// model file's own operating threshold (`mosts.drivable_threshold` metadata, chosen on
+    /// validation data when the model was made: 0.1 for the default model v2), else the paper's
+    /// 0.5 ([`NetworkConfig::threshold_for`]). Set it to override the model.
+    pub drivable_threshold: Option<f32>,
     /// When the fusion ignores the network for a frame (`[network.fail_safe]`).
     pub fail_safe: FailSafeConfig,
 }
@@ -124,13 +126,29 @@ impl Default for NetworkConfig {
             model_path: None,
             reference_paths: Vec::new(),
             max_references: 4,
-            drivable_threshold: 0.1,
+            drivable_threshold: None,
             fail_safe: FailSafeConfig::default(),
         }
     }
 }
 
+/// Threshold of a model that states none and a configuration that sets none (the paper's).
+pub const FALLBACK_THRESHOLD: f32 = 0.5;
+
 impl NetworkConfig {
+    /// The drivable threshold in force with a model of `meta`: the configuration's when set, else
+    /// the model file's, else [`FALLBACK_THRESHOLD`]; and where it came from.
+    pub fn threshold_for(&self, meta: &ModelMeta) -> (f32, &'static str) {
+        match (self.drivable_threshold, meta.drivable_threshold) {
+            (Some(t), _) => (t, "network.drivable_threshold of the configuration"),
+            (None, Some(t)) => (t, "the model file's mosts.drivable_threshold"),
+            (None, None) => (
+                FALLBACK_THRESHOLD,
+                "the paper's 0.5: neither the configuration nor the model sets one",
+            ),
+        }
+    }
+
     /// Check value ranges.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_range("network.threads", self.threads, 1, MAX_THREADS)?;
@@ -140,12 +158,9 @@ impl NetworkConfig {
             1,
             MAX_REFERENCES,
         )?;
-        check_range(
-            "network.drivable_threshold",
-            self.drivable_threshold,
-            0.0,
-            1.0,
-        )?;
+        if let Some(t) = self.drivable_threshold {
+            check_range("network.drivable_threshold", t, 0.0, 1.0)?;
+        }
         self.fail_safe.validate()?;
         if self.reference_paths.len() > self.max_references {
             return Err(ConfigError::OutOfRange {

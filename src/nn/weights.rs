@@ -71,6 +71,10 @@ pub struct ModelMeta {
     pub mean: [f32; 3],
     /// Per-channel std divided by after the mean; ones when absent.
     pub std: [f32; 3],
+    /// The model's operating threshold (`mosts.drivable_threshold`: the probability at or above
+    /// which a ground pixel counts as drivable, chosen on validation data when the model was
+    /// made); `None` when the file does not say.
+    pub drivable_threshold: Option<f32>,
 }
 
 impl Default for ModelMeta {
@@ -82,6 +86,7 @@ impl Default for ModelMeta {
             input_size: 256,
             mean: [0.0; 3],
             std: [1.0; 3],
+            drivable_threshold: None,
         }
     }
 }
@@ -137,6 +142,9 @@ fn parse_triple(path: &Path, key: &str, value: &str) -> Result<[f32; 3], NnError
     }
 }
 
+/// Metadata key of a model's operating threshold ([`ModelMeta::drivable_threshold`]).
+pub const THRESHOLD_KEY: &str = "mosts.drivable_threshold";
+
 fn parse_meta(
     path: &Path,
     md: Option<&std::collections::HashMap<String, String>>,
@@ -181,6 +189,12 @@ fn parse_meta(
         if meta.std.iter().any(|s| *s <= 0.0) {
             return Err(meta_err(path, "mosts.std", v, "positive values"));
         }
+    }
+    if let Some(v) = md.get(THRESHOLD_KEY) {
+        meta.drivable_threshold = match v.trim().parse::<f32>() {
+            Ok(t) if (0.0..=1.0).contains(&t) => Some(t),
+            _ => return Err(meta_err(path, THRESHOLD_KEY, v, "a probability in [0, 1]")),
+        };
     }
     Ok(meta)
 }
@@ -442,5 +456,29 @@ mod tests {
             err.contains("mosts.input_size") && err.contains("250"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn drivable_threshold_metadata_and_its_precedence() {
+        let mut md = std::collections::HashMap::new();
+        assert_eq!(
+            parse_meta(Path::new("f"), Some(&md))
+                .unwrap()
+                .drivable_threshold,
+            None
+        );
+        md.insert(THRESHOLD_KEY.to_string(), "0.25".to_string());
+        let m = parse_meta(Path::new("f"), Some(&md)).unwrap();
+        assert_eq!(m.drivable_threshold, Some(0.25));
+        let mut cfg = crate::nn::NetworkConfig::default();
+        assert_eq!(cfg.threshold_for(&m).0, 0.25);
+        assert_eq!(cfg.threshold_for(&ModelMeta::default()).0, 0.5);
+        cfg.drivable_threshold = Some(0.7);
+        assert_eq!(cfg.threshold_for(&m).0, 0.7);
+        md.insert(THRESHOLD_KEY.to_string(), "1.5".to_string());
+        let err = parse_meta(Path::new("f"), Some(&md))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(THRESHOLD_KEY) && err.contains("1.5"), "{err}");
     }
 }

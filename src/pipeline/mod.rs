@@ -278,8 +278,10 @@ impl Pipeline {
         let mut first = Frame::default();
         let parts = stages::Parts::new(cfg, &shared);
         let plan = affinity::Plan::for_this_machine(&cfg.pipeline);
+        let (threshold, origin) = cfg.network.threshold_for(engine.meta());
+        log::info!("drivable threshold {threshold} ({origin})");
         let publisher_thread = {
-            let p = parts.publisher_part(cfg, &shared);
+            let p = parts.publisher_part(cfg, threshold, &shared);
             let cores = plan.stages.clone();
             spawn("publisher", move || {
                 affinity::pin_current("publisher", &cores);

@@ -235,12 +235,17 @@ impl Parts {
         }
     }
 
-    pub(super) fn publisher_part(&self, cfg: &Config, shared: &Arc<Shared>) -> PublisherThread {
+    pub(super) fn publisher_part(
+        &self,
+        cfg: &Config,
+        threshold: f32,
+        shared: &Arc<Shared>,
+    ) -> PublisherThread {
         PublisherThread {
             publish: cfg.publish.clone(),
             pipeline: cfg.pipeline.clone(),
             grid: cfg.ground.grid.clone(),
-            threshold: cfg.network.drivable_threshold,
+            threshold,
             fail_safe: cfg.network.fail_safe.clone(),
             shared: shared.clone(),
             frames: self.frames.clone(),

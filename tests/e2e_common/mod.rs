@@ -283,6 +283,7 @@ impl Expected {
         };
         cache_reference(&mut engine, &r).expect("reference");
         let n = engine.input_size();
+        let threshold = cfg.network.threshold_for(engine.meta()).0;
         Self {
             stage: GroundStage::new(cfg.ground.clone(), cfg.attitude.clone(), k).expect("stage"),
             out: GroundOutput::new(&cfg.ground, &k),
@@ -291,7 +292,7 @@ impl Expected {
             fail_safe: FailSafe::new(&cfg.network.fail_safe, k.width, k.height),
             be: BirdsEye::new(&k, &cfg.ground.grid),
             engine,
-            threshold: cfg.network.drivable_threshold,
+            threshold,
             reference_id: 0,
             verdict: Verdict::default(),
             counts: GroundCounts::default(),
