@@ -118,31 +118,12 @@ impl CsvLog {
     }
 
     fn rewrite(&self) -> Result<(), TrainError> {
-        let mut text = String::from(CSV_HEADER);
-        text.push('\n');
-        for r in &self.rows {
-            text.push_str(&r.to_csv());
-            text.push('\n');
-        }
-        std::fs::write(&self.path, text).map_err(|source| TrainError::Io {
-            path: self.path.clone(),
-            source,
-        })
+        write_csv(&self.path, CSV_HEADER, self.rows.iter().map(|r| r.to_csv()))
     }
 
     /// Append a row.
     pub fn push(&mut self, row: LogRow) -> Result<(), TrainError> {
-        let mut f = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&self.path)
-            .map_err(|source| TrainError::Io {
-                path: self.path.clone(),
-                source,
-            })?;
-        writeln!(f, "{}", row.to_csv()).map_err(|source| TrainError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        append_line(&self.path, &row.to_csv())?;
         self.rows.push(row);
         Ok(())
     }
@@ -236,6 +217,36 @@ pub fn plot_png(loss: &[(f64, f64)], miou: &[(f64, f64)]) -> Option<Vec<u8>> {
     pix.encode_png().ok()
 }
 
+/// Write `header` and `lines` to `path` (replacing it).
+fn write_csv(
+    path: &Path,
+    header: &str,
+    lines: impl Iterator<Item = String>,
+) -> Result<(), TrainError> {
+    let mut text = format!("{header}\n");
+    for l in lines {
+        text.push_str(&l);
+        text.push('\n');
+    }
+    std::fs::write(path, text).map_err(|source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Append one line to the file at `path`.
+fn append_line(path: &Path, line: &str) -> Result<(), TrainError> {
+    let io = |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(io)?;
+    writeln!(f, "{line}").map_err(io)
+}
+
 /// Header of `real_val.csv`.
 pub const REAL_CSV_HEADER: &str = "step,samples,set,miou,loss,per_class";
 
@@ -308,33 +319,13 @@ impl RealLog {
                 .collect(),
             Err(_) => Vec::new(),
         };
-        let log = Self { path, rows };
-        let mut text = String::from(REAL_CSV_HEADER);
-        text.push('\n');
-        for r in &log.rows {
-            text.push_str(&r.to_csv());
-            text.push('\n');
-        }
-        std::fs::write(&log.path, text).map_err(|source| TrainError::Io {
-            path: log.path.clone(),
-            source,
-        })?;
-        Ok(log)
+        write_csv(&path, REAL_CSV_HEADER, rows.iter().map(RealRow::to_csv))?;
+        Ok(Self { path, rows })
     }
 
     /// Append a row.
     pub fn push(&mut self, row: RealRow) -> Result<(), TrainError> {
-        let mut f = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&self.path)
-            .map_err(|source| TrainError::Io {
-                path: self.path.clone(),
-                source,
-            })?;
-        writeln!(f, "{}", row.to_csv()).map_err(|source| TrainError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        append_line(&self.path, &row.to_csv())?;
         self.rows.push(row);
         Ok(())
     }

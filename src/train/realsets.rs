@@ -87,6 +87,7 @@ fn load(
     select: ClassSelection,
     files: FileSelection,
     mode: LabelMode,
+    max_side: Option<usize>,
 ) -> Result<TextureSet, TrainDataError> {
     let set = TextureSet::load(
         root,
@@ -94,6 +95,7 @@ fn load(
             select,
             files,
             mode,
+            max_side,
             ..LoadOptions::default()
         },
     )?;
@@ -189,6 +191,7 @@ pub fn load_real_validation(
         fabric_only.clone(),
         FileSelection::All,
         LabelMode::Class,
+        None,
     )?;
     let fabric_s = EvalSampler::new(
         &fabric,
@@ -202,6 +205,7 @@ pub fn load_real_validation(
         ClassSelection::All,
         floor_files.clone(),
         LabelMode::Class,
+        None,
     )?;
     floors.drop_top(FLOOR_TOP_DROP);
     let floors_s = EvalSampler::new(
@@ -217,6 +221,7 @@ pub fn load_real_validation(
         ClassSelection::All,
         floor_files,
         LabelMode::Identity,
+        None,
     )?;
     same_floors.drop_top(FLOOR_TOP_DROP);
     let floor_classes = same_floors.classes.clone();
@@ -234,6 +239,7 @@ pub fn load_real_validation(
         fabric_only,
         FileSelection::All,
         LabelMode::Identity,
+        None,
     )?
     .split_halves(SPLIT_MIN_SIDE);
     let same = TextureSet::merge(vec![same_floors, same_fabric])?;
@@ -319,18 +325,20 @@ pub fn load_real_training(
     };
     let floors_dir: PathBuf = root.join(FLOORS_DIR);
     let fabric_dir: PathBuf = root.join(FABRIC_DIR);
-    let mut floors = load_sized(
+    let mut floors = load(
         &floors_dir,
         ClassSelection::All,
         FileSelection::Exclude(floor_holdout_files()),
+        LabelMode::Identity,
         opts.max_side,
     )?;
     floors.drop_top(FLOOR_TOP_DROP);
     let floors = class_per_identity(split(floors));
-    let mut fabric = split(load_sized(
+    let mut fabric = split(load(
         &fabric_dir,
         ClassSelection::Exclude(FABRIC_HOLDOUT.map(String::from).to_vec()),
         FileSelection::All,
+        LabelMode::Identity,
         opts.max_side,
     )?);
     if opts.fabric_by_class {
@@ -345,28 +353,6 @@ pub fn load_real_training(
         }
     }
     Ok(merged)
-}
-
-fn load_sized(
-    root: &Path,
-    select: ClassSelection,
-    files: FileSelection,
-    max_side: Option<usize>,
-) -> Result<TextureSet, TrainDataError> {
-    let set = TextureSet::load(
-        root,
-        &LoadOptions {
-            select,
-            files,
-            mode: LabelMode::Identity,
-            max_side,
-            ..LoadOptions::default()
-        },
-    )?;
-    for (path, why) in &set.skipped {
-        log::warn!("skipped {}: {why}", path.display());
-    }
-    Ok(set)
 }
 
 #[cfg(test)]
