@@ -234,11 +234,14 @@ fn write_real_baseline(a: &Args, start: &Start, out: &Path) -> anyhow::Result<()
     }
     let (root, backbone, size) = match start {
         Start::New(cfg) => (cfg.real_val.clone(), cfg.backbone_weights.clone(), cfg.size),
-        Start::ResumePair { model, .. } => (
-            a.real_val.clone(),
-            Some(a.backbone_weights.clone().unwrap_or(model.clone())),
-            a.size.unwrap_or(256),
-        ),
+        Start::ResumePair { model, train, .. } => {
+            let stored = mosts::train::committed::read_pair_config(train)?;
+            (
+                a.real_val.clone().or(stored.real_val),
+                Some(a.backbone_weights.clone().unwrap_or(model.clone())),
+                a.size.unwrap_or(stored.size),
+            )
+        }
         Start::ResumeDir { .. } => {
             let stored = mosts::train::checkpoint::read_config(out)?;
             (
