@@ -257,14 +257,16 @@ pub struct ViewTables {
     /// Brightness gain in 1/256 units.
     gain: u32,
     /// Perspective view: per output row the source row tap, the source x of column 0 and the
-    /// source pixels per output column; `None` for flat views.
-    persp: Option<Persp>,
+    /// source pixels per output column (sized in `new`, filled only for perspective views).
+    persp: Persp,
+    /// Whether the prepared view is a perspective one (`persp` is in use).
+    perspective: bool,
     /// Source width (for the per-pixel column taps of perspective views).
     src_w: usize,
 }
 
 /// Per-row tables of a perspective view.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct Persp {
     row: Vec<Tap>,
     x0: Vec<f32>,
@@ -293,10 +295,15 @@ impl ViewTables {
             col: z.clone(),
             row: z.clone(),
             tu: z.clone(),
-            tv: z,
+            tv: z.clone(),
             swap: false,
             gain: WEIGHT_ONE,
-            persp: None,
+            persp: Persp {
+                row: z.clone(),
+                x0: vec![0.0; size],
+                dx: vec![0.0; size],
+            },
+            perspective: false,
             src_w: 0,
         }
     }
@@ -307,11 +314,11 @@ impl ViewTables {
         let last = n - 1;
         self.src_w = w;
         self.gain = (view.gain.max(0.0) * WEIGHT_ONE as f32).round() as u32;
-        if view.tilt > 0.0 {
+        self.perspective = view.tilt > 0.0;
+        if self.perspective {
             self.prepare_perspective(h, view);
             return;
         }
-        self.persp = None;
         let axis = |origin: f32, t: usize, extent: usize, stride: usize| {
             tap_at(origin + (t as f32 + 0.5) * view.scale - 0.5, extent, stride)
         };
@@ -339,10 +346,7 @@ impl ViewTables {
     fn prepare_perspective(&mut self, h: usize, view: &View) {
         let n = self.size;
         let w = self.src_w;
-        let mut p = self.persp.take().unwrap_or_default();
-        p.row.resize(n, Tap::default());
-        p.x0.resize(n, 0.0);
-        p.dx.resize(n, 0.0);
+        let p = &mut self.persp;
         let k = 1.0 - 1.0 / view.tilt;
         let depth = |y: usize| {
             let t = if n > 1 {
@@ -363,13 +367,13 @@ impl ViewTables {
             p.dx[y] = d;
             p.x0[y] = centre_x - 0.5 * n as f32 * d;
         }
-        self.persp = Some(p);
     }
 
     /// RGB of output pixel `(x, y)` from `img` (the image the tables were prepared for).
     #[inline]
     pub fn pixel(&self, img: &RgbImage, x: usize, y: usize) -> [u8; 3] {
-        let (sx, sy) = if let Some(p) = &self.persp {
+        let (sx, sy) = if self.perspective {
+            let p = &self.persp;
             (
                 tap_at(p.x0[y] + (x as f32 + 0.5) * p.dx[y] - 0.5, self.src_w, 3),
                 p.row[y],
