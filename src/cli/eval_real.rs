@@ -76,12 +76,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         sets.insert(
             r.name.to_string(),
-            r.report.to_json(
-                &predictor.name(),
-                predictor.method(),
-                mosts::train::collage::CollageKind::Voronoi,
-                args.seed,
-            ),
+            r.report
+                .to_json(&predictor.name(), predictor.method(), r.kind, args.seed),
         );
     }
     println!("({:.1} s)", t0.elapsed().as_secs_f64());

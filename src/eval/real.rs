@@ -8,6 +8,7 @@ use std::path::Path;
 use super::predictor::Predictor;
 use super::textures::{evaluate_sampler, TextureReport};
 use super::EvalError;
+use crate::train::collage::CollageKind;
 use crate::train::realsets::{load_real_validation, RealValOptions};
 
 /// One real set's result.
@@ -15,6 +16,8 @@ use crate::train::realsets::{load_real_validation, RealValOptions};
 pub struct RealReport {
     /// Set name.
     pub name: &'static str,
+    /// Its collage kind.
+    pub kind: CollageKind,
     /// Its report (per-class IoU, mIoU).
     pub report: TextureReport,
 }
@@ -31,6 +34,7 @@ pub fn evaluate_real(
         .map(|r| {
             Ok(RealReport {
                 name: r.name,
+                kind: r.sampler.kind(),
                 report: evaluate_sampler(&r.set, &r.sampler, threads, predictor)?,
             })
         })

@@ -19,7 +19,7 @@
 
 use super::predictor::Predictor;
 use super::EvalError;
-use crate::train::augment::{AugmentConfig, SmallImage};
+use crate::train::augment::SmallImage;
 use crate::train::collage::{Collage, CollageConfig, CollageKind};
 use crate::train::dataset::{LabelMode, TextureSet};
 use crate::train::metrics::{ConfusionMatrix, EvalSampler};
@@ -27,15 +27,7 @@ use crate::train::metrics::{ConfusionMatrix, EvalSampler};
 /// The evaluation collages: `kind` at `size` px, 2-5 textures, no augmentation, small images
 /// stretched to the collage.
 pub fn protocol_collage_config(kind: CollageKind, size: usize) -> CollageConfig {
-    CollageConfig {
-        size,
-        kind,
-        augment: AugmentConfig {
-            small_image: SmallImage::Upscale,
-            ..AugmentConfig::none()
-        },
-        ..CollageConfig::default()
-    }
+    CollageConfig::evaluation(kind, size, SmallImage::Upscale)
 }
 
 /// Options of [`evaluate_textures`].

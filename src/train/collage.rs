@@ -29,7 +29,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::augment::{AugmentConfig, View, ViewTables};
+use super::augment::{AugmentConfig, SmallImage, View, ViewTables};
 use super::dataset::TextureSet;
 use super::perlin::{frequency_for, PerlinMasker};
 use super::TrainDataError;
@@ -101,6 +101,21 @@ impl Default for CollageConfig {
 }
 
 impl CollageConfig {
+    /// Evaluation collages: `kind` at `size` px, 2-5 textures, no augmentation, images smaller
+    /// than the crop handled by `small` (the protocol stretches them, as the authors resize
+    /// every image to 256 x 256).
+    pub fn evaluation(kind: CollageKind, size: usize, small: SmallImage) -> Self {
+        Self {
+            size,
+            kind,
+            augment: AugmentConfig {
+                small_image: small,
+                ..AugmentConfig::none()
+            },
+            ..Self::default()
+        }
+    }
+
     /// Check ranges.
     pub fn validate(&self) -> Result<(), TrainDataError> {
         if !(16..=4096).contains(&self.size) {

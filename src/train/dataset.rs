@@ -664,9 +664,17 @@ impl TextureSet {
         }
     }
 
-    /// One set from several (training on ambientCG plus real photo folders): classes of every
-    /// set after the first are named `<its root folder>/<class>`, indices renumbered; all sets must
-    /// share one [`LabelMode`]. The root is the first set's.
+    /// Name every class `<prefix>/<class>` (before [`TextureSet::merge`], so classes of
+    /// different folders stay apart by name).
+    pub fn prefix_classes(&mut self, prefix: &str) {
+        for c in &mut self.classes {
+            *c = format!("{prefix}/{c}");
+        }
+    }
+
+    /// One set from several (training on ambientCG plus real photo folders), concatenated:
+    /// class, image and identity indices renumbered, names kept ([`TextureSet::prefix_classes`]
+    /// tells folders apart); all sets must share one [`LabelMode`]. The root is the first set's.
     pub fn merge(sets: Vec<TextureSet>) -> Result<Self, TrainDataError> {
         let mut it = sets.into_iter();
         let Some(mut out) = it.next() else {
@@ -683,15 +691,9 @@ impl TextureSet {
                     expected: "one label mode for all merged sets",
                 });
             }
-            let prefix = s
-                .root
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
             let c0 = out.classes.len();
             let i0 = out.images.len();
-            out.classes
-                .extend(s.classes.iter().map(|c| format!("{prefix}/{c}")));
+            out.classes.extend(s.classes);
             out.images.extend(s.images.into_iter().map(|mut t| {
                 t.class += c0;
                 t

@@ -22,7 +22,6 @@
 //! instead of being stretched to 256 x 256 (pass a [`TextureSet`] loaded with `max_side` to shrink
 //! large images first).
 
-use super::augment::AugmentConfig;
 use super::collage::{Collage, CollageConfig, CollageGenerator, CollageSpec};
 use super::dataset::{LabelMode, TextureSet};
 use super::TrainDataError;
@@ -159,6 +158,34 @@ pub struct EvalItem {
     pub mask_seed: u64,
 }
 
+/// `count` samples from `seed`: sample `i` targets identity `targets[i mod n].0`, counted in
+/// confusion class `targets[i mod n].1`; its 1-4 others are drawn from the whole set, other
+/// classes first.
+fn plan(
+    generator: &CollageGenerator,
+    set: &TextureSet,
+    targets: &[(usize, usize)],
+    count: usize,
+    seed: u64,
+) -> Vec<EvalItem> {
+    let mut rng = Rng::new(seed);
+    let c = generator.config();
+    let span = c.max_textures - c.min_textures + 1;
+    (0..count)
+        .map(|i| {
+            let (target, class) = targets[i % targets.len()];
+            let k = c.min_textures + rng.below(span);
+            let others = generator.draw_others(set, target, k - 1, None, &mut rng);
+            let spec = generator.spec_for(set, target, &others, &mut rng);
+            EvalItem {
+                class,
+                spec,
+                mask_seed: rng.next_u64(),
+            }
+        })
+        .collect()
+}
+
 /// The fixed evaluation set of the DTD protocol over a set of held-out classes.
 #[derive(Debug, Clone)]
 pub struct EvalSampler {
@@ -189,26 +216,13 @@ impl EvalSampler {
         if n_classes < 2 {
             return Err(TrainDataError::TooFewTextures { found: n_classes });
         }
+        // In class mode identity i is class i: sample i targets class i mod C.
+        let targets: Vec<(usize, usize)> = (0..n_classes)
+            .map(|i| (i, set.identities[i].class))
+            .collect();
         let count = samples.unwrap_or(set.images.len());
-        let mut rng = Rng::new(seed);
-        let pool: Vec<usize> = (0..n_classes).collect();
-        let c = generator.config();
-        let span = c.max_textures - c.min_textures + 1;
-        let min_t = c.min_textures;
-        let mut items = Vec::with_capacity(count);
-        for i in 0..count {
-            let target = i % n_classes;
-            let k = min_t + rng.below(span);
-            let others = generator.draw_others(set, target, k - 1, Some(&pool), &mut rng);
-            let spec = generator.spec_for(set, target, &others, &mut rng);
-            items.push(EvalItem {
-                class: set.identities[target].class,
-                spec,
-                mask_seed: rng.next_u64(),
-            });
-        }
         Ok(Self {
-            items,
+            items: plan(&generator, set, &targets, count, seed),
             generator,
             class_names: set.classes.clone(),
         })
@@ -246,27 +260,16 @@ impl EvalSampler {
             });
         }
         let count = samples.unwrap_or(targets.len());
-        let mut rng = Rng::new(seed);
-        let c = generator.config();
-        let span = c.max_textures - c.min_textures + 1;
-        let min_t = c.min_textures;
-        let mut items = Vec::with_capacity(count);
-        for i in 0..count {
-            let (target, class) = targets[i % targets.len()];
-            let k = min_t + rng.below(span);
-            let others = generator.draw_others(set, target, k - 1, None, &mut rng);
-            let spec = generator.spec_for(set, target, &others, &mut rng);
-            items.push(EvalItem {
-                class,
-                spec,
-                mask_seed: rng.next_u64(),
-            });
-        }
         Ok(Self {
-            items,
+            items: plan(&generator, set, targets, count, seed),
             generator,
             class_names,
         })
+    }
+
+    /// The collage kind of the samples.
+    pub fn kind(&self) -> super::collage::CollageKind {
+        self.generator.config().kind
     }
 
     /// Names of the confusion-matrix classes, in order.
@@ -276,12 +279,11 @@ impl EvalSampler {
 
     /// The protocol's collage options: Voronoi (as the authors' released loader), no augmentation.
     pub fn protocol_config(size: usize) -> CollageConfig {
-        CollageConfig {
+        CollageConfig::evaluation(
+            super::collage::CollageKind::Voronoi,
             size,
-            kind: super::collage::CollageKind::Voronoi,
-            augment: AugmentConfig::none(),
-            ..CollageConfig::default()
-        }
+            super::augment::SmallImage::MirrorTile,
+        )
     }
 
     /// Number of samples.

@@ -29,7 +29,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::augment::{AugmentConfig, SmallImage};
+use super::augment::SmallImage;
 use super::collage::{CollageConfig, CollageKind};
 use super::dataset::{ClassSelection, FileSelection, Identity, LabelMode, LoadOptions, TextureSet};
 use super::metrics::EvalSampler;
@@ -66,20 +66,6 @@ pub fn floor_holdout_files() -> Vec<String> {
         .filter(|l| !l.is_empty() && !l.starts_with('#'))
         .map(String::from)
         .collect()
-}
-
-/// The protocol's evaluation collages: `kind`, no augmentation, small images stretched (as the
-/// authors resize every image to 256 x 256).
-fn protocol(kind: CollageKind, size: usize, small: SmallImage) -> CollageConfig {
-    CollageConfig {
-        size,
-        kind,
-        augment: AugmentConfig {
-            small_image: small,
-            ..AugmentConfig::none()
-        },
-        ..CollageConfig::default()
-    }
 }
 
 fn load(
@@ -195,7 +181,7 @@ pub fn load_real_validation(
     )?;
     let fabric_s = EvalSampler::new(
         &fabric,
-        protocol(CollageKind::Voronoi, opts.size, SmallImage::Upscale),
+        CollageConfig::evaluation(CollageKind::Voronoi, opts.size, SmallImage::Upscale),
         opts.samples,
         opts.seed,
     )?;
@@ -210,7 +196,7 @@ pub fn load_real_validation(
     floors.drop_top(FLOOR_TOP_DROP);
     let floors_s = EvalSampler::new(
         &floors,
-        protocol(CollageKind::Voronoi, opts.size, SmallImage::Upscale),
+        CollageConfig::evaluation(CollageKind::Voronoi, opts.size, SmallImage::Upscale),
         opts.samples,
         opts.seed,
     )?;
@@ -245,7 +231,7 @@ pub fn load_real_validation(
     let same = TextureSet::merge(vec![same_floors, same_fabric])?;
     let same_s = EvalSampler::for_targets(
         &same,
-        protocol(CollageKind::Perlin, opts.size, SmallImage::MirrorTile),
+        CollageConfig::evaluation(CollageKind::Perlin, opts.size, SmallImage::MirrorTile),
         &targets,
         floor_classes,
         opts.samples,
@@ -333,7 +319,7 @@ pub fn load_real_training(
         opts.max_side,
     )?;
     floors.drop_top(FLOOR_TOP_DROP);
-    let floors = class_per_identity(split(floors));
+    let mut floors = class_per_identity(split(floors));
     let mut fabric = split(load(
         &fabric_dir,
         ClassSelection::Exclude(FABRIC_HOLDOUT.map(String::from).to_vec()),
@@ -344,15 +330,9 @@ pub fn load_real_training(
     if opts.fabric_by_class {
         fabric = class_identities_by_image(fabric);
     }
-    // merge() prefixes the second set's classes with its folder; the first's get it here.
-    let mut merged = TextureSet::merge(vec![floors, fabric])?;
-    let prefix = FLOORS_DIR;
-    for c in &mut merged.classes {
-        if !c.starts_with(FABRIC_DIR) {
-            *c = format!("{prefix}/{c}");
-        }
-    }
-    Ok(merged)
+    floors.prefix_classes(FLOORS_DIR);
+    fabric.prefix_classes(FABRIC_DIR);
+    TextureSet::merge(vec![floors, fabric])
 }
 
 #[cfg(test)]

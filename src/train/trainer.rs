@@ -363,6 +363,13 @@ impl Trainer {
             train_set = train_set.split_halves(SPLIT_MIN_SIDE);
         }
         if let Some(root) = &cfg.real_train {
+            if mode != LabelMode::Identity {
+                return Err(TrainError::Config {
+                    field: "real_train",
+                    value: root.display().to_string(),
+                    expected: "identity mode (the real photos are one identity each)",
+                });
+            }
             let real = load_real_training(
                 root,
                 RealTrainOptions {
@@ -377,13 +384,6 @@ impl Trainer {
                 real.images.len(),
                 real.identities.len()
             );
-            if mode != LabelMode::Identity {
-                return Err(TrainError::Config {
-                    field: "real_train",
-                    value: root.display().to_string(),
-                    expected: "identity mode (the real photos are one identity each)",
-                });
-            }
             train_set = TextureSet::merge(vec![train_set, real])?;
         }
         let real_sets = match &cfg.real_val {
@@ -630,19 +630,12 @@ impl Trainer {
     /// without [`TrainConfig::real_val`].
     pub fn validate_real(&mut self) -> Result<Vec<(&'static str, ValReport)>, TrainError> {
         let mut sets = std::mem::take(&mut self.real_sets);
-        let mut out = Vec::with_capacity(sets.len());
-        let mut result = Ok(());
-        for r in &mut sets {
-            match self.validate_with(&mut r.sampler, &r.set) {
-                Ok(v) => out.push((r.name, v)),
-                Err(e) => {
-                    result = Err(e);
-                    break;
-                }
-            }
-        }
+        let out = sets
+            .iter_mut()
+            .map(|r| Ok((r.name, self.validate_with(&mut r.sampler, &r.set)?)))
+            .collect();
         self.real_sets = sets;
-        result.map(|()| out)
+        out
     }
 
     fn validate_with(
