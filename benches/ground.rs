@@ -3,6 +3,12 @@
 //! ratio in one run), and every step on its own at 848x480 (the kernel steps once per set).
 //! Before the benches it prints each step's median (ms) from the stage's own timers.
 //!
+//! `ground/real/...`: real 640x480 Kinect frames of `../shared/rgbd/` without IMU, each run as
+//! the first frame of a sequence (no prior: level fallback, re-levelling, refinement on the
+//! points), as recorded and re-pitched to 44 degrees down; `/legacy` is the same frame with the
+//! re-levelling and point refinement off, for the ratio in one run. Skipped, saying so, when the
+//! shared folder is absent.
+//!
 //! Run: `cargo bench --bench ground -- --warm-up-time 1 --measurement-time 3`.
 
 use std::hint::black_box;
@@ -27,6 +33,9 @@ use mosts::ingest::{Frame, RgbImage};
 use mosts::kernels::cloud::{self, CloudKernels};
 use mosts::kernels::Isa;
 use mosts::util::rng::Rng;
+
+#[path = "../tests/common/offline_fit.rs"]
+mod offline_fit;
 
 fn frames(width: u32, n: usize) -> Vec<Frame> {
     let cfg = SyntheticConfig {
@@ -60,7 +69,7 @@ fn kernel_sets() -> Vec<&'static CloudKernels> {
 /// Median of each step over `rounds` passes of the sequence, printed in ms.
 fn print_step_medians(label: &str, stage: &mut GroundStage, fs: &[Frame], out: &mut GroundOutput) {
     let rounds = 20;
-    let mut samples: Vec<[u64; 11]> = Vec::with_capacity(rounds * fs.len());
+    let mut samples: Vec<[u64; StepTimes::COUNT]> = Vec::with_capacity(rounds * fs.len());
     for _ in 0..rounds {
         for f in fs {
             stage.process(f, out).expect("process");
@@ -300,5 +309,78 @@ fn bench_steps(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_frame, bench_steps);
+/// The shared data folder, as the tests find it.
+fn shared_dir() -> Option<std::path::PathBuf> {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    [
+        std::env::var_os("MOSTS_SHARED").map(std::path::PathBuf::from),
+        Some(root.join("../shared")),
+        Some(std::path::PathBuf::from("/work/shared")),
+    ]
+    .into_iter()
+    .flatten()
+    .find(|p| p.is_dir())
+}
+
+fn bench_real(c: &mut Criterion) {
+    let Some(shared) = shared_dir() else {
+        println!(
+            "ground/real: SKIPPED, no shared data folder (set MOSTS_SHARED or place ../shared)"
+        );
+        return;
+    };
+    let dir = shared.join("rgbd/open3d");
+    let (color, depth) = (dir.join("TUM_color.png"), dir.join("TUM_depth.png"));
+    let frame = match mosts::ingest::rgbd::read_pair(
+        &color,
+        &depth,
+        mosts::ingest::rgbd::DepthFormat::Tum,
+        525.0,
+        525.0,
+        319.5,
+        239.5,
+    ) {
+        Ok(f) => f,
+        Err(e) => {
+            println!("ground/real: SKIPPED, {e}");
+            return;
+        }
+    };
+    // The recorded frame is pitched about 29 degrees down; 15 more give the 44.
+    let steep = offline_fit::repitch(&frame, 15.0);
+    let mut g = c.benchmark_group("ground/real");
+    g.throughput(Throughput::Elements(1));
+    for (name, f) in [("tum-640x480", &frame), ("tum-640x480-pitch44", &steep)] {
+        let legacy = GroundConfig {
+            relevel_no_imu: false,
+            point_refine: mosts::cloud::PointRefine::Off,
+            ..GroundConfig::default()
+        };
+        for (suffix, cfg) in [("", GroundConfig::default()), ("/legacy", legacy)] {
+            let k = f.intrinsics;
+            let mut out = GroundOutput::new(&cfg, &k);
+            let mut stage = GroundStage::new(cfg, AttitudeConfig::default(), k).expect("stage");
+            stage.process(f, &mut out).expect("warm-up");
+            println!(
+                "{name}{suffix}: {} ({} deg from camera up)",
+                out.status,
+                out.plane.map_or(f32::NAN, |p| p
+                    .normal
+                    .angle_between(Vec3::NEG_Y)
+                    .to_degrees())
+            );
+            g.bench_function(format!("{name}{suffix}"), |b| {
+                b.iter(|| {
+                    // Every run is a first frame: no prior, no IMU.
+                    stage.reset();
+                    stage.process(black_box(f), &mut out).expect("process");
+                    black_box(out.counts.inliers)
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_frame, bench_steps, bench_real);
 criterion_main!(benches);

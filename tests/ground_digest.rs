@@ -4,7 +4,10 @@
 //! a deliberate change of the stage's results updates `EXPECTED` (and says why in the commit).
 //!
 //! The digest of the unoptimised stage (commit 450f24e) was taken by this test before the
-//! fused kernels replaced the per-step loops.
+//! fused kernels replaced the per-step loops. The no-IMU re-levelling and the final refinement on
+//! the sampled points (issue 12) act only on frames levelled without gravity: these sequences
+//! still give that digest with the defaults and with both switched off, and a no-IMU sequence of
+//! a camera pitched 40 degrees down pins the new path (`NO_IMU_EXPECTED`).
 
 mod common;
 
@@ -17,6 +20,9 @@ use mosts::kernels::{cloud, Isa};
 
 /// Digest of the outputs of commit 450f24e (before the fused ground-plane kernels).
 const EXPECTED: u64 = 0xc573_9c52_8288_6864;
+
+/// Digest of the no-IMU sequence (re-levelling and point refinement, commit of issue 12).
+const NO_IMU_EXPECTED: u64 = 0x4591_3f68_0aa3_ca39;
 
 struct Fnv(u64);
 
@@ -84,6 +90,75 @@ fn synthetic(width: u32, seed: u64, n: usize) -> Vec<Frame> {
 
 #[test]
 fn stage_outputs_match_the_pinned_digest() {
+    check_digest(GroundConfig::default(), EXPECTED);
+}
+
+#[test]
+fn without_relevel_and_point_refinement_the_stage_gives_the_same_digest() {
+    let cfg = GroundConfig {
+        relevel_no_imu: false,
+        point_refine: mosts::cloud::PointRefine::Off,
+        ..GroundConfig::default()
+    };
+    check_digest(cfg, EXPECTED);
+}
+
+#[test]
+fn no_imu_steep_camera_outputs_match_the_pinned_digest() {
+    let cfg = SyntheticConfig {
+        seed: 5,
+        width: 640,
+        paced: false,
+        mount_pitch_deg: 40.0,
+        ..SyntheticConfig::default()
+    };
+    let mut cam = SyntheticCamera::new(&cfg).expect("synthetic camera");
+    let mut truth = Truth::default();
+    let frames: Vec<Frame> = (0..6)
+        .map(|_| {
+            let mut f = Frame::default();
+            cam.render_into(&mut f, &mut truth).expect("render");
+            f.imu.clear();
+            f
+        })
+        .collect();
+    for ks in kernel_sets() {
+        let mut h = Fnv(0xcbf2_9ce4_8422_2325);
+        let gcfg = GroundConfig::default();
+        let k = frames[0].intrinsics;
+        let mut out = GroundOutput::new(&gcfg, &k);
+        let mut stage = GroundStage::new(gcfg, AttitudeConfig::default(), k).expect("stage");
+        stage.set_kernels(ks);
+        for f in &frames {
+            stage.process(f, &mut out).expect("process");
+            assert!(out.status.contains(mosts::cloud::GroundStatus::IMU_MISSING));
+            digest_output(&mut h, &out);
+        }
+        println!("{} no IMU: digest {:#018x}", ks.isa(), h.0);
+        assert_eq!(
+            h.0,
+            NO_IMU_EXPECTED,
+            "{}: no-IMU outputs changed (digest {:#018x}, pinned {NO_IMU_EXPECTED:#018x})",
+            ks.isa(),
+            h.0
+        );
+    }
+}
+
+/// The ground-plane kernel sets this CPU runs, each once (AVX-512 CPUs run the AVX2 set).
+fn kernel_sets() -> Vec<&'static cloud::CloudKernels> {
+    let mut isas: Vec<&'static cloud::CloudKernels> = Vec::new();
+    for isa in Isa::ALL {
+        if let Some(ks) = cloud::for_isa(isa) {
+            if !isas.iter().any(|k| k.isa() == ks.isa()) {
+                isas.push(ks);
+            }
+        }
+    }
+    isas
+}
+
+fn check_digest(base: GroundConfig, expected: u64) {
     // A table scene without IMU (lowest-plane search) and the synthetic rooms at both sizes.
     let k = d455_848();
     let mut table = Scene::new(k, 1.2, 35.0, 2.0);
@@ -110,7 +185,7 @@ fn stage_outputs_match_the_pinned_digest() {
         let mut h = Fnv(0xcbf2_9ce4_8422_2325);
         for fusion in [false, true] {
             for seq in &seqs {
-                let mut cfg = GroundConfig::default();
+                let mut cfg = base.clone();
                 cfg.grid.fusion = fusion;
                 let k = seq[0].intrinsics;
                 let mut out = GroundOutput::new(&cfg, &k);
@@ -127,8 +202,8 @@ fn stage_outputs_match_the_pinned_digest() {
     }
     for (isa, d) in digests {
         assert_eq!(
-            d, EXPECTED,
-            "{isa}: stage outputs changed (digest {d:#018x}, pinned {EXPECTED:#018x})"
+            d, expected,
+            "{isa}: stage outputs changed (digest {d:#018x}, pinned {expected:#018x})"
         );
     }
 }

@@ -122,7 +122,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .context("setting up the ground-plane stage")?;
 
     let repeat = args.repeat.max(1) as usize;
-    let mut samples: Vec<[u64; 11]> = Vec::with_capacity(repeat);
+    let mut samples: Vec<[u64; StepTimes::COUNT]> = Vec::with_capacity(repeat);
     if args.repeat > 1 {
         stage.process_with_gravity(&frame, gravity, &mut out)?; // warm-up
     }
@@ -193,7 +193,11 @@ fn save_rgb(p: &Path, w: u32, h: u32, data: Vec<u8>) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", p.display()))
 }
 
-fn report_json(args: &Args, out: &GroundOutput, samples: &[[u64; 11]]) -> serde_json::Value {
+fn report_json(
+    args: &Args,
+    out: &GroundOutput,
+    samples: &[[u64; StepTimes::COUNT]],
+) -> serde_json::Value {
     let plane = out.plane.map(|p| {
         let (pitch, roll) = pitch_roll_deg(-p.normal);
         json!({

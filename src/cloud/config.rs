@@ -20,6 +20,22 @@ pub enum ResizeFilter {
     Bilinear,
 }
 
+/// When the ground stage refines its final plane on the sampled points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PointRefine {
+    /// Never: the plane from the voxel centroids stands.
+    Off,
+    /// On frames levelled without gravity (no IMU, stale IMU, previous plane): measured better
+    /// on the real Kinect frames (their far floor is quantised in steps of centimetres, which
+    /// the fixed voxel-fit band clips on one side). With gravity the voxel fit measured better
+    /// on the synthetic rooms' truth (low objects inside the wider band), and no real frames
+    /// with IMU are at hand to decide.
+    NoGravity,
+    /// On every frame.
+    Always,
+}
+
 /// The ground-plane stage.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -74,6 +90,28 @@ pub struct GroundConfig {
     /// Same when there is no IMU (camera assumed level, or levelled by the previous plane): the fit
     /// must find the camera's tilt itself, so this is the largest camera pitch/roll accepted.
     pub max_tilt_no_imu_deg: f32,
+    /// Without gravity (no IMU, stale IMU, or levelled by the previous plane): re-level the frame
+    /// by its first plane and refit from the same voxels with the `max_tilt_imu_deg` limit, so
+    /// that seeds and height cut run along the floor's normal instead of the camera's y axis
+    /// (a steeply pitched camera without IMU otherwise seeds from the near floor only).
+    pub relevel_no_imu: bool,
+    /// Refit only when the first plane is more than this far from the levelled up axis, degrees
+    /// (a prior-levelled sequence is usually within it: no second fit).
+    pub relevel_min_deg: f32,
+    /// Most refits per frame (each from the last refit's plane; a camera pitched beyond
+    /// `max_tilt_no_imu_deg` needs two).
+    pub relevel_max_rounds: u32,
+    /// When to refine the final plane on the sampled points (see [`PointRefine`]).
+    pub point_refine: PointRefine,
+    /// Rounds of that refinement (iteratively reweighted).
+    pub point_refine_rounds: u32,
+    /// Inlier band of that refinement at zero range, metres ...
+    pub point_refine_band_m: f32,
+    /// ... widening by this per square metre of range (depth noise grows with its square).
+    pub point_refine_band_per_m2: f32,
+    /// Cauchy weights in the refinement (scale two thirds of the band): low things inside the
+    /// band count less than the floor around the plane.
+    pub point_refine_robust: bool,
     /// Plausible camera heights above the floor, metres (the plane's `d`). Narrow these on a robot
     /// whose camera height is known: it is what tells a table top from the floor when no floor is
     /// visible.
@@ -126,6 +164,14 @@ impl Default for GroundConfig {
             min_candidates: 30,
             max_tilt_imu_deg: 12.0,
             max_tilt_no_imu_deg: 45.0,
+            relevel_no_imu: true,
+            relevel_min_deg: 1.0,
+            relevel_max_rounds: 2,
+            point_refine: PointRefine::NoGravity,
+            point_refine_rounds: 3,
+            point_refine_band_m: 0.012,
+            point_refine_band_per_m2: 0.003,
+            point_refine_robust: true,
             min_camera_height_m: 0.1,
             max_camera_height_m: 2.5,
             below_margin_m: 0.08,
@@ -207,6 +253,26 @@ impl GroundConfig {
             self.max_tilt_no_imu_deg,
             0.0,
             89.0,
+        )?;
+        check_range("ground.relevel_min_deg", self.relevel_min_deg, 0.0, 45.0)?;
+        check_range("ground.relevel_max_rounds", self.relevel_max_rounds, 0, 5)?;
+        check_range(
+            "ground.point_refine_rounds",
+            self.point_refine_rounds,
+            0,
+            20,
+        )?;
+        check_range(
+            "ground.point_refine_band_m",
+            self.point_refine_band_m,
+            0.001,
+            0.5,
+        )?;
+        check_range(
+            "ground.point_refine_band_per_m2",
+            self.point_refine_band_per_m2,
+            0.0,
+            0.1,
         )?;
         check_range(
             "ground.min_camera_height_m",

@@ -24,7 +24,7 @@ pub mod stage;
 pub mod status;
 pub mod voxel;
 
-pub use config::{GridConfig, GroundConfig, ResizeFilter};
+pub use config::{GridConfig, GroundConfig, PointRefine, ResizeFilter};
 pub use grid::OccupancyGrid;
 pub use plane::Plane;
 pub use segment::{Label, LabelCounts};

@@ -107,12 +107,21 @@ impl OutlierFilter {
     /// same radius, mirrored offsets, same squared distance), so with `min_neighbors == 1` it
     /// survives without a search.
     pub fn run_below(&mut self, grid: &VoxelGrid, min_y: f32, out: &mut Points) {
+        let c = &grid.centroids;
+        self.run_where(grid, |v| c.y[v] >= min_y, out);
+    }
+
+    /// Like [`OutlierFilter::run`] for the voxels `v` with `keep(v)` only; the others are neither
+    /// tested nor written (they still count as neighbours). The test is the same whatever frame
+    /// `keep` was decided in: a radius count does not change under rotation, so the ground stage's
+    /// re-levelling picks its candidates by heights in the new frame from this grid.
+    pub fn run_where(&mut self, grid: &VoxelGrid, keep: impl Fn(usize) -> bool, out: &mut Points) {
         out.clear();
         let c = &grid.centroids;
         let need = self.params.min_neighbors;
         if need == 0 {
             for v in 0..grid.len() {
-                if c.y[v] >= min_y {
+                if keep(v) {
                     out.push(c.get(v));
                 }
             }
@@ -134,7 +143,7 @@ impl OutlierFilter {
         let table = grid.table();
         let nodes = &grid.nodes;
         for (v, nv) in nodes.iter().enumerate() {
-            if nv.pos[1] < min_y {
+            if !keep(v) {
                 continue;
             }
             let p = nv.pos;

@@ -61,14 +61,33 @@ impl PcaRefiner {
         threshold_m: f32,
         rounds: u32,
     ) -> Option<(Plane, usize)> {
+        self.refine_band(pts, start, Band::fixed(threshold_m), rounds)
+    }
+
+    /// Like [`PcaRefiner::refine`] with an inlier band that widens with the range (depth noise of
+    /// structured-light and stereo cameras grows with its square).
+    pub fn refine_band(
+        &mut self,
+        pts: &Points,
+        start: Plane,
+        band: Band,
+        rounds: u32,
+    ) -> Option<(Plane, usize)> {
         let mut plane = start;
         let mut count = 0usize;
+        // A fixed band keeps the two-pass sums (the voxel-centroid refinement's results are
+        // pinned); a widening or weighted band takes one pass of shifted raw moments.
+        let fixed = band.per_m2 == 0.0 && !band.robust;
         for _ in 0..rounds.max(1) {
-            let (n, mean) = inlier_mean(pts, &plane, threshold_m);
+            let (n, mean, c) = if fixed {
+                let (n, mean) = inlier_mean(pts, &plane, band);
+                (n, mean, inlier_covariance(pts, &plane, band, mean))
+            } else {
+                band_moments(pts, &plane, band)
+            };
             if n < 3 {
                 return None;
             }
-            let c = inlier_covariance(pts, &plane, threshold_m, mean);
             for (r, row) in c.iter().enumerate() {
                 for (k, &v) in row.iter().enumerate() {
                     self.cov[(r, k)] = v;
@@ -107,37 +126,127 @@ impl PcaRefiner {
     }
 }
 
-fn inlier_mean(pts: &Points, plane: &Plane, thr: f32) -> (usize, DVec3) {
-    let Vec3 { x: a, y: b, z: c } = plane.normal;
-    let d = plane.d;
-    let (mut n, mut sx, mut sy, mut sz) = (0usize, 0.0f64, 0.0f64, 0.0f64);
-    for i in 0..pts.len() {
-        let (x, y, z) = (pts.x[i], pts.y[i], pts.z[i]);
-        if (a * x + b * y + c * z + d).abs() < thr {
-            n += 1;
-            sx += x as f64;
-            sy += y as f64;
-            sz += z as f64;
+/// The Cauchy scale is the band divided by this.
+const CAUCHY_PER_BAND: f32 = 1.5;
+
+/// Inlier band of the refinement: a point at range `r` (distance from the frame's origin, the
+/// camera) is an inlier within `base_m + per_m2 * r^2` of the plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Band {
+    /// Half-width at zero range, metres.
+    pub base_m: f32,
+    /// Growth per square metre of range, metres.
+    pub per_m2: f32,
+    /// Cauchy weights `1 / (1 + (h / s)^2)` with the scale `s` two thirds of the band at the
+    /// point's range (iteratively reweighted least squares): points near the plane count fully,
+    /// low things inside the band (a rug's edge, a flat object, the foot of a wall) less, so
+    /// they tilt the plane less than in a plain least-squares fit.
+    pub robust: bool,
+}
+
+impl Band {
+    /// A band of one width at every range.
+    pub fn fixed(threshold_m: f32) -> Self {
+        Self {
+            base_m: threshold_m,
+            per_m2: 0.0,
+            robust: false,
         }
     }
-    let inv = 1.0 / n.max(1) as f64;
+
+    /// The inlier weight of a point at height `h` above the plane: 0 outside the band.
+    #[inline]
+    fn weight(&self, h: f32, x: f32, y: f32, z: f32) -> f64 {
+        let half = self.base_m + self.per_m2 * (x * x + y * y + z * z);
+        if h.abs() >= half {
+            0.0
+        } else if self.robust {
+            // 1 / (1 + (h / s)^2) with s = half / CAUCHY_PER_BAND, one division.
+            let hh = half * half;
+            let k = CAUCHY_PER_BAND * h;
+            (hh / (hh + k * k)) as f64
+        } else {
+            1.0
+        }
+    }
+}
+
+fn inlier_mean(pts: &Points, plane: &Plane, band: Band) -> (usize, DVec3) {
+    let Vec3 { x: a, y: b, z: c } = plane.normal;
+    let d = plane.d;
+    let (mut n, mut sw, mut sx, mut sy, mut sz) = (0usize, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for i in 0..pts.len() {
+        let (x, y, z) = (pts.x[i], pts.y[i], pts.z[i]);
+        let w = band.weight(a * x + b * y + c * z + d, x, y, z);
+        if w > 0.0 {
+            n += 1;
+            sw += w;
+            sx += w * x as f64;
+            sy += w * y as f64;
+            sz += w * z as f64;
+        }
+    }
+    let inv = if sw > 0.0 { 1.0 / sw } else { 1.0 };
     (n, DVec3::new(sx * inv, sy * inv, sz * inv))
 }
 
-fn inlier_covariance(pts: &Points, plane: &Plane, thr: f32, mean: DVec3) -> [[f64; 3]; 3] {
+/// Inlier count, weighted mean and weighted scatter matrix in one pass: raw moments of the points
+/// shifted to the plane's foot below the origin (so the sums stay small), in f64.
+fn band_moments(pts: &Points, plane: &Plane, band: Band) -> (usize, DVec3, [[f64; 3]; 3]) {
+    let Vec3 { x: a, y: b, z: c } = plane.normal;
+    let d = plane.d;
+    let o = -d * plane.normal;
+    let mut n = 0usize;
+    let mut sw = 0.0f64;
+    let mut s1 = [0.0f64; 3];
+    let mut s2 = [0.0f64; 6];
+    for i in 0..pts.len() {
+        let (x, y, z) = (pts.x[i], pts.y[i], pts.z[i]);
+        let w = band.weight(a * x + b * y + c * z + d, x, y, z);
+        if w > 0.0 {
+            n += 1;
+            let (dx, dy, dz) = ((x - o.x) as f64, (y - o.y) as f64, (z - o.z) as f64);
+            sw += w;
+            s1[0] += w * dx;
+            s1[1] += w * dy;
+            s1[2] += w * dz;
+            s2[0] += w * dx * dx;
+            s2[1] += w * dx * dy;
+            s2[2] += w * dx * dz;
+            s2[3] += w * dy * dy;
+            s2[4] += w * dy * dz;
+            s2[5] += w * dz * dz;
+        }
+    }
+    if sw <= 0.0 {
+        return (0, DVec3::ZERO, [[0.0; 3]; 3]);
+    }
+    let m = [s1[0] / sw, s1[1] / sw, s1[2] / sw];
+    let cov = |k: usize, i: usize, j: usize| s2[k] - sw * m[i] * m[j];
+    let c = [
+        [cov(0, 0, 0), cov(1, 0, 1), cov(2, 0, 2)],
+        [cov(1, 0, 1), cov(3, 1, 1), cov(4, 1, 2)],
+        [cov(2, 0, 2), cov(4, 1, 2), cov(5, 2, 2)],
+    ];
+    let mean = DVec3::new(m[0] + o.x as f64, m[1] + o.y as f64, m[2] + o.z as f64);
+    (n, mean, c)
+}
+
+fn inlier_covariance(pts: &Points, plane: &Plane, band: Band, mean: DVec3) -> [[f64; 3]; 3] {
     let Vec3 { x: a, y: b, z: c } = plane.normal;
     let d = plane.d;
     let mut s = [0.0f64; 6];
     for i in 0..pts.len() {
         let (x, y, z) = (pts.x[i], pts.y[i], pts.z[i]);
-        if (a * x + b * y + c * z + d).abs() < thr {
+        let w = band.weight(a * x + b * y + c * z + d, x, y, z);
+        if w > 0.0 {
             let (dx, dy, dz) = (x as f64 - mean.x, y as f64 - mean.y, z as f64 - mean.z);
-            s[0] += dx * dx;
-            s[1] += dx * dy;
-            s[2] += dx * dz;
-            s[3] += dy * dy;
-            s[4] += dy * dz;
-            s[5] += dz * dz;
+            s[0] += w * dx * dx;
+            s[1] += w * dx * dy;
+            s[2] += w * dx * dz;
+            s[3] += w * dy * dy;
+            s[4] += w * dy * dz;
+            s[5] += w * dz * dz;
         }
     }
     [[s[0], s[1], s[2]], [s[1], s[3], s[4]], [s[2], s[4], s[5]]]

@@ -13,14 +13,14 @@ use std::time::Instant;
 
 use glam::{Mat3, Vec3};
 
-use super::config::GroundConfig;
+use super::config::{GroundConfig, PointRefine};
 use super::deproject::{
     deproject_keyed, DeprojectParams, DeprojectScratch, Points, RayTables, VoxelKeys,
 };
 use super::grid::{update_grid, GridInput, GridScratch, OccupancyGrid};
 use super::mask::Resizer;
 use super::outlier::{OutlierFilter, OutlierParams};
-use super::pca::PcaRefiner;
+use super::pca::{Band, PcaRefiner};
 use super::plane::Plane;
 use super::ransac::{PlaneSearch, RansacParams, UP};
 use super::segment::{classify_masked, ClassifyParams, LabelCounts};
@@ -50,6 +50,10 @@ pub struct StepTimes {
     pub ransac_ns: u64,
     /// PCA refinement.
     pub pca_ns: u64,
+    /// Without IMU: re-levelling by the first plane and the refit (0 when not needed).
+    pub relevel_ns: u64,
+    /// Refinement of the final plane on the sampled points.
+    pub refine_ns: u64,
     /// Per-pixel classification and the masked image at camera resolution (one pass).
     pub classify_ns: u64,
     /// Masked image at camera resolution: 0, the masking is fused into `classify` (the field
@@ -64,14 +68,19 @@ pub struct StepTimes {
 }
 
 impl StepTimes {
+    /// Number of steps (with `total`).
+    pub const COUNT: usize = 13;
+
     /// Step names in pipeline order, as used in reports (`total` last).
-    pub const NAMES: [&'static str; 11] = [
+    pub const NAMES: [&'static str; Self::COUNT] = [
         "level",
         "deproject",
         "voxel",
         "outlier",
         "ransac",
         "pca",
+        "relevel",
+        "refine",
         "classify",
         "mask",
         "resize",
@@ -80,7 +89,7 @@ impl StepTimes {
     ];
 
     /// Values in the order of [`StepTimes::NAMES`].
-    pub fn as_array(&self) -> [u64; 11] {
+    pub fn as_array(&self) -> [u64; Self::COUNT] {
         [
             self.level_ns,
             self.deproject_ns,
@@ -88,6 +97,8 @@ impl StepTimes {
             self.outlier_ns,
             self.ransac_ns,
             self.pca_ns,
+            self.relevel_ns,
+            self.refine_ns,
             self.classify_ns,
             self.mask_ns,
             self.resize_ns,
@@ -108,8 +119,11 @@ pub struct FitCounts {
     pub candidates: usize,
     /// Lowest candidates seeding RANSAC.
     pub seeds: usize,
-    /// Candidates within the inlier threshold of the final plane.
+    /// Candidates within the inlier threshold of the plane before the point refinement.
     pub inliers: usize,
+    /// Sampled points in the band of the final plane (0 when the point refinement is off or
+    /// was not kept).
+    pub point_inliers: usize,
     /// RANSAC hypotheses drawn.
     pub hypotheses: u32,
 }
@@ -200,6 +214,10 @@ pub struct GroundStage {
     voxels: VoxelGrid,
     outlier: OutlierFilter,
     heights: Vec<u32>,
+    /// Voxel heights in the re-levelled frame (no-IMU refit).
+    relevel_y: Vec<f32>,
+    /// The sampled points near the plane (point refinement).
+    near_points: Points,
     candidates: Points,
     search: PlaneSearch,
     pca: PcaRefiner,
@@ -248,6 +266,8 @@ impl GroundStage {
                 max_points,
             ),
             heights: Vec::with_capacity(max_points),
+            relevel_y: Vec::with_capacity(max_points),
+            near_points: Points::with_capacity(max_points),
             candidates: Points::with_capacity(max_points),
             search: PlaneSearch::new(max_points, eval),
             pca: PcaRefiner::new(),
@@ -339,9 +359,8 @@ impl GroundStage {
                 }
             }
         };
-        let lev = levelled_from_camera(g);
-        out.gravity = g;
-        out.levelled_from_camera = lev;
+        let mut g = g;
+        let mut lev = levelled_from_camera(g);
         let prior_levelled = self.prior.map(|p| {
             if gravity_aligned && p.gravity_aligned {
                 p.levelled
@@ -370,6 +389,7 @@ impl GroundStage {
             &mut self.keys,
         )?;
         let t_deproject = Instant::now();
+        let lev_points = lev;
 
         // 3. Voxel grid (keys from the deprojection), 4. outlier removal.
         self.voxels.build_keyed(&self.points, &self.keys);
@@ -417,37 +437,141 @@ impl GroundStage {
             status.insert(GroundStatus::TOO_FEW_POINTS);
         } else {
             let mut rng = Rng::fork(cfg.ransac_seed, frame.seq);
-            let res = self
-                .search
-                .search(&self.candidates, &rp, prior_levelled, &mut rng);
-            counts.seeds = res.seeds;
-            counts.hypotheses = res.hypotheses;
-            if res.higher_rejections > 0 {
+            let fit = fit_candidates(
+                &mut self.search,
+                &mut self.pca,
+                &self.candidates,
+                &rp,
+                prior_levelled,
+                &mut rng,
+            );
+            counts.seeds = fit.seeds;
+            counts.hypotheses = fit.hypotheses;
+            if fit.higher_rejected {
                 status.insert(GroundStatus::HIGHER_PLANE_REJECTED);
             }
-            t_ransac = Instant::now();
-            if let Some(p) = res.plane {
-                let refined = self
-                    .pca
-                    .refine(&self.candidates, p, cfg.ransac_threshold_m, 2);
-                // Keep the refinement only if it still obeys the rules; else the RANSAC plane.
-                let pick = match refined {
-                    Some((q, n)) if plausible(&q, &rp, prior_levelled) => Some((q, n)),
-                    _ => plausible(&p, &rp, prior_levelled).then(|| {
-                        let n = super::ransac::score(&self.candidates, &p, cfg.ransac_threshold_m);
-                        (p, n as usize)
-                    }),
-                };
-                if let Some((q, n)) = pick {
-                    if n >= cfg.min_plane_inliers as usize {
-                        found = Some(q);
-                        counts.inliers = n;
-                    }
-                }
-            } else if res.jump_rejections > 0 && prior_levelled.is_some() {
+            t_ransac = fit.t_ransac;
+            if let Some((q, n)) = fit.plane {
+                found = Some(q);
+                counts.inliers = n;
+            } else if fit.jump_rejected && prior_levelled.is_some() {
                 status.insert(GroundStatus::JUMP_REJECTED);
             }
         }
+        let t_pca = Instant::now();
+
+        // 6b. Without gravity, the first fit levelled by a guess (the camera's y axis or the last
+        // plane): the lowest-points seeds and the height cut were taken along that guess, so a
+        // steeply pitched camera seeds from the near floor and the bottoms of things and the tilt
+        // limit is the wide no-IMU one. Re-level by the plane just found and refit from the same
+        // voxels: candidates by heights in the new frame (the radius test is rotation-invariant),
+        // RANSAC with the IMU tilt limit around the new up, PCA. The refit's plane is kept when it
+        // passes the same rules; else the first one stands.
+        let mut prior_levelled = prior_levelled;
+        // A first plane clamped at the no-IMU tilt limit (a camera pitched beyond it) is off by
+        // more than the refit's limit allows in one step: refit again from the refit's plane.
+        for _ in 0..cfg.relevel_max_rounds {
+            let Some(first) = found.filter(|p| {
+                !gravity_aligned && cfg.relevel_no_imu && p.angle_to_deg(UP) > cfg.relevel_min_deg
+            }) else {
+                break;
+            };
+            let g2 = (lev.transpose() * -first.normal).normalize_or_zero();
+            let lev2 = levelled_from_camera(g2);
+            // Voxels (and so the candidates) are in the frame of the deprojection.
+            let delta = lev2 * lev_points.transpose();
+            let c = &self.voxels.centroids;
+            let row = delta.row(1);
+            self.relevel_y.clear();
+            self.relevel_y.extend(
+                c.x.iter()
+                    .zip(&c.y)
+                    .zip(&c.z)
+                    .map(|((&x, &y), &z)| row.dot(Vec3::new(x, y, z))),
+            );
+            let cut2 = seed_cut_y(&self.relevel_y, cfg.seed_fraction, &mut self.heights)
+                - 2.0 * cfg.voxel_y_m;
+            let ys = &self.relevel_y;
+            self.outlier
+                .run_where(&self.voxels, |v| ys[v] >= cut2, &mut self.candidates);
+            rotate_points(&mut self.candidates, delta);
+            let prior2 = self.prior.map(|p| p.camera.rotated(lev2));
+            let rp2 = RansacParams {
+                max_tilt_deg: cfg.max_tilt_imu_deg,
+                ..rp
+            };
+            let mut rng = Rng::fork(cfg.ransac_seed ^ RELEVEL_STREAM, frame.seq);
+            let fit = fit_candidates(
+                &mut self.search,
+                &mut self.pca,
+                &self.candidates,
+                &rp2,
+                prior2,
+                &mut rng,
+            );
+            counts.hypotheses += fit.hypotheses;
+            let Some((q, n)) = fit.plane else {
+                break;
+            };
+            status.insert(GroundStatus::RELEVELLED);
+            found = Some(q);
+            counts.candidates = self.candidates.len();
+            counts.seeds = fit.seeds;
+            counts.inliers = n;
+            g = g2;
+            lev = lev2;
+            prior_levelled = prior2;
+        }
+        let t_relevel = Instant::now();
+
+        // 6c. The final plane refined on the sampled points themselves (not voxel centroids),
+        // in a band that widens with the range like the depth noise. Voxel centroids weight
+        // every 3 cm cell alike and the fixed RANSAC band clips the noisier far floor on one
+        // side, which tilts the plane by tenths of a degree on real Kinect frames; the points
+        // weight the floor as the camera sees it.
+        let refine = match cfg.point_refine {
+            PointRefine::Off => false,
+            PointRefine::NoGravity => !gravity_aligned,
+            PointRefine::Always => true,
+        };
+        if refine {
+            if let Some(p) = found {
+                // The points are in the frame they were deprojected in (before any re-levelling).
+                let to_pts = lev_points * lev.transpose();
+                let band = Band {
+                    base_m: cfg.point_refine_band_m,
+                    per_m2: cfg.point_refine_band_per_m2,
+                    robust: cfg.point_refine_robust,
+                };
+                let start = p.rotated(to_pts);
+                // The rounds see only the points within twice the band of the start plane (the
+                // refinement moves it by tenths of a degree): a third of them on a room frame.
+                select_near(&self.points, &start, band, 2.0, &mut self.near_points);
+                let refined = self
+                    .pca
+                    .refine_band(&self.near_points, start, band, cfg.point_refine_rounds)
+                    .map(|(q, n)| (q.rotated(to_pts.transpose()), n));
+                let tilt = if status.contains(GroundStatus::RELEVELLED) || gravity_aligned {
+                    cfg.max_tilt_imu_deg
+                } else {
+                    tilt
+                };
+                let rules = RansacParams {
+                    max_tilt_deg: tilt,
+                    ..rp
+                };
+                if let Some((q, n)) = refined {
+                    if n >= cfg.min_plane_inliers as usize && plausible(&q, &rules, prior_levelled)
+                    {
+                        found = Some(q);
+                        counts.point_inliers = n;
+                    }
+                }
+            }
+        }
+        out.gravity = g;
+        out.levelled_from_camera = lev;
+        let t_refine = Instant::now();
         // The prior: keep the last plane a few frames when no new one is acceptable.
         let plane_levelled = match found {
             Some(p) => {
@@ -477,7 +601,6 @@ impl GroundStage {
             },
         };
         let plane_camera = plane_levelled.map(|p| p.rotated(lev.transpose()));
-        let t_pca = Instant::now();
 
         // 7. Classify every pixel, 8. masked image at camera resolution (one pass).
         let cp = ClassifyParams {
@@ -540,7 +663,9 @@ impl GroundStage {
             outlier_ns: ns(t_voxel, t_outlier),
             ransac_ns: ns(t_outlier, t_ransac),
             pca_ns: ns(t_ransac, t_pca),
-            classify_ns: ns(t_pca, t_classify),
+            relevel_ns: ns(t_pca, t_relevel),
+            refine_ns: ns(t_relevel, t_refine),
+            classify_ns: ns(t_refine, t_classify),
             mask_ns: ns(t_classify, t_mask),
             resize_ns: ns(t_mask, t_resize),
             grid_ns: ns(t_resize, t_grid),
@@ -580,6 +705,73 @@ impl GroundStage {
             return Err(CloudError::DepthScale(s));
         }
         Ok(())
+    }
+}
+
+/// Stream of the refit's RANSAC draws (independent of the first fit's).
+const RELEVEL_STREAM: u64 = 0x0072_656c_6576_656c;
+
+/// What [`fit_candidates`] found.
+struct CandidateFit {
+    plane: Option<(Plane, usize)>,
+    seeds: usize,
+    hypotheses: u32,
+    higher_rejected: bool,
+    jump_rejected: bool,
+    /// When RANSAC ended (the PCA's time follows).
+    t_ransac: Instant,
+}
+
+/// RANSAC on the candidates, then the PCA refinement, kept only if it still obeys the rules
+/// (else the RANSAC plane, if it does); a plane needs `rp.min_inliers` inliers.
+fn fit_candidates(
+    search: &mut PlaneSearch,
+    pca: &mut PcaRefiner,
+    cands: &Points,
+    rp: &RansacParams,
+    prior: Option<Plane>,
+    rng: &mut Rng,
+) -> CandidateFit {
+    let res = search.search(cands, rp, prior, rng);
+    let t_ransac = Instant::now();
+    let plane = res.plane.and_then(|p| {
+        let refined = pca.refine(cands, p, rp.threshold_m, 2);
+        let pick = match refined {
+            Some((q, n)) if plausible(&q, rp, prior) => Some((q, n)),
+            _ => plausible(&p, rp, prior).then(|| {
+                let n = super::ransac::score(cands, &p, rp.threshold_m);
+                (p, n as usize)
+            }),
+        };
+        pick.filter(|&(_, n)| n >= rp.min_inliers)
+    });
+    CandidateFit {
+        plane,
+        seeds: res.seeds,
+        hypotheses: res.hypotheses,
+        higher_rejected: res.higher_rejections > 0,
+        jump_rejected: res.jump_rejections > 0,
+        t_ransac,
+    }
+}
+
+/// The points of `pts` within `factor` times `band` of `plane`, into `out`.
+fn select_near(pts: &Points, plane: &Plane, band: Band, factor: f32, out: &mut Points) {
+    out.clear();
+    let n = plane.normal;
+    for ((&x, &y), &z) in pts.x.iter().zip(&pts.y).zip(&pts.z) {
+        let h = n.x * x + n.y * y + n.z * z + plane.d;
+        if h.abs() < factor * (band.base_m + band.per_m2 * (x * x + y * y + z * z)) {
+            out.push(Vec3::new(x, y, z));
+        }
+    }
+}
+
+/// Rotate every point in place.
+fn rotate_points(p: &mut Points, r: Mat3) {
+    for ((x, y), z) in p.x.iter_mut().zip(p.y.iter_mut()).zip(p.z.iter_mut()) {
+        let q = r * Vec3::new(*x, *y, *z);
+        (*x, *y, *z) = (q.x, q.y, q.z);
     }
 }
 

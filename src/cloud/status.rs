@@ -34,8 +34,11 @@ impl GroundStatus {
     pub const PRIOR_RESET: Self = Self(1 << 10);
     /// The gravity direction was given by the caller (`--gravity`).
     pub const GRAVITY_GIVEN: Self = Self(1 << 11);
+    /// Without gravity: the frame was re-levelled by its first plane and refitted
+    /// (`ground.relevel_no_imu`); the plane and levelling reported are the refit's.
+    pub const RELEVELLED: Self = Self(1 << 12);
 
-    const NAMES: [(Self, &'static str); 12] = [
+    const NAMES: [(Self, &'static str); 13] = [
         (Self::NO_PLANE, "no-plane"),
         (Self::TOO_FEW_POINTS, "too-few-points"),
         (Self::NO_DEPTH, "no-depth"),
@@ -48,6 +51,7 @@ impl GroundStatus {
         (Self::HIGHER_PLANE_REJECTED, "higher-plane-rejected"),
         (Self::PRIOR_RESET, "prior-reset"),
         (Self::GRAVITY_GIVEN, "gravity-given"),
+        (Self::RELEVELLED, "relevelled"),
     ];
 
     /// Whether every bit of `other` is set.

@@ -1,6 +1,7 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 
+pub mod offline_fit;
 pub mod scene;
 
 use std::path::PathBuf;

@@ -94,6 +94,9 @@ pub struct SyntheticConfig {
     pub height_bob_m: f32,
     /// Largest |pitch| and |roll| of the oscillating camera, degrees.
     pub max_tilt_deg: f32,
+    /// Fixed pitch of the camera on the robot, added to the oscillating pitch, degrees (positive:
+    /// looking down; a steeply pitched camera without IMU is the ground stage's hardest case).
+    pub mount_pitch_deg: f32,
     /// Main frequency of the ballbot-like tilt oscillation, Hz.
     pub tilt_freq_hz: f32,
     /// Driving speed along the path, m/s (0 = the camera stays in place).
@@ -159,6 +162,7 @@ impl Default for SyntheticConfig {
             camera_height_max_m: 1.0,
             height_bob_m: 0.01,
             max_tilt_deg: 20.0,
+            mount_pitch_deg: 0.0,
             tilt_freq_hz: 0.8,
             speed_mps: 0.4,
             imu_rate_hz: 200.0,
@@ -237,6 +241,7 @@ impl SyntheticConfig {
         )?;
         check_range(&f("height_bob_m"), self.height_bob_m, 0.0, 0.1)?;
         check_range(&f("max_tilt_deg"), self.max_tilt_deg, 0.0, 45.0)?;
+        check_range(&f("mount_pitch_deg"), self.mount_pitch_deg, -60.0, 60.0)?;
         check_range(&f("tilt_freq_hz"), self.tilt_freq_hz, 0.0, 10.0)?;
         check_range(&f("speed_mps"), self.speed_mps, 0.0, 3.0)?;
         check_range(&f("imu_rate_hz"), self.imu_rate_hz, 1.0, 2000.0)?;

@@ -111,6 +111,7 @@ pub struct Trajectory {
     yaw0: f64,
     yaw_wobble: Wave,
     pitch0: f64,
+    mount_pitch: f64,
     pitch: [Wave; 2],
     roll: [Wave; 2],
     accel_bias: DVec3,
@@ -168,6 +169,7 @@ impl Trajectory {
             yaw0: rng.f64() * std::f64::consts::TAU,
             yaw_wobble: Wave::draw(&mut rng, wobble_amp, 0.1),
             pitch0,
+            mount_pitch: (cfg.mount_pitch_deg as f64).to_radians(),
             pitch,
             roll,
             accel_bias,
@@ -192,7 +194,7 @@ impl Trajectory {
             self.yaw0
         };
         let yaw = heading + self.yaw_wobble.at(t);
-        let pitch = self.pitch0 + self.pitch[0].at(t) + self.pitch[1].at(t);
+        let pitch = self.mount_pitch + self.pitch0 + self.pitch[0].at(t) + self.pitch[1].at(t);
         let roll = self.roll[0].at(t) + self.roll[1].at(t);
         (pos, yaw, pitch, roll)
     }
