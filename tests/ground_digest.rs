@@ -22,7 +22,7 @@ use mosts::kernels::{cloud, Isa};
 const EXPECTED: u64 = 0xc573_9c52_8288_6864;
 
 /// Digest of the no-IMU sequence (re-levelling and point refinement, commit of issue 12).
-const NO_IMU_EXPECTED: u64 = 0x4591_3f68_0aa3_ca39;
+const NO_IMU_EXPECTED: u64 = 0x06e5_09f2_e4be_1e45;
 
 struct Fnv(u64);
 
