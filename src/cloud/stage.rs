@@ -31,7 +31,7 @@ use super::CloudError;
 use crate::ingest::attitude::{
     levelled_from_camera, AttitudeConfig, AttitudeFilter, AttitudeState,
 };
-use crate::ingest::{Frame, Intrinsics, RgbImage};
+use crate::ingest::{Frame, ImuKind, Intrinsics, RgbImage};
 use crate::kernels::{self, cloud::CloudKernels};
 use crate::util::rng::Rng;
 
@@ -281,6 +281,13 @@ impl GroundStage {
     /// The intrinsics the stage was built for.
     pub fn intrinsics(&self) -> &Intrinsics {
         &self.intrinsics
+    }
+
+    /// Tell the attitude filter which IMU channels the source delivers: without a gyroscope
+    /// ([`ImuKind::AccelOnly`]) it levels from the accelerometer alone (see
+    /// [`crate::ingest::attitude`]).
+    pub fn set_imu_kind(&mut self, kind: ImuKind) {
+        self.attitude.set_gyro_available(kind.has_gyro());
     }
 
     /// Forget the previous plane and the attitude (a new sequence starts).

@@ -14,6 +14,14 @@
 //! accelerometer then reads gravity plus the lean acceleration, and trusting it would tilt the
 //! levelled frame by the lean). Without correction the gyroscope carries the estimate; drift is
 //! slow (bias learned while still), corrections resume as soon as `|a|` is near `g0` again.
+//!
+//! Sources without a gyroscope (TUM RGB-D's Kinect: [`super::ImuKind::AccelOnly`]) switch the
+//! filter to accelerometer-only mode ([`AttitudeFilter::set_gyro_available`]): a zero rate read as
+//! "not rotating" would let the estimate lag a turning camera by seconds (time constant `1/kp`)
+//! and teach the bias integrator the rotation. Instead the estimate follows the gated
+//! accelerometer through a first-order low-pass of time constant `1 / accel_only_kp` (no bias to
+//! learn), and restarts from the measurement after a gap longer than `max_gap_ms` (nothing carried
+//! it across). While the robot accelerates (weight 0) it holds its value.
 
 use glam::{Mat3, Quat, Vec3};
 use serde::{Deserialize, Serialize};
@@ -38,6 +46,9 @@ pub struct AttitudeConfig {
     pub stale_after_ms: f32,
     /// Gaps between samples longer than this are not integrated (a dropped stream), milliseconds.
     pub max_gap_ms: f32,
+    /// Correction gain when the source has no gyroscope, 1/s: the estimate low-passes the gated
+    /// accelerometer with time constant `1 / accel_only_kp` seconds.
+    pub accel_only_kp: f32,
 }
 
 impl Default for AttitudeConfig {
@@ -49,6 +60,7 @@ impl Default for AttitudeConfig {
             gravity_mps2: 9.80665,
             stale_after_ms: 100.0,
             max_gap_ms: 50.0,
+            accel_only_kp: 5.0,
         }
     }
 }
@@ -72,6 +84,7 @@ impl AttitudeConfig {
             60_000.0,
         )?;
         check_range("attitude.max_gap_ms", self.max_gap_ms, 0.1, 10_000.0)?;
+        check_range("attitude.accel_only_kp", self.accel_only_kp, 0.01, 1000.0)?;
         Ok(())
     }
 }
@@ -95,6 +108,7 @@ pub struct AttitudeFilter {
     bias_correction: Vec3,
     last_ns: Option<u64>,
     initialised: bool,
+    gyro: bool,
 }
 
 impl AttitudeFilter {
@@ -106,12 +120,26 @@ impl AttitudeFilter {
             bias_correction: Vec3::ZERO,
             last_ns: None,
             initialised: false,
+            gyro: true,
         }
     }
 
-    /// Forget everything (e.g. after a replay restarts).
+    /// Whether the samples' `gyro_radps` are measurements (default) or meaningless zeros of a
+    /// source without a gyroscope (accelerometer-only mode, see the module docs).
+    pub fn set_gyro_available(&mut self, available: bool) {
+        self.gyro = available;
+    }
+
+    /// Whether the filter integrates the gyroscope.
+    pub fn gyro_available(&self) -> bool {
+        self.gyro
+    }
+
+    /// Forget everything (e.g. after a replay restarts); the gyroscope setting stays.
     pub fn reset(&mut self) {
+        let gyro = self.gyro;
         *self = Self::new(self.cfg.clone());
+        self.gyro = gyro;
     }
 
     /// Feed samples, oldest first.
@@ -148,6 +176,10 @@ impl AttitudeFilter {
             _ => 0.0,
         };
         self.last_ns = Some(self.last_ns.map_or(s.stamp_ns, |t| t.max(s.stamp_ns)));
+        if !self.gyro {
+            self.update_accel_only(g_meas, weight, dt);
+            return;
+        }
         if dt <= 0.0 || dt * 1e3 > self.cfg.max_gap_ms {
             return;
         }
@@ -161,6 +193,23 @@ impl AttitudeFilter {
         let omega = w + self.bias_correction + self.cfg.kp * err;
         let next = v + v.cross(omega) * dt;
         self.gravity_dir = next.normalize_or(v);
+    }
+
+    /// Accelerometer-only step: low-pass towards the gated measurement; after a gap, restart from
+    /// it (no gyroscope carried the estimate across).
+    fn update_accel_only(&mut self, g_meas: Vec3, weight: f32, dt: f32) {
+        if weight <= 0.0 || dt <= 0.0 {
+            return;
+        }
+        if dt * 1e3 > self.cfg.max_gap_ms {
+            self.gravity_dir = g_meas;
+            return;
+        }
+        let v = self.gravity_dir;
+        // The same correction rate as the fused filter, with the accelerometer-only gain; the
+        // step is capped at the whole error so a large gain times a long dt cannot overshoot.
+        let omega = (self.cfg.accel_only_kp * dt).min(1.0) * weight * g_meas.cross(v);
+        self.gravity_dir = (v + v.cross(omega)).normalize_or(v);
     }
 
     /// The gravity direction (unit, pointing down) in the camera frame, once initialised.
@@ -272,6 +321,52 @@ mod tests {
         let err_ungated = lean(&mut ungated, t);
         assert!(err_gated < 1.5, "gated error {err_gated} deg");
         assert!(err_ungated > 4.0, "ungated error {err_ungated} deg");
+    }
+
+    /// The camera pitches down from level to 30 degrees in 1 s, then holds for 1.5 s; its IMU has
+    /// no gyroscope (zero rate). The accelerometer-only mode follows within a degree; the fused
+    /// filter, reading the zeros as "not rotating", still lags by several degrees.
+    #[test]
+    fn accel_only_mode_follows_a_turning_camera_without_gyro() {
+        let cfg = AttitudeConfig::default();
+        let g0 = cfg.gravity_mps2;
+        let mut fused = AttitudeFilter::new(cfg.clone());
+        let mut accel_only = AttitudeFilter::new(cfg);
+        accel_only.set_gyro_available(false);
+        assert!(!accel_only.gyro_available());
+        let mut rng = Rng::new(3);
+        let mut truth = tilted_gravity(0.0);
+        for i in 0..=500u64 {
+            let t_s = i as f32 * 0.005;
+            truth = tilted_gravity(30.0 * t_s.min(1.0));
+            let noise = Vec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.05;
+            let s = ImuSample {
+                stamp_ns: i * 5_000_000,
+                accel_mps2: -g0 * truth + noise,
+                gyro_radps: Vec3::ZERO,
+            };
+            fused.update(&s);
+            accel_only.update(&s);
+        }
+        let err = |f: &AttitudeFilter| {
+            f.gravity_dir()
+                .expect("initialised")
+                .angle_between(truth)
+                .to_degrees()
+        };
+        assert!(err(&accel_only) < 1.0, "accel-only {}", err(&accel_only));
+        assert!(err(&fused) > 5.0, "fused {}", err(&fused));
+        // A gap longer than max_gap_ms: the accel-only estimate restarts from the measurement.
+        let level = tilted_gravity(0.0);
+        accel_only.update(&ImuSample {
+            stamp_ns: 10_000_000_000,
+            accel_mps2: -g0 * level,
+            gyro_radps: Vec3::ZERO,
+        });
+        let g = accel_only.gravity_dir().expect("initialised");
+        assert!(g.angle_between(level).to_degrees() < 0.01, "{g}");
+        accel_only.reset();
+        assert!(!accel_only.gyro_available(), "reset keeps the mode");
     }
 
     #[test]

@@ -76,6 +76,26 @@ pub enum Next {
     Idle,
 }
 
+/// Which inertial channels a source's [`ImuSample`]s carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ImuKind {
+    /// Accelerometer and gyroscope (D455, the synthetic camera, the camera input service).
+    #[default]
+    AccelGyro,
+    /// Accelerometer only (TUM RGB-D's Kinect): `gyro_radps` is zero and means nothing; the
+    /// attitude filter then runs in accelerometer-only mode.
+    AccelOnly,
+    /// The source delivers no IMU samples (frames are levelled by the plane fit).
+    Absent,
+}
+
+impl ImuKind {
+    /// Whether `gyro_radps` holds measurements.
+    pub fn has_gyro(self) -> bool {
+        self == Self::AccelGyro
+    }
+}
+
 /// Static facts about a source, known before the first frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SourceInfo {
@@ -85,6 +105,8 @@ pub struct SourceInfo {
     pub intrinsics: Intrinsics,
     /// Nominal frame rate in Hz (0 when unknown).
     pub fps: f32,
+    /// Which IMU channels the frames carry.
+    pub imu: ImuKind,
 }
 
 /// A stream of RGB-D + IMU frames.

@@ -8,13 +8,17 @@
 //!                      optional [color] intrinsics and [color_from_depth] extrinsic
 //! frames.csv           seq,capture_ns                       one row per frame, increasing
 //! imu.csv              stamp_ns,ax,ay,az,gx,gy,gz           m/s^2, rad/s, camera frame, increasing
+//!                      (or stamp_ns,ax,ay,az: an IMU without gyroscope, e.g. imported TUM RGB-D;
+//!                      no imu.csv: no IMU)
 //! color/NNNNNN.png     RGB8 (RGBA8 and gray8 accepted)      NNNNNN = seq, zero-padded to 6 digits
 //! depth/NNNNNN.png     16-bit grayscale, metres = value * depth_scale_m, 0 = no measurement
 //! truth/NNNNNN.png     (synthetic recordings) 8-bit labels, see `synthetic::class`
 //! truth.csv            (synthetic recordings) seq,nx,ny,nz,d_m,pitch_rad,roll_rad,height_m
 //! ```
 //!
-//! The IMU samples of frame k are those with `capture_ns[k-1] < stamp_ns <= capture_ns[k]` (for
+//! The header of imu.csv declares the channels ([`ImuKind`], reported in [`SourceInfo::imu`]):
+//! an accelerometer-only recording has no gyroscope columns rather than zeros that would read
+//! as "not rotating". The IMU samples of frame k are those with `capture_ns[k-1] < stamp_ns <= capture_ns[k]` (for
 //! the first frame: every sample up to its stamp). Floats are written in Rust's shortest
 //! round-trip form, so a recording replays bit for bit. Every missing, malformed or truncated file
 //! and every size mismatch is an [`IngestError`] naming the file; nothing here panics on bad data.
@@ -34,12 +38,16 @@ use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
 use super::synthetic::Truth;
-use super::{Extrinsics, Frame, ImuSample, IngestError, Intrinsics, Next, Source, SourceInfo};
+use super::{
+    Extrinsics, Frame, ImuKind, ImuSample, IngestError, Intrinsics, Next, Source, SourceInfo,
+};
 
 /// Header line of `frames.csv`.
 pub const FRAMES_HEADER: &str = "seq,capture_ns";
 /// Header line of `imu.csv`.
 pub const IMU_HEADER: &str = "stamp_ns,ax,ay,az,gx,gy,gz";
+/// Header line of `imu.csv` of an IMU without gyroscope.
+pub const IMU_ACCEL_HEADER: &str = "stamp_ns,ax,ay,az";
 /// Header line of `truth.csv`.
 pub const TRUTH_HEADER: &str = "seq,nx,ny,nz,d_m,pitch_rad,roll_rad,height_m";
 
@@ -164,24 +172,38 @@ pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IngestError 
 
 /// Read a CSV with a fixed header; returns (line number, fields) for each non-empty data row.
 fn read_csv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<String>)>, IngestError> {
+    read_csv_of(path, &[header]).map(|(_, rows)| rows)
+}
+
+/// Read a CSV whose header is one of `headers`; returns the index of the header found and
+/// (line number, fields) for each non-empty data row.
+fn read_csv_of(
+    path: &Path,
+    headers: &[&str],
+) -> Result<(usize, Vec<(usize, Vec<String>)>), IngestError> {
     let file = File::open(path).map_err(io_err(path))?;
     let mut rows = Vec::new();
-    let ncols = header.split(',').count();
-    let mut seen_header = false;
+    let mut found: Option<usize> = None;
+    let mut ncols = 0;
+    let mut header = "";
     for (i, line) in BufReader::new(file).lines().enumerate() {
         let line = line.map_err(io_err(path))?;
         let line = line.trim();
         if line.is_empty() {
             continue;
         }
-        if !seen_header {
-            if line.replace(' ', "") != header {
+        if found.is_none() {
+            let compact = line.replace(' ', "");
+            let Some(k) = headers.iter().position(|h| *h == compact) else {
+                let expected = headers.join("\" or \"");
                 return Err(fmt_err(
                     path,
-                    format!("line {}: header {line:?}, expected {header:?}", i + 1),
+                    format!("line {}: header {line:?}, expected \"{expected}\"", i + 1),
                 ));
-            }
-            seen_header = true;
+            };
+            found = Some(k);
+            header = headers[k];
+            ncols = header.split(',').count();
             continue;
         }
         let fields: Vec<String> = line.split(',').map(|f| f.trim().to_string()).collect();
@@ -197,13 +219,13 @@ fn read_csv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<String>)>, Inge
         }
         rows.push((i + 1, fields));
     }
-    if !seen_header {
+    let Some(k) = found else {
         return Err(fmt_err(
             path,
-            format!("empty file, expected header {header:?}"),
+            format!("empty file, expected header {:?}", headers[0]),
         ));
-    }
-    Ok(rows)
+    };
+    Ok((k, rows))
 }
 
 fn parse<T: std::str::FromStr>(
@@ -398,11 +420,22 @@ impl ReplaySource {
 
         let imu_path = dir.join("imu.csv");
         let mut imu: Vec<ImuSample> = Vec::new();
+        let mut imu_kind = ImuKind::Absent;
         if imu_path.exists() {
-            for (line, f) in read_csv(&imu_path, IMU_HEADER)? {
+            let (k, rows) = read_csv_of(&imu_path, &[IMU_HEADER, IMU_ACCEL_HEADER])?;
+            imu_kind = if k == 0 {
+                ImuKind::AccelGyro
+            } else {
+                ImuKind::AccelOnly
+            };
+            for (line, f) in rows {
                 let stamp_ns: u64 = parse(&imu_path, line, "stamp_ns", &f[0])?;
                 let mut v = [0f32; 6];
-                for (j, name) in ["ax", "ay", "az", "gx", "gy", "gz"].iter().enumerate() {
+                for (j, name) in ["ax", "ay", "az", "gx", "gy", "gz"]
+                    .iter()
+                    .enumerate()
+                    .take(f.len() - 1)
+                {
                     v[j] = parse_f32(&imu_path, line, name, &f[j + 1])?;
                 }
                 if imu.last().is_some_and(|p| p.stamp_ns >= stamp_ns) {
@@ -461,6 +494,7 @@ impl ReplaySource {
                 name: format!("replay:{}", dir.display()),
                 intrinsics,
                 fps: camera.fps,
+                imu: imu_kind,
             },
             dir: dir.to_path_buf(),
             camera,

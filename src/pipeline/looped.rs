@@ -10,7 +10,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::ingest::{Frame, IngestError, Next, Source, SourceInfo};
+use crate::ingest::{Frame, ImuKind, IngestError, Next, Source, SourceInfo};
 use crate::publish::services::monotonic_ns;
 
 /// Pre-rendered frames played in a loop.
@@ -42,6 +42,12 @@ impl LoopSource {
             name: format!("loop of {} frames", frames.len()),
             intrinsics: first.intrinsics,
             fps,
+            // Frames from a source with a gyroscope (the synthetic camera) or none at all.
+            imu: if frames.iter().all(|f| f.imu.is_empty()) {
+                ImuKind::Absent
+            } else {
+                ImuKind::AccelGyro
+            },
         };
         Ok(Self {
             virtual_start_ns: first.capture_ns,

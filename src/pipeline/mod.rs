@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cloud::{CloudError, GroundStage};
 use crate::config::{check_range, Config, ConfigError};
-use crate::ingest::{Frame, IngestError, Next, Source};
+use crate::ingest::{Frame, ImuKind, IngestError, Next, Source};
 use crate::nn::{Engine, NnError};
 use crate::publish::payload::fnv1a64;
 use crate::publish::{PublishError, Status};
@@ -343,13 +343,23 @@ impl Pipeline {
             }
         }
         let k = first.intrinsics;
-        let stage = match GroundStage::new(cfg.ground.clone(), cfg.attitude.clone(), k) {
+        let mut stage = match GroundStage::new(cfg.ground.clone(), cfg.attitude.clone(), k) {
             Ok(s) => s,
             Err(e) => {
                 abort(threads, &parts);
                 return Err(e.into());
             }
         };
+        let imu = source.info().imu;
+        if imu == ImuKind::AccelOnly {
+            log::info!(
+                "source {} has no gyroscope: levelling from the accelerometer alone \
+                 (attitude.accel_only_kp = {})",
+                source.info().name,
+                cfg.attitude.accel_only_kp
+            );
+        }
+        stage.set_imu_kind(imu);
         if let Err(e) = stages::cache_reference(&mut engine, reference) {
             abort(threads, &parts);
             return Err(e.into());

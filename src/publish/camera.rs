@@ -281,6 +281,7 @@ impl ShmSource {
                 name: format!("shm:{name}"),
                 intrinsics: Intrinsics::default(),
                 fps: 0.0,
+                imu: crate::ingest::ImuKind::AccelGyro,
             },
             timeout,
             name,

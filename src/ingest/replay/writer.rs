@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 
 use super::{
     fmt_err, frame_path, io_err, CameraToml, ExtrinsicsToml, IntrinsicsToml, FRAMES_HEADER,
-    IMU_HEADER, TRUTH_HEADER,
+    IMU_ACCEL_HEADER, IMU_HEADER, TRUTH_HEADER,
 };
 use crate::ingest::synthetic::{SyntheticCamera, SyntheticConfig, Truth};
-use crate::ingest::{Frame, IngestError, Next};
+use crate::ingest::{Frame, ImuKind, IngestError, Next};
 
 /// Writes frames (and optionally truth) in the replay format.
 pub struct ReplayWriter {
@@ -18,7 +18,8 @@ pub struct ReplayWriter {
     fps: f32,
     camera: Option<CameraToml>,
     frames_csv: BufWriter<File>,
-    imu_csv: BufWriter<File>,
+    imu: ImuKind,
+    imu_csv: Option<BufWriter<File>>,
     truth_csv: Option<BufWriter<File>>,
     last_imu_ns: Option<u64>,
     scratch: Vec<u8>,
@@ -100,6 +101,17 @@ impl ReplayWriter {
     /// overwritten). `fps` is the nominal rate written to camera.toml; `with_truth` adds truth.csv
     /// and the truth/ folder.
     pub fn create(dir: &Path, fps: f32, with_truth: bool) -> Result<Self, IngestError> {
+        Self::create_with_imu(dir, fps, with_truth, ImuKind::AccelGyro)
+    }
+
+    /// [`Self::create`] for an IMU with the channels `imu`: `AccelOnly` writes imu.csv without
+    /// gyroscope columns, `None` writes no imu.csv (frames must then carry no samples).
+    pub fn create_with_imu(
+        dir: &Path,
+        fps: f32,
+        with_truth: bool,
+        imu: ImuKind,
+    ) -> Result<Self, IngestError> {
         let cam = dir.join("camera.toml");
         if cam.exists() {
             return Err(fmt_err(
@@ -117,7 +129,12 @@ impl ReplayWriter {
         }
         Ok(Self {
             frames_csv: create_csv(&dir.join("frames.csv"), FRAMES_HEADER)?,
-            imu_csv: create_csv(&dir.join("imu.csv"), IMU_HEADER)?,
+            imu_csv: match imu {
+                ImuKind::AccelGyro => Some(create_csv(&dir.join("imu.csv"), IMU_HEADER)?),
+                ImuKind::AccelOnly => Some(create_csv(&dir.join("imu.csv"), IMU_ACCEL_HEADER)?),
+                ImuKind::Absent => None,
+            },
+            imu,
             truth_csv: if with_truth {
                 Some(create_csv(&dir.join("truth.csv"), TRUTH_HEADER)?)
             } else {
@@ -195,22 +212,42 @@ impl ReplayWriter {
             png::BitDepth::Sixteen,
             &self.scratch,
         )?;
-        let fp = self.dir.join("frames.csv");
-        writeln!(self.frames_csv, "{},{}", frame.seq, frame.capture_ns).map_err(io_err(&fp))?;
         let ip = self.dir.join("imu.csv");
+        let Some(imu_csv) = self.imu_csv.as_mut() else {
+            if !frame.imu.is_empty() {
+                return Err(fmt_err(
+                    &ip,
+                    format!(
+                        "frame {} carries IMU samples but the recording has no IMU",
+                        frame.seq
+                    ),
+                ));
+            }
+            return self.write_frame_row(frame);
+        };
         for s in &frame.imu {
             if self.last_imu_ns.is_some_and(|l| l >= s.stamp_ns) {
                 continue; // already written with an earlier frame
             }
             let (a, g) = (s.accel_mps2, s.gyro_radps);
-            writeln!(
-                self.imu_csv,
-                "{},{},{},{},{},{},{}",
-                s.stamp_ns, a.x, a.y, a.z, g.x, g.y, g.z
-            )
+            if self.imu == ImuKind::AccelOnly {
+                writeln!(imu_csv, "{},{},{},{}", s.stamp_ns, a.x, a.y, a.z)
+            } else {
+                writeln!(
+                    imu_csv,
+                    "{},{},{},{},{},{},{}",
+                    s.stamp_ns, a.x, a.y, a.z, g.x, g.y, g.z
+                )
+            }
             .map_err(io_err(&ip))?;
             self.last_imu_ns = Some(s.stamp_ns);
         }
+        self.write_frame_row(frame)
+    }
+
+    fn write_frame_row(&mut self, frame: &Frame) -> Result<(), IngestError> {
+        let fp = self.dir.join("frames.csv");
+        writeln!(self.frames_csv, "{},{}", frame.seq, frame.capture_ns).map_err(io_err(&fp))?;
         self.count += 1;
         Ok(())
     }
@@ -250,8 +287,10 @@ impl ReplayWriter {
     pub fn finish(mut self) -> Result<(), IngestError> {
         let fp = self.dir.join("frames.csv");
         self.frames_csv.flush().map_err(io_err(&fp))?;
-        let ip = self.dir.join("imu.csv");
-        self.imu_csv.flush().map_err(io_err(&ip))?;
+        if let Some(w) = self.imu_csv.as_mut() {
+            let ip = self.dir.join("imu.csv");
+            w.flush().map_err(io_err(&ip))?;
+        }
         if let Some(t) = self.truth_csv.as_mut() {
             let tp = self.dir.join("truth.csv");
             t.flush().map_err(io_err(&tp))?;

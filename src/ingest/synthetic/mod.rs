@@ -465,6 +465,7 @@ impl SyntheticCamera {
                 name: format!("synthetic seed={}", cfg.seed),
                 intrinsics,
                 fps: cfg.fps,
+                imu: super::ImuKind::AccelGyro,
             },
             renderer: Renderer::new(cfg.width, cfg.height),
             frame_period_ns: (1e9 / cfg.fps as f64).round() as u64,
