@@ -70,7 +70,8 @@ pub struct Args {
     pub repeat: u32,
 }
 
-fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
+/// Parse `N` comma-separated numbers (`--intrinsics 525,525,319.5,239.5`).
+pub fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != N {
         return Err(format!("expected {N} comma-separated numbers, got '{s}'"));

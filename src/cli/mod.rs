@@ -11,6 +11,7 @@ pub mod eval_real;
 pub mod eval_textures;
 pub mod fake_publisher;
 pub mod ground;
+pub mod import;
 pub mod logging;
 pub mod make_das;
 pub mod record;
@@ -47,6 +48,8 @@ pub enum Command {
     Ground(Box<ground::Args>),
     /// Record frames (today: the synthetic camera, with ground truth) in the replay format.
     Record(record::Args),
+    /// Import a TUM RGB-D sequence or a folder of colour / depth pairs into the replay format.
+    Import(import::Args),
     /// Write Perlin or Voronoi training collages (query, reference, label PNGs) from a texture folder.
     Collage(collage::Args),
     /// Print the generated C header of the shared-memory payloads, or write it to a file.
@@ -82,6 +85,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Convert(a) => convert::run(a),
         Command::Ground(a) => ground::run(*a),
         Command::Record(a) => record::run(a),
+        Command::Import(a) => import::run(a),
         Command::Collage(a) => collage::run(a),
         Command::CHeader(a) => c_header::run(a),
         Command::FakePublisher(a) => fake_publisher::run(a),

@@ -1,11 +1,14 @@
 //! The camera / IMU shim: the [`Frame`] type every stage reads, the [`Source`] trait, and the sources
-//! (recorded-directory replay, readers for real RGB-D frames, the synthetic camera).
+//! (recorded-directory replay, readers for real RGB-D frames, the synthetic camera), and the
+//! importers of other recording layouts (TUM RGB-D, color/depth folder pairs) into the replay
+//! format.
 //!
 //! Sources do not know who reads them. A source fills a caller-owned [`Frame`] so that buffers are
 //! reused frame after frame (no per-frame allocation in the steady state).
 
 pub mod attitude;
 pub mod frame;
+pub mod import;
 pub mod replay;
 pub mod rgbd;
 pub mod synthetic;
@@ -31,6 +34,16 @@ pub enum IngestError {
         /// The file.
         path: PathBuf,
         /// What is wrong, with the offending values.
+        reason: String,
+    },
+    /// A line of a text file cannot be parsed (importers: `rgb.txt:12: ...`).
+    #[error("{path}:{line}: {reason}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong, with the offending text.
         reason: String,
     },
     /// Color and depth (or a frame and its declared intrinsics) disagree in size.
