@@ -170,8 +170,11 @@ pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IngestError 
     }
 }
 
+/// (1-based line number, fields) of each non-empty data row of a CSV.
+type CsvRows = Vec<(usize, Vec<String>)>;
+
 /// Read a CSV with a fixed header; returns (line number, fields) for each non-empty data row.
-fn read_csv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<String>)>, IngestError> {
+fn read_csv(path: &Path, header: &str) -> Result<CsvRows, IngestError> {
     read_csv_of(path, &[header]).map(|(_, rows)| rows)
 }
 
@@ -180,7 +183,7 @@ fn read_csv(path: &Path, header: &str) -> Result<Vec<(usize, Vec<String>)>, Inge
 fn read_csv_of(
     path: &Path,
     headers: &[&str],
-) -> Result<(usize, Vec<(usize, Vec<String>)>), IngestError> {
+) -> Result<(usize, CsvRows), IngestError> {
     let file = File::open(path).map_err(io_err(path))?;
     let mut rows = Vec::new();
     let mut found: Option<usize> = None;
