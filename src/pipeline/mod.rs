@@ -27,6 +27,7 @@
 pub mod affinity;
 pub mod birdseye;
 pub mod failsafe;
+pub mod floor_reference;
 pub mod fusion;
 pub mod looped;
 mod publisher;

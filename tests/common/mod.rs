@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod scene;
+pub mod tum;
 
 use std::path::PathBuf;
 
