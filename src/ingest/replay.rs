@@ -180,10 +180,7 @@ fn read_csv(path: &Path, header: &str) -> Result<CsvRows, IngestError> {
 
 /// Read a CSV whose header is one of `headers`; returns the index of the header found and
 /// (line number, fields) for each non-empty data row.
-fn read_csv_of(
-    path: &Path,
-    headers: &[&str],
-) -> Result<(usize, CsvRows), IngestError> {
+fn read_csv_of(path: &Path, headers: &[&str]) -> Result<(usize, CsvRows), IngestError> {
     let file = File::open(path).map_err(io_err(path))?;
     let mut rows = Vec::new();
     let mut found: Option<usize> = None;
