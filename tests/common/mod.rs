@@ -3,6 +3,7 @@
 
 pub mod offline_fit;
 pub mod scene;
+pub mod tum;
 
 use std::path::PathBuf;
 
