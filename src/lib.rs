@@ -15,12 +15,16 @@
 //! * [`service`]: the systemd notification protocol; [`assets`]: the embedded default model and
 //!   reference.
 //! * [`publish`] / [`client`]: iceoryx2 payload types, the publishing side and the planner-side API.
+//! * [`camera_drivers`]: the driver side of the camera input service (SDK frame conversion, IMU
+//!   pairing, the publishing loop; OpenNI2 and RealSense bindings behind the `openni2` /
+//!   `realsense` features).
 //!
 //! Dependencies point downwards: `kernels` knows nothing of ours, `nn` uses `kernels` only, `cloud`
 //! and `nn` never import each other, and `client` depends only on the payload types.
 #![warn(missing_docs)]
 
 pub mod assets;
+pub mod camera_drivers;
 pub mod client;
 pub mod cloud;
 pub mod config;
