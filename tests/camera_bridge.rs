@@ -69,21 +69,20 @@ fn tum() -> Option<Frame> {
 
 /// A generated frame when there is no recorded one: gradients and a depth ramp with holes.
 fn pattern(w: u32, h: u32) -> Frame {
-    let mut f = Frame::default();
-    f.color = RgbImage::new(w, h);
-    for (i, p) in f.color.data.chunks_exact_mut(3).enumerate() {
+    let mut color = RgbImage::new(w, h);
+    for (i, p) in color.data.chunks_exact_mut(3).enumerate() {
         let (x, y) = (i as u32 % w, i as u32 / w);
         p.copy_from_slice(&[(x * 7) as u8, (y * 5) as u8, ((x + y) * 3) as u8]);
     }
-    f.depth = DepthImage::new(w, h, 0.001);
-    for (i, d) in f.depth.data.iter_mut().enumerate() {
+    let mut depth = DepthImage::new(w, h, 0.001);
+    for (i, d) in depth.data.iter_mut().enumerate() {
         *d = if i % 17 == 0 {
             0
         } else {
             400 + (i % 5000) as u16
         };
     }
-    f.intrinsics = Intrinsics {
+    let intrinsics = Intrinsics {
         fx: 200.0,
         fy: 201.0,
         cx: w as f32 / 2.0 - 0.5,
@@ -91,8 +90,13 @@ fn pattern(w: u32, h: u32) -> Frame {
         width: w,
         height: h,
     };
-    f.color_intrinsics = f.intrinsics;
-    f
+    Frame {
+        color,
+        depth,
+        intrinsics,
+        color_intrinsics: intrinsics,
+        ..Frame::default()
+    }
 }
 
 /// Interleaved pixels with `pad` bytes after each row: `(bytes, stride)`.
@@ -255,7 +259,7 @@ fn realsense_layouts_of_a_recorded_frame_equal_the_original() {
         coeffs: [0.0; 5],
     };
     let intrinsics = intrinsics_from_sdk(&k).unwrap();
-    let layouts: [(i32, Box<dyn Fn(&[u8]) -> Vec<u8>>, usize); 4] = [
+    let layouts: [(i32, PixelFn, usize); 4] = [
         (convert::rs2_format::RGB8, Box::new(|p| p.to_vec()), 3),
         (
             convert::rs2_format::BGR8,
@@ -289,6 +293,9 @@ fn realsense_layouts_of_a_recorded_frame_equal_the_original() {
         assert_eq!(frame, tum, "rs2_format {code}");
     }
 }
+
+/// One pixel of RGB8 in another layout.
+type PixelFn = Box<dyn Fn(&[u8]) -> Vec<u8>>;
 
 /// One frame as a fake SDK hands it out.
 struct RawFrame {
@@ -492,6 +499,22 @@ fn bad_frames_in_a_row_and_device_errors_end_the_loop() {
     let e = run_bridge(&mut gone, &writer, &cfg, &|| false).unwrap_err();
     assert!(matches!(e, BridgeError::Device(_)));
     assert!(e.to_string().contains("Device disconnected"), "{e}");
+    // A camera that goes silent (unplugged) ends the loop after `max_stall`.
+    struct Silent;
+    impl CameraDevice for Silent {
+        fn describe(&self) -> String {
+            "silent".into()
+        }
+        fn next_frame(&mut self, _: &mut Frame, _: Duration) -> Result<Poll, DeviceError> {
+            Ok(Poll::Timeout)
+        }
+    }
+    let quick = BridgeConfig {
+        max_stall: Duration::from_millis(30),
+        ..BridgeConfig::default()
+    };
+    let e = run_bridge(&mut Silent, &writer, &quick, &|| false).unwrap_err();
+    assert!(matches!(e, BridgeError::Stalled(_)), "{e}");
     // A stop request before the first call: nothing is asked of the device.
     let stats = run_bridge(&mut gone, &writer, &cfg, &|| true).expect("stopped");
     assert_eq!(stats.published + stats.bad_frames + stats.timeouts, 0);

@@ -4,9 +4,10 @@
 //!
 //! Failure policy: one bad frame (a conversion error, a frame that fails `Frame::validate`) is
 //! counted, logged (the first, then every 100th) and skipped; the loop goes on. Only
-//! [`BridgeConfig::max_consecutive_bad_frames`] bad frames in a row, a device error that is not
-//! about one frame (unplugged, SDK failure) or a publishing error end it with an error, so that
-//! systemd restarts the driver. A stop request (SIGINT / SIGTERM in the binaries) ends it cleanly
+//! [`BridgeConfig::max_consecutive_bad_frames`] bad frames in a row, no frame for
+//! [`BridgeConfig::max_stall`] (an unplugged camera often just goes silent), a device error that is
+//! not about one frame (SDK failure) or a publishing error end it with an error, so that systemd
+//! restarts the driver. A stop request (SIGINT / SIGTERM in the binaries) ends it cleanly
 //! within one `poll_timeout`.
 //!
 //! Per frame the loop allocates nothing once the frame buffers have their size: the device writes
@@ -89,6 +90,9 @@ pub struct BridgeConfig {
     pub report_interval: Duration,
     /// No frame for this long logs a warning (once per stall). Default 2 s.
     pub stall_warning: Duration,
+    /// No frame for this long ends the loop with [`BridgeError::Stalled`] (zero: never).
+    /// Default 10 s (a camera's first frames take 1-3 s after opening).
+    pub max_stall: Duration,
     /// Stop after this many published frames (0: run until stopped).
     pub max_frames: u64,
 }
@@ -100,6 +104,7 @@ impl Default for BridgeConfig {
             max_consecutive_bad_frames: 90,
             report_interval: Duration::from_secs(30),
             stall_warning: Duration::from_secs(2),
+            max_stall: Duration::from_secs(10),
             max_frames: 0,
         }
     }
@@ -130,6 +135,9 @@ pub enum BridgeError {
         /// The last one's error.
         last: String,
     },
+    /// No frame for too long.
+    #[error("camera: no frame for {0:.1?}")]
+    Stalled(Duration),
     /// Sending into the camera input service failed.
     #[error("publishing: {0}")]
     Publish(#[from] PublishError),
@@ -193,6 +201,9 @@ pub fn run_bridge(
                 now.duration_since(last_frame).as_secs_f32()
             );
             stalled = true;
+        }
+        if !cfg.max_stall.is_zero() && now.duration_since(last_frame) >= cfg.max_stall {
+            return Err(BridgeError::Stalled(now.duration_since(last_frame)));
         }
         if now >= next_report {
             let secs = cfg.report_interval.as_secs_f64().max(1e-3);

@@ -1,17 +1,20 @@
 //! What both camera driver binaries share: the publishing options (`--config`, `--prefix`,
 //! `--root`), the logger of `mosts`, SIGINT / SIGTERM handling, and the run of
-//! `mosts::camera_drivers::run_bridge` with its exit report. Included by each binary with
+//! `mosts::camera_drivers::run_bridge` with its exit report, and systemd's READY=1 / STOPPING=1
+//! (the units are `Type=notify`). Included by each binary with
 //! `#[path]` (this folder has no `main.rs`, so cargo builds no binary of its own from it).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::Context;
 use mosts::camera_drivers::{run_bridge, BridgeConfig, CameraDevice};
 use mosts::config::Config;
 use mosts::publish::camera::CameraWriter;
 use mosts::publish::PublishConfig;
+use mosts::service::Notifier;
 
 #[path = "../../cli/logging.rs"]
 pub mod logging;
@@ -36,6 +39,9 @@ pub struct PublishArgs {
     /// Bad frames in a row after which the driver exits with an error (systemd restarts it).
     #[arg(long, default_value_t = 90)]
     pub max_bad_frames: u32,
+    /// Seconds without a frame after which the driver exits with an error (0: never).
+    #[arg(long, default_value_t = 10.0)]
+    pub max_stall_s: f64,
 }
 
 impl PublishArgs {
@@ -86,9 +92,15 @@ pub fn publish(
         cfg.prefix,
         cfg.root_path
     );
+    // Under systemd (Type=notify): the camera streams and the service exists.
+    let mut notifier = Notifier::from_env();
+    if let Err(e) = notifier.ready() {
+        log::warn!("sd_notify READY: {e}");
+    }
     let bridge = BridgeConfig {
         max_frames: args.frames,
         max_consecutive_bad_frames: args.max_bad_frames.max(1),
+        max_stall: Duration::from_secs_f64(args.max_stall_s.clamp(0.0, 1e6)),
         ..BridgeConfig::default()
     };
     let result = run_bridge(&mut device, &writer, &bridge, &|| {
@@ -102,6 +114,7 @@ pub fn publish(
             stats.timeouts
         );
     }
+    let _ = notifier.stopping();
     // Release the SDK's handles (streams, device, SDK shutdown) before the service's node.
     drop(device);
     result?;

@@ -125,6 +125,14 @@ unsafe fn take_error(e: *mut ffi::rs2_error, what: &str) -> Option<DeviceError> 
     })
 }
 
+/// An error while handling one frame, as a per-frame error.
+fn per_frame(e: DeviceError) -> DeviceError {
+    match e {
+        DeviceError::Sdk { .. } => DeviceError::BadFrame(e.to_string()),
+        other => other,
+    }
+}
+
 /// Run one SDK call that reports through a trailing `rs2_error**`.
 fn call<T>(what: &str, f: impl FnOnce(*mut *mut ffi::rs2_error) -> T) -> Result<T, DeviceError> {
     let mut e: *mut ffi::rs2_error = ptr::null_mut();
@@ -742,14 +750,18 @@ impl CameraDevice for RealSenseCamera {
             let Some(f) = Self::wait(&self.queue, left)? else {
                 return Ok(Poll::Timeout);
             };
-            if f.is(ffi::RS2_EXTENSION_COMPOSITE_FRAME)? {
-                self.frameset(f, frame)?;
+            // An SDK call failing on one frame spoils that frame only: the next may be fine (a
+            // lost device shows as a stall, which the bridge turns into an exit).
+            if f.is(ffi::RS2_EXTENSION_COMPOSITE_FRAME)
+                .map_err(per_frame)?
+            {
+                self.frameset(f, frame).map_err(per_frame)?;
                 return Ok(Poll::Frame);
             }
-            match f.stream()? {
-                (s @ (ffi::RS2_STREAM_ACCEL | ffi::RS2_STREAM_GYRO), _) => self.motion(&f, s)?,
-                // A lone video frame (the syncer gave up on its partner): skip it.
-                _ => {}
+            // Lone video frames (the syncer gave up on a partner) are skipped.
+            let stream = f.stream().map_err(per_frame)?;
+            if let (s @ (ffi::RS2_STREAM_ACCEL | ffi::RS2_STREAM_GYRO), _) = stream {
+                self.motion(&f, s).map_err(per_frame)?;
             }
             if Instant::now() >= deadline {
                 return Ok(Poll::Timeout);
