@@ -2,7 +2,8 @@
 //! `mosts run --config /etc/mosts/mosts.toml` as `Type=notify` with a watchdog, keeps `/dev/shm`
 //! shared, and its `RuntimeDirectory=` is the `publish.root_path` that `deploy/install.sh` writes
 //! into that config (and that `deploy/mosts.tmpfiles` creates). `systemd-analyze verify` checks the
-//! unit where systemd is installed.
+//! unit where systemd is installed. The camera driver units (`deploy/mosts-camera-*.service`)
+//! start before the service, as its user, on its runtime directory and configuration.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -195,4 +196,63 @@ fn systemd_analyze_verify_accepts_the_unit() {
         out.status.success() && ours.is_empty(),
         "systemd-analyze verify: {stderr}"
     );
+}
+
+#[test]
+fn camera_units_start_before_the_service_as_its_user_on_its_root() {
+    let service = unit();
+    for driver in ["realsense", "openni2"] {
+        let name = format!("mosts-camera-{driver}.service");
+        let text = std::fs::read_to_string(deploy(&name)).expect("read camera unit");
+        let u = unit_keys(&text);
+        assert_eq!(one(&u, "Unit.Before"), "mosts.service", "{name}");
+        assert_eq!(one(&u, "Service.Type"), "notify", "{name}");
+        assert_eq!(
+            one(&u, "Service.ExecStart"),
+            format!("/usr/local/bin/mosts-camera-{driver} --config /etc/mosts/mosts.toml"),
+            "{name}: the service's config, so prefix, root and queues agree"
+        );
+        for key in [
+            "Service.User",
+            "Service.Group",
+            "Service.RuntimeDirectory",
+            "Service.RuntimeDirectoryPreserve",
+            "Service.RemoveIPC",
+        ] {
+            assert_eq!(one(&u, key), one(&service, key), "{name}: {key}");
+        }
+        assert_eq!(one(&u, "Install.WantedBy"), "multi-user.target");
+        // /dev/shm shared with the service and planners.
+        assert!(!u.contains_key("Service.PrivateIPC") && !u.contains_key("Service.PrivateDevices"));
+        assert_eq!(one(&u, "Service.ReadWritePaths"), "/dev/shm");
+
+        if Command::new("systemd-analyze")
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+        {
+            // verify wants ExecStart's binary to exist; the driver is built only with its
+            // feature, so any built binary stands in.
+            let dir = tempfile::tempdir().expect("tempdir");
+            let text = text.replace(
+                &format!("/usr/local/bin/mosts-camera-{driver}"),
+                env!("CARGO_BIN_EXE_mosts"),
+            );
+            let path = dir.path().join(&name);
+            std::fs::write(&path, text).expect("write unit");
+            let out = Command::new("systemd-analyze")
+                .arg("verify")
+                .arg(&path)
+                .output()
+                .expect("systemd-analyze runs");
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            let ours: Vec<&str> = stderr.lines().filter(|l| l.contains(&name)).collect();
+            assert!(
+                out.status.success() && ours.is_empty(),
+                "systemd-analyze verify {name}: {stderr}"
+            );
+        } else {
+            println!("SKIP systemd-analyze verify of {name}: not installed");
+        }
+    }
 }
