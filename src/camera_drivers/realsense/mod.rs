@@ -307,21 +307,22 @@ impl FrameRef {
         )?)
     }
 
-    /// The frames of a composite frame (frameset), each an owned reference.
-    fn embedded(&self) -> Result<Vec<FrameRef>, DeviceError> {
+    /// The number of frames in a composite frame (frameset).
+    fn embedded_count(&self) -> Result<c_int, DeviceError> {
         // SAFETY: the frame is a live composite frame (checked by the caller).
-        let n = call("rs2_embedded_frames_count", |e| unsafe {
+        call("rs2_embedded_frames_count", |e| unsafe {
             ffi::rs2_embedded_frames_count(self.ptr(), e)
-        })?;
-        (0..n)
-            .map(|i| {
-                // SAFETY: `i` is within the count; the result is a new reference we release.
-                created("rs2_extract_frame", |e| unsafe {
-                    ffi::rs2_extract_frame(self.ptr(), i, e)
-                })
-                .map(FrameRef)
-            })
-            .collect()
+        })
+    }
+
+    /// Frame `i` of a composite frame, an owned reference.
+    fn embedded(&self, i: c_int) -> Result<FrameRef, DeviceError> {
+        // SAFETY: the frame is a live composite frame and `i` is below its count; the result is
+        // a new reference that `FrameRef` releases.
+        created("rs2_extract_frame", |e| unsafe {
+            ffi::rs2_extract_frame(self.ptr(), i, e)
+        })
+        .map(FrameRef)
     }
 }
 
@@ -701,9 +702,10 @@ impl RealSenseCamera {
                 "align output is not a frameset".into(),
             ));
         }
-        let frames = aligned.embedded()?;
+        // No collection: frames are looked at one by one (nothing allocated per frame here).
         let (mut depth, mut color) = (None, None);
-        for f in &frames {
+        for i in 0..aligned.embedded_count()? {
+            let f = aligned.embedded(i)?;
             match f.stream()? {
                 (ffi::RS2_STREAM_DEPTH, _) => depth = Some(f),
                 (ffi::RS2_STREAM_COLOR, format) => color = Some((f, format)),
