@@ -64,6 +64,30 @@ fn format_err(path: &Path, reason: impl Into<String>) -> IngestError {
 }
 
 /// Intrinsics of a `width` x `height` image from pinhole parameters, validated.
+/// Read one colour/depth pair; every depth image of an import must have the size of the first
+/// (`first_size`, set by the first call).
+fn read_frame(
+    color: &Path,
+    depth: &Path,
+    format: crate::ingest::rgbd::DepthFormat,
+    [fx, fy, cx, cy]: [f32; 4],
+    first_size: &mut Option<(u32, u32)>,
+) -> Result<crate::ingest::Frame, IngestError> {
+    let frame = crate::ingest::rgbd::read_pair(color, depth, format, fx, fy, cx, cy)?;
+    let size = (frame.depth.width, frame.depth.height);
+    let want = *first_size.get_or_insert(size);
+    if size != want {
+        return Err(IngestError::SizeMismatch {
+            what: format!("{} vs the first depth image", depth.display()),
+            expected_w: want.0,
+            expected_h: want.1,
+            got_w: size.0,
+            got_h: size.1,
+        });
+    }
+    Ok(frame)
+}
+
 fn intrinsics(p: PinholePx, width: u32, height: u32) -> Result<Intrinsics, IngestError> {
     let k = Intrinsics {
         fx: p[0],

@@ -8,9 +8,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::{format_err, intrinsics, ImportReport, PinholePx, Staging};
+use super::{format_err, intrinsics, read_frame, ImportReport, PinholePx, Staging};
 use crate::ingest::replay::ReplayWriter;
-use crate::ingest::rgbd::{read_pair, DepthFormat};
+use crate::ingest::rgbd::DepthFormat;
 use crate::ingest::{ImuKind, IngestError};
 
 /// Options of [`import`].
@@ -106,7 +106,6 @@ pub fn import(dir: &Path, out: &Path, opts: &PairsOptions) -> Result<ImportRepor
     let staging = Staging::new(out, opts.force)?;
     let mut writer =
         ReplayWriter::create_with_imu(staging.dir(), opts.fps, false, ImuKind::Absent)?;
-    let [fx, fy, cx, cy] = opts.intrinsics;
     let format = DepthFormat::Raw {
         scale_m: opts.depth_scale_m,
     };
@@ -126,18 +125,7 @@ pub fn import(dir: &Path, out: &Path, opts: &PairsOptions) -> Result<ImportRepor
     let mut first_size = None;
     for (seq, stem) in stems.into_iter().enumerate() {
         let (cp, dp) = (&color[stem], &depth[stem]);
-        let mut frame = read_pair(cp, dp, format, fx, fy, cx, cy)?;
-        let size = (frame.depth.width, frame.depth.height);
-        let want = *first_size.get_or_insert(size);
-        if size != want {
-            return Err(IngestError::SizeMismatch {
-                what: format!("{} vs the first depth image", dp.display()),
-                expected_w: want.0,
-                expected_h: want.1,
-                got_w: size.0,
-                got_h: size.1,
-            });
-        }
+        let mut frame = read_frame(cp, dp, format, opts.intrinsics, &mut first_size)?;
         frame.seq = seq as u64;
         frame.capture_ns = (seq as f64 * period_s * 1e9).round() as u64;
         report.intrinsics = frame.intrinsics;

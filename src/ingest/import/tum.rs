@@ -40,9 +40,9 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 
-use super::{format_err, intrinsics, ImportReport, PinholePx, Staging};
+use super::{format_err, intrinsics, read_frame, ImportReport, PinholePx, Staging};
 use crate::ingest::replay::ReplayWriter;
-use crate::ingest::rgbd::{read_pair, DepthFormat};
+use crate::ingest::rgbd::DepthFormat;
 use crate::ingest::{ImuKind, ImuSample, IngestError};
 
 /// Colour and depth stamps further apart than this are not paired, ns (TUM's `associate.py`
@@ -306,19 +306,7 @@ pub fn import(dir: &Path, out: &Path, opts: &TumOptions) -> Result<ImportReport,
     let mut first_size = None;
     for (seq, &(i, j)) in pairs.iter().enumerate() {
         let (cp, dp) = (&color[i].1, &depth[j].1);
-        let [fx, fy, cx, cy] = pinhole;
-        let mut frame = read_pair(cp, dp, DepthFormat::Tum, fx, fy, cx, cy)?;
-        let size = (frame.depth.width, frame.depth.height);
-        let want = *first_size.get_or_insert(size);
-        if size != want {
-            return Err(IngestError::SizeMismatch {
-                what: format!("{} vs the first depth image", dp.display()),
-                expected_w: want.0,
-                expected_h: want.1,
-                got_w: size.0,
-                got_h: size.1,
-            });
-        }
+        let mut frame = read_frame(cp, dp, DepthFormat::Tum, pinhole, &mut first_size)?;
         frame.seq = seq as u64;
         frame.capture_ns = depth_ns[j];
         while let Some(s) = imu.get(imu_pos).filter(|s| s.stamp_ns <= frame.capture_ns) {
