@@ -7,7 +7,6 @@
 mod common;
 
 use common::offline_fit::{ground_mask, iou, reference_fit, repitch, repitch_rotation};
-use glam::Vec3;
 use mosts::cloud::{GroundConfig, GroundOutput, GroundStage, GroundStatus, Plane};
 use mosts::ingest::attitude::AttitudeConfig;
 use mosts::ingest::rgbd::{open3d_samples, read_pair};
@@ -200,5 +199,4 @@ fn the_offline_fit_recovers_a_known_plane() {
         p.d,
         truth.floor_d_m
     );
-    let _ = Vec3::ZERO;
 }

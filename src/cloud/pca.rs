@@ -154,10 +154,16 @@ impl Band {
         }
     }
 
+    /// Half-width of the band at the point (x, y, z), metres.
+    #[inline]
+    pub fn half_width(&self, x: f32, y: f32, z: f32) -> f32 {
+        self.base_m + self.per_m2 * (x * x + y * y + z * z)
+    }
+
     /// The inlier weight of a point at height `h` above the plane: 0 outside the band.
     #[inline]
     fn weight(&self, h: f32, x: f32, y: f32, z: f32) -> f64 {
-        let half = self.base_m + self.per_m2 * (x * x + y * y + z * z);
+        let half = self.half_width(x, y, z);
         if h.abs() >= half {
             0.0
         } else if self.robust {

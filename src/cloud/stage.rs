@@ -558,7 +558,8 @@ impl GroundStage {
                     .pca
                     .refine_band(&self.near_points, start, band, cfg.point_refine_rounds)
                     .map(|(q, n)| (q.rotated(to_pts.transpose()), n));
-                let tilt = if status.contains(GroundStatus::RELEVELLED) || gravity_aligned {
+                // After a refit the frame is levelled by a plane: the IMU limit holds.
+                let tilt = if status.contains(GroundStatus::RELEVELLED) {
                     cfg.max_tilt_imu_deg
                 } else {
                     tilt
@@ -768,7 +769,7 @@ fn select_near(pts: &Points, plane: &Plane, band: Band, factor: f32, out: &mut P
     let n = plane.normal;
     for ((&x, &y), &z) in pts.x.iter().zip(&pts.y).zip(&pts.z) {
         let h = n.x * x + n.y * y + n.z * z + plane.d;
-        if h.abs() < factor * (band.base_m + band.per_m2 * (x * x + y * y + z * z)) {
+        if h.abs() < factor * band.half_width(x, y, z) {
             out.push(Vec3::new(x, y, z));
         }
     }

@@ -59,8 +59,8 @@ fn smallest_eigenvector(mut a: [[f64; 3]; 3]) -> DVec3 {
                 continue;
             }
             let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+            // signum(0.0) is 1.0: a zero theta rotates by 45 degrees, as it must.
             let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-            let t = if theta == 0.0 { 1.0 } else { t };
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             for row in a.iter_mut() {
