@@ -91,8 +91,8 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, IngestError> {
     })
 }
 
-fn decode(path: &Path) -> Result<image::DynamicImage, IngestError> {
-    let bytes = read_bytes(path)?;
+/// Decode an image by its content; `path` names it in errors.
+fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage, IngestError> {
     image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| format_err(path, e.to_string()))?
@@ -102,7 +102,13 @@ fn decode(path: &Path) -> Result<image::DynamicImage, IngestError> {
 
 /// Read a color image (PNG, JPEG, PPM) as RGB8.
 pub fn read_color(path: &Path) -> Result<RgbImage, IngestError> {
-    let img = decode(path)?.to_rgb8();
+    color_from_bytes(&read_bytes(path)?, path)
+}
+
+/// Decode a color image (PNG, JPEG, PPM, told apart by content) held in memory as RGB8; `path`
+/// names its origin in errors.
+pub fn color_from_bytes(bytes: &[u8], path: &Path) -> Result<RgbImage, IngestError> {
+    let img = decode(bytes, path)?.to_rgb8();
     let (w, h) = img.dimensions();
     Ok(RgbImage {
         width: w,
@@ -113,6 +119,15 @@ pub fn read_color(path: &Path) -> Result<RgbImage, IngestError> {
 
 /// Read a depth image in `format`.
 pub fn read_depth(path: &Path, format: DepthFormat) -> Result<DepthImage, IngestError> {
+    depth_from_bytes(&read_bytes(path)?, format, path)
+}
+
+/// Decode a depth image in `format` held in memory; `path` names its origin in errors.
+pub fn depth_from_bytes(
+    bytes: &[u8],
+    format: DepthFormat,
+    path: &Path,
+) -> Result<DepthImage, IngestError> {
     let scale_m = format.scale_m();
     if !(scale_m.is_finite() && scale_m > 0.0) {
         return Err(IngestError::Intrinsics(format!(
@@ -120,9 +135,9 @@ pub fn read_depth(path: &Path, format: DepthFormat) -> Result<DepthImage, Ingest
         )));
     }
     let (width, height, mut data) = if format == DepthFormat::Nyu {
-        read_pgm16_le(path)?
+        read_pgm16_le(bytes, path)?
     } else {
-        match decode(path)? {
+        match decode(bytes, path)? {
             image::DynamicImage::ImageLuma16(img) => {
                 let (w, h) = img.dimensions();
                 (w, h, img.into_raw())
@@ -165,8 +180,7 @@ pub fn read_depth(path: &Path, format: DepthFormat) -> Result<DepthImage, Ingest
 }
 
 /// A binary 16-bit PGM (P5, maxval > 255) with LITTLE-endian samples (NYU's raw dumps).
-fn read_pgm16_le(path: &Path) -> Result<(u32, u32, Vec<u16>), IngestError> {
-    let bytes = read_bytes(path)?;
+fn read_pgm16_le(bytes: &[u8], path: &Path) -> Result<(u32, u32, Vec<u16>), IngestError> {
     let mut pos = 0usize;
     let mut fields = [0u64; 3];
     let magic = bytes.get(..2).unwrap_or(&[]);

@@ -306,79 +306,85 @@ impl ShmSource {
             reason,
         }
     }
+}
 
-    /// Check a received frame and copy it into `frame`. `Err(reason)` for a malformed one.
-    fn copy_into(h: &CameraFrameHeader, payload: &[u8], frame: &mut Frame) -> Result<(), String> {
-        if h.header.layout_version != layout::LAYOUT_VERSION {
-            return Err(format!("layout version {}", h.header.layout_version));
-        }
-        let (cw, ch, dw, dh) = (h.color_width, h.color_height, h.depth_width, h.depth_height);
-        if cw == 0
-            || ch == 0
-            || dw == 0
-            || dh == 0
-            || cw > layout::MAX_IMAGE_WIDTH
-            || dw > layout::MAX_IMAGE_WIDTH
-            || ch > layout::MAX_IMAGE_HEIGHT
-            || dh > layout::MAX_IMAGE_HEIGHT
-        {
-            return Err(format!("sizes color {cw}x{ch} depth {dw}x{dh}"));
-        }
-        let off = h.depth_offset as usize;
-        let color_len = cw as usize * ch as usize * 3;
-        let depth_len = dw as usize * dh as usize;
-        if off < color_len || !off.is_multiple_of(8) || payload.len() != off + depth_len * 2 {
-            return Err(format!(
-                "payload {} bytes, depth offset {off}, color {cw}x{ch}, depth {dw}x{dh}",
-                payload.len()
-            ));
-        }
-        if h.imu_count as usize > h.imu.len() {
-            return Err(format!("imu_count {}", h.imu_count));
-        }
-        frame.seq = h.header.source_frame_id;
-        frame.capture_ns = h.header.capture_ns;
-        frame.color.reshape(cw, ch);
-        frame.color.data.copy_from_slice(&payload[..color_len]);
-        frame.depth.reshape(dw, dh);
-        match bytes_as_u16(&payload[off..]) {
-            Some(depth) => frame.depth.data.copy_from_slice(depth),
-            None => {
-                for (d, b) in frame
-                    .depth
-                    .data
-                    .iter_mut()
-                    .zip(payload[off..].chunks_exact(2))
-                {
-                    *d = u16::from_ne_bytes([b[0], b[1]]);
-                }
+/// Check a camera input sample (its header's sizes and depth offset against the payload length,
+/// the layout version, the IMU count, then the whole frame with [`Frame::validate`]) and copy it
+/// into `frame`. `Err(reason)` for a malformed one; `frame` is then unspecified.
+pub fn frame_from_sample(
+    h: &CameraFrameHeader,
+    payload: &[u8],
+    frame: &mut Frame,
+) -> Result<(), String> {
+    if h.header.layout_version != layout::LAYOUT_VERSION {
+        return Err(format!("layout version {}", h.header.layout_version));
+    }
+    let (cw, ch, dw, dh) = (h.color_width, h.color_height, h.depth_width, h.depth_height);
+    if cw == 0
+        || ch == 0
+        || dw == 0
+        || dh == 0
+        || cw > layout::MAX_IMAGE_WIDTH
+        || dw > layout::MAX_IMAGE_WIDTH
+        || ch > layout::MAX_IMAGE_HEIGHT
+        || dh > layout::MAX_IMAGE_HEIGHT
+    {
+        return Err(format!("sizes color {cw}x{ch} depth {dw}x{dh}"));
+    }
+    let off = h.depth_offset as usize;
+    let color_len = cw as usize * ch as usize * 3;
+    let depth_len = dw as usize * dh as usize;
+    if off < color_len || !off.is_multiple_of(8) || payload.len() != off + depth_len * 2 {
+        return Err(format!(
+            "payload {} bytes, depth offset {off}, color {cw}x{ch}, depth {dw}x{dh}",
+            payload.len()
+        ));
+    }
+    if h.imu_count as usize > h.imu.len() {
+        return Err(format!("imu_count {}", h.imu_count));
+    }
+    frame.seq = h.header.source_frame_id;
+    frame.capture_ns = h.header.capture_ns;
+    frame.color.reshape(cw, ch);
+    frame.color.data.copy_from_slice(&payload[..color_len]);
+    frame.depth.reshape(dw, dh);
+    match bytes_as_u16(&payload[off..]) {
+        Some(depth) => frame.depth.data.copy_from_slice(depth),
+        None => {
+            for (d, b) in frame
+                .depth
+                .data
+                .iter_mut()
+                .zip(payload[off..].chunks_exact(2))
+            {
+                *d = u16::from_ne_bytes([b[0], b[1]]);
             }
         }
-        frame.depth.scale_m = h.depth_scale_m;
-        let k = |v: [f32; 4], w, hh| Intrinsics {
-            fx: v[0],
-            fy: v[1],
-            cx: v[2],
-            cy: v[3],
-            width: w,
-            height: hh,
-        };
-        frame.intrinsics = k(h.depth_intrinsics, dw, dh);
-        frame.color_intrinsics = k(h.color_intrinsics, cw, ch);
-        frame.color_from_depth = Extrinsics {
-            rotation: Mat3::from_cols_array(&h.color_from_depth_rotation).transpose(),
-            translation_m: Vec3::from_array(h.color_from_depth_translation_m),
-        };
-        frame.imu.clear();
-        frame
-            .imu
-            .extend(h.imu[..h.imu_count as usize].iter().map(|s| ImuSample {
-                stamp_ns: s.stamp_ns,
-                accel_mps2: Vec3::from_array(s.accel_mps2),
-                gyro_radps: Vec3::from_array(s.gyro_radps),
-            }));
-        frame.validate().map_err(|e| e.to_string())
     }
+    frame.depth.scale_m = h.depth_scale_m;
+    let k = |v: [f32; 4], w, hh| Intrinsics {
+        fx: v[0],
+        fy: v[1],
+        cx: v[2],
+        cy: v[3],
+        width: w,
+        height: hh,
+    };
+    frame.intrinsics = k(h.depth_intrinsics, dw, dh);
+    frame.color_intrinsics = k(h.color_intrinsics, cw, ch);
+    frame.color_from_depth = Extrinsics {
+        rotation: Mat3::from_cols_array(&h.color_from_depth_rotation).transpose(),
+        translation_m: Vec3::from_array(h.color_from_depth_translation_m),
+    };
+    frame.imu.clear();
+    frame
+        .imu
+        .extend(h.imu[..h.imu_count as usize].iter().map(|s| ImuSample {
+            stamp_ns: s.stamp_ns,
+            accel_mps2: Vec3::from_array(s.accel_mps2),
+            gyro_radps: Vec3::from_array(s.gyro_radps),
+        }));
+    frame.validate().map_err(|e| e.to_string())
 }
 
 impl Source for ShmSource {
@@ -399,7 +405,7 @@ impl Source for ShmSource {
                 }
             }
             if let Some(sample) = newest {
-                match Self::copy_into(sample.user_header(), sample.payload(), frame) {
+                match frame_from_sample(sample.user_header(), sample.payload(), frame) {
                     Ok(()) => {
                         self.info.intrinsics = frame.intrinsics;
                         return Ok(Next::Frame);

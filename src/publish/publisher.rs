@@ -469,13 +469,7 @@ impl Publisher {
             .map_err(PublishError::ipc(&self.reference_name, "receive"))?
         {
             let h = *sample.user_header();
-            let ok = h.header.layout_version == layout::LAYOUT_VERSION
-                && h.width > 0
-                && h.height > 0
-                && h.width <= layout::MAX_IMAGE_WIDTH
-                && h.height <= layout::MAX_IMAGE_HEIGHT
-                && sample.payload().len() == h.width as usize * h.height as usize * 3;
-            if ok {
+            if reference_sample_ok(&h, sample.payload().len()) {
                 // Dropping the previous one returns it to the sender's pool.
                 newest = Some(ReceivedReference { sample });
             } else {
@@ -521,6 +515,17 @@ impl Publisher {
     pub fn rejected_references(&self) -> u64 {
         self.rejected_references.get()
     }
+}
+
+/// Whether a reference image sample a planner sent is well formed: the current layout version, a
+/// size within the published limits and a payload of exactly `width * height * 3` RGB8 bytes.
+pub fn reference_sample_ok(h: &ReferenceHeader, payload_len: usize) -> bool {
+    h.header.layout_version == layout::LAYOUT_VERSION
+        && h.width > 0
+        && h.height > 0
+        && h.width <= layout::MAX_IMAGE_WIDTH
+        && h.height <= layout::MAX_IMAGE_HEIGHT
+        && payload_len == h.width as usize * h.height as usize * 3
 }
 
 /// Loan `len` elements from `out` with `header`; the loan notifies `events` on send.
