@@ -10,8 +10,13 @@
 //! the 60 cm wide corridor over the next metre straight ahead is `free` (no occupied cell and at
 //! least `--min-observed` of it observed), `blocked` (at the nearest occupied cell) or `unknown`.
 //!
+//! On exit it prints `summary frames N lost M`: M counts the traversability grids it never saw (gaps
+//! in the published sequence numbers: a planner slower than the camera loses the oldest queued
+//! grids on its own side; the publisher never waits for it). `--sleep-ms` makes it such a slow
+//! planner (it sleeps after each grid; `deploy/soak.sh` runs one).
+//!
 //! Run: `cargo run --release --example planner -- --frames 10` next to a running `mosts run` (or
-//! `mosts fake-publisher`). Exits 0 after `--frames` frames, or on Ctrl-C.
+//! `mosts fake-publisher`). Exits 0 after `--frames` frames, or on Ctrl-C / SIGTERM.
 
 use std::time::Duration;
 
@@ -27,6 +32,7 @@ struct Args {
     root: String,
     min_observed: f32,
     timeout_s: f64,
+    sleep: Duration,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -36,6 +42,7 @@ fn parse_args() -> Result<Args, String> {
         root: "/tmp/mosts-iceoryx2".into(),
         min_observed: 0.5,
         timeout_s: 0.0,
+        sleep: Duration::ZERO,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -52,10 +59,16 @@ fn parse_args() -> Result<Args, String> {
             "--timeout-s" => {
                 a.timeout_s = value()?.parse().map_err(|e| format!("--timeout-s: {e}"))?
             }
+            "--sleep-ms" => {
+                a.sleep =
+                    Duration::from_millis(value()?.parse().map_err(|e| format!("--sleep-ms: {e}"))?)
+            }
             "-h" | "--help" => {
                 println!(
-                    "planner [--frames N] [--prefix P] [--root DIR] [--min-observed F] [--timeout-s S]\n\
-                     --timeout-s: exit 1 when no frame arrives for S seconds (0: wait forever)"
+                    "planner [--frames N] [--prefix P] [--root DIR] [--min-observed F] [--timeout-s S] \
+                     [--sleep-ms MS]\n\
+                     --timeout-s: exit 1 when no frame arrives for S seconds (0: wait forever)\n\
+                     --sleep-ms: sleep MS after each grid (a slow planner)"
                 );
                 std::process::exit(0);
             }
@@ -92,15 +105,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let client = Client::open(&cfg)?;
     let mut obstacles = None;
     let mut seen = 0u64;
+    let mut lost = 0u64;
+    let mut last_seq: Option<u64> = None;
     let mut idle = Duration::ZERO;
     let step = Duration::from_millis(200);
-    while args.frames == 0 || seen < args.frames {
+    'frames: while args.frames == 0 || seen < args.frames {
         match client.wait(step)? {
             Wait::Interrupted => break,
             Wait::Timeout => {
                 idle += step;
                 if args.timeout_s > 0.0 && idle.as_secs_f64() >= args.timeout_s {
                     eprintln!("no frame for {} s", args.timeout_s);
+                    println!("summary frames {seen} lost {lost}");
                     std::process::exit(1);
                 }
                 continue;
@@ -119,6 +135,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         while client.status.receive()?.is_some() {}
         while let Some(trav) = client.traversability_grid.receive()? {
             let h = trav.header().header;
+            // A publisher restart starts its sequence again at 0: count gaps within one run only.
+            if let Some(prev) = last_seq.filter(|&p| h.sequence > p) {
+                lost += h.sequence - prev - 1;
+            }
+            last_seq = Some(h.sequence);
             // The obstacle grid of a frame is published before its traversability grid, but it may
             // still be queued: catch up when the held one is older, and overlay only a grid of the
             // same frame (a planner must not mix maps of different poses).
@@ -164,7 +185,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             if args.frames != 0 && seen >= args.frames {
                 break;
             }
+            if !args.sleep.is_zero() {
+                drop(trav);
+                std::thread::sleep(args.sleep);
+                // A slow planner always finds a backlog here and never returns to `wait`.
+                if Client::stop_requested() {
+                    break 'frames;
+                }
+            }
         }
     }
+    println!("summary frames {seen} lost {lost}");
     Ok(())
 }

@@ -157,8 +157,17 @@ fn planner_reports_distance_and_corridor() {
         "planner failed: {}\n{text}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 25, "{text}");
+    let mut lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 26, "{text}");
+    // The summary counts the gaps in the sequence numbers it printed (a planner that keeps up has
+    // none; one descheduled for longer than its queue lasts on a loaded machine may have some).
+    let summary = lines.pop().unwrap_or_default();
+    let seqs: Vec<u64> = lines
+        .iter()
+        .map(|l| field(l, "seq").parse().expect("seq"))
+        .collect();
+    let gaps: u64 = seqs.windows(2).map(|w| w[1].saturating_sub(w[0] + 1)).sum();
+    assert_eq!(summary, format!("summary frames 25 lost {gaps}"), "{text}");
     let mut last_seq = 0;
     let (mut blocked, mut free) = (0, 0);
     for line in lines {

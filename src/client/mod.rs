@@ -498,6 +498,13 @@ impl Client {
             || self.status.has_samples()?)
     }
 
+    /// Whether SIGINT or SIGTERM arrived since the last call (or the last [`Client::wait`] that
+    /// returned [`Wait::Interrupted`]). iceoryx2 catches both signals, so a planner that works for
+    /// long between waits (or drains a backlog without waiting) checks this to stop on time.
+    pub fn stop_requested() -> bool {
+        iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+    }
+
     /// Block until a sample is waiting on any subscriber, `timeout` passes, or SIGINT/SIGTERM
     /// arrives. Sleeps on the event service through a `WaitSet` (no busy polling). Returns at once
     /// when samples are already queued.
