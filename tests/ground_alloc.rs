@@ -1,6 +1,7 @@
 //! The ground-plane stage allocates nothing per frame after warm-up: a counting global allocator
-//! over many frames (synthetic rooms with IMU, a table scene that triggers the lowest-plane search,
-//! an all-zero depth frame, the prior path, log-odds fusion).
+//! over many frames (synthetic rooms with IMU, the same rooms seen from a camera pitched 25 degrees
+//! without IMU samples (re-levelling and the point refinement), a table scene that triggers the
+//! lowest-plane search, an all-zero depth frame, the prior path, log-odds fusion).
 
 mod common;
 
@@ -13,7 +14,7 @@ use common::scene::{cluttered, d455_848, Aabb, Scene};
 use mosts::cloud::{GroundConfig, GroundOutput, GroundStage, GroundStatus};
 use mosts::ingest::attitude::AttitudeConfig;
 use mosts::ingest::synthetic::{SyntheticCamera, SyntheticConfig, Truth};
-use mosts::ingest::Frame;
+use mosts::ingest::{Frame, ImuKind};
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -52,7 +53,6 @@ fn steady_state_allocates_nothing() {
     }
     t.seq = 999;
     seq.push(t);
-
     for fusion in [false, true] {
         let mut cfg = GroundConfig::default();
         cfg.grid.fusion = fusion;
@@ -78,4 +78,46 @@ fn steady_state_allocates_nothing() {
             "{flags}"
         );
     }
+}
+
+#[test]
+fn no_imu_relevelling_allocates_nothing() {
+    // A source without IMU (a new stage, as the pipeline builds for it) and a camera pitched 25
+    // degrees: the first plane is tilted, so the stage re-levels and refines on points.
+    let mut pitched = SyntheticCamera::new(&SyntheticConfig {
+        seed: 5,
+        paced: false,
+        mount_pitch_deg: 25.0,
+        ..SyntheticConfig::default()
+    })
+    .expect("pitched camera");
+    let mut truth = Truth::default();
+    let mut seq = Vec::new();
+    for _ in 0..6 {
+        let mut f = Frame::default();
+        pitched.render_into(&mut f, &mut truth).expect("render");
+        f.imu.clear();
+        seq.push(f);
+    }
+    let k = seq[0].intrinsics;
+    let cfg = GroundConfig::default();
+    let mut out = GroundOutput::new(&cfg, &k);
+    let mut stage = GroundStage::new(cfg, AttitudeConfig::default(), k).expect("stage");
+    stage.set_imu_kind(ImuKind::Absent);
+    let mut flags = GroundStatus::OK;
+    for f in &seq {
+        stage.process(f, &mut out).expect("process");
+    }
+    let before = allocs();
+    for _ in 0..3 {
+        // Each pass starts the sequence again: the first frame has no prior to level by.
+        stage.reset();
+        for f in &seq {
+            stage.process(f, &mut out).expect("process");
+            flags.insert(out.status);
+        }
+    }
+    let n = allocs() - before;
+    assert_eq!(n, 0, "{n} allocations in the steady state without IMU");
+    assert!(flags.contains(GroundStatus::RELEVELLED), "{flags}");
 }
