@@ -1,15 +1,9 @@
-//! Colour images as the camera shim reads them (PNG, JPEG, PPM by content): written to a file,
-//! read with `read_color`.
+//! Colour images as the camera shim reads them (PNG, JPEG, PPM, told apart by content), decoded
+//! from memory with `color_from_bytes` (what `read_color` runs after reading the file).
+//! The body is `targets::color_image` (`fuzz/targets.rs`), shared with `tests/fuzz_regressions.rs`.
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../targets.rs"]
+mod targets;
 
-fuzz_target!(|data: &[u8]| {
-    let Ok(dir) = tempfile::tempdir() else { return };
-    for ext in ["png", "jpg", "ppm"] {
-        let p = dir.path().join(format!("c.{ext}"));
-        if std::fs::write(&p, data).is_ok() {
-            let _ = mosts::ingest::rgbd::read_color(&p);
-        }
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::color_image(data));

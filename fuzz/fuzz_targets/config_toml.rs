@@ -1,10 +1,8 @@
-//! The service's configuration file (`Config::from_toml_str`): any text, never a panic.
+//! The service's configuration file (`Config::from_toml_str`): any text.
+//! The body is `targets::config_toml` (`fuzz/targets.rs`), shared with `tests/fuzz_regressions.rs`.
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../targets.rs"]
+mod targets;
 
-fuzz_target!(|data: &[u8]| {
-    if let Ok(text) = std::str::from_utf8(data) {
-        let _ = mosts::config::Config::from_toml_str(text, std::path::Path::new("fuzz.toml"));
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::config_toml(data));

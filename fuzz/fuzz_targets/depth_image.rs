@@ -1,19 +1,9 @@
-//! Depth images in every supported encoding (16-bit PNG raw, TUM, SUN bit-rotated, NYU
-//! little-endian PGM): written to a file, read with `read_depth`.
+//! Depth images as `read_depth` decodes them after reading the file: a 16-bit PNG (the TUM, SUN
+//! and raw formats share its decoder; SUN adds the bit rotation) and NYU's little-endian PGM.
+//! The body is `targets::depth_image` (`fuzz/targets.rs`), shared with `tests/fuzz_regressions.rs`.
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
-use mosts::ingest::rgbd::{read_depth, DepthFormat};
+#[path = "../targets.rs"]
+mod targets;
 
-fuzz_target!(|data: &[u8]| {
-    let Ok(dir) = tempfile::tempdir() else { return };
-    let png = dir.path().join("d.png");
-    let pgm = dir.path().join("d.pgm");
-    if std::fs::write(&png, data).is_err() || std::fs::write(&pgm, data).is_err() {
-        return;
-    }
-    for f in [DepthFormat::Tum, DepthFormat::Sun, DepthFormat::Sequence] {
-        let _ = read_depth(&png, f);
-    }
-    let _ = read_depth(&pgm, DepthFormat::Nyu);
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::depth_image(data));

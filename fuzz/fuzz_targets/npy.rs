@@ -1,8 +1,8 @@
 //! `.npy` arrays (parity fixtures): header dictionary, dtype, shape against the data length.
+//! The body is `targets::npy` (`fuzz/targets.rs`), shared with `tests/fuzz_regressions.rs`.
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../targets.rs"]
+mod targets;
 
-fuzz_target!(|data: &[u8]| {
-    let _ = mosts::nn::npy::parse_npy(data, std::path::Path::new("fuzz.npy"));
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::npy(data));

@@ -1,9 +1,9 @@
-//! PyTorch checkpoints: the zip container and the restricted pickle reader, legacy format too
+//! PyTorch checkpoints: the zip container and the restricted pickle reader, the legacy format too
 //! (`read_checkpoint_bytes`).
+//! The body is `targets::pth_checkpoint` (`fuzz/targets.rs`), shared with `tests/fuzz_regressions.rs`.
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../targets.rs"]
+mod targets;
 
-fuzz_target!(|data: &[u8]| {
-    let _ = mosts::nn::checkpoint::read_checkpoint_bytes(data, "fuzz.pth");
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::pth_checkpoint(data));

@@ -1,9 +1,10 @@
-//! Model files: safetensors header, tensors and the `mosts.*` metadata (`WeightStore::from_bytes`).
+//! Model files: the safetensors header, tensors and the `mosts.*` metadata
+//! (`WeightStore::from_bytes`), then building the engine from a store that parsed
+//! (`Engine::from_store`: architecture, shapes and metadata checked against each other).
+//! The body is `targets::safetensors_weights` (`fuzz/targets.rs`), shared with `tests/fuzz_regressions.rs`.
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[path = "../targets.rs"]
+mod targets;
 
-fuzz_target!(|data: &[u8]| {
-    let _ =
-        mosts::nn::weights::WeightStore::from_bytes(data, std::path::Path::new("fuzz.safetensors"));
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::safetensors_weights(data));
