@@ -16,8 +16,11 @@ use mosts::publish::payload::{CameraFrameHeader, ReferenceHeader};
 use mosts::publish::publisher::reference_sample_ok;
 use mosts::train::dataset::{LoadOptions, TextureSet};
 
+/// A target's name and body.
+pub type Target = (&'static str, fn(&[u8]));
+
 /// Every target by name, for the regression test.
-pub const ALL: [(&str, fn(&[u8])); 10] = [
+pub const ALL: [Target; 10] = [
     ("config_toml", config_toml),
     ("safetensors_weights", safetensors_weights),
     ("pth_checkpoint", pth_checkpoint),
