@@ -93,3 +93,44 @@ fn every_target_has_seeds_and_every_folder_a_target() {
     let built = manifest.matches("[[bin]]").count();
     assert_eq!(built, names.len(), "fuzz/Cargo.toml has {built} targets");
 }
+
+#[test]
+fn a_small_file_declaring_a_huge_image_is_refused() {
+    // fuzz/regressions/color_image/timeout-progressive-jpeg-6924x65296.jpg: 244 bytes that the
+    // colour reader once decoded into a 6924 x 65296 image (seconds, gigabytes after to_rgb8).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/color_image/timeout-progressive-jpeg-6924x65296.jpg");
+    let data = std::fs::read(&path).expect("regression input");
+    let t = std::time::Instant::now();
+    let err = mosts::ingest::rgbd::color_from_bytes(&data, &path).expect_err("must be refused");
+    assert!(err.to_string().contains("timeout-progressive"), "{err}");
+    // Refused from the header: far below the seconds the full decode took.
+    assert!(t.elapsed().as_secs_f64() < 1.0, "{:?}", t.elapsed());
+}
+
+#[test]
+fn absurd_intrinsics_do_not_size_a_huge_voxel_grid() {
+    // fuzz/regressions/camera_payload/oom-tiny-focal-length.bin: a camera input sample whose
+    // intrinsics are valid (finite, positive) but describe a ray thousands of times longer than
+    // its depth; the ground stage once sized a 2 GiB voxel column table for it.
+    use mosts::cloud::stage::{fit_extent_m, MAX_FIT_RAY};
+    use mosts::publish::payload::CameraFrameHeader;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/camera_payload/oom-tiny-focal-length.bin");
+    let data = std::fs::read(&path).expect("regression input");
+    let n = std::mem::size_of::<CameraFrameHeader>();
+    assert!(data.len() >= n);
+    // SAFETY: every field of the header is an integer or a float (any bit pattern is valid) and
+    // `data` holds at least `n` bytes.
+    let h: CameraFrameHeader = unsafe { std::ptr::read_unaligned(data.as_ptr().cast()) };
+    let mut frame = mosts::ingest::Frame::default();
+    mosts::publish::camera::frame_from_sample(&h, &data[n..], &mut frame).expect("accepted");
+    let k = frame.intrinsics;
+    let range = mosts::config::Config::default().ground.fit_max_range_m;
+    let unclamped = (k.cx.abs().max((k.width as f32 - k.cx).abs()) / k.fx).hypot(1.0);
+    assert!(
+        unclamped > 100.0,
+        "the input still has its absurd ray: {k:?}"
+    );
+    assert!(fit_extent_m(&k, range) <= MAX_FIT_RAY * range, "{k:?}");
+}

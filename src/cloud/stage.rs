@@ -794,12 +794,19 @@ fn seed_cut_y(ys: &[f32], fraction: f32, scratch: &mut Vec<u32>) -> f32 {
     select::kth_smallest(ys.iter().map(|&y| -y), k, scratch).map_or(f32::NEG_INFINITY, |h| -h)
 }
 
+/// Longest pixel ray [`fit_extent_m`] allows, in units of its depth: 3 covers any pinhole camera
+/// up to about 140 degrees of diagonal field of view (a D455 needs 1.5).
+pub const MAX_FIT_RAY: f32 = 3.0;
+
 /// The farthest a point within the fit range can be from the camera: `max_z` times the longest
-/// pixel ray (an image corner), metres.
+/// pixel ray (an image corner), at most [`MAX_FIT_RAY`] times `max_z`, metres (points farther out
+/// are dropped). The cap bounds the voxel grid's memory whatever intrinsics a frame declares: a
+/// camera input sample with `fx` near 0 (found by the `camera_payload` fuzz target) once sized a
+/// 2 GiB column table.
 pub fn fit_extent_m(k: &Intrinsics, max_z_m: f32) -> f32 {
     let ax = (k.cx.abs().max((k.width as f32 - k.cx).abs())) / k.fx;
     let ay = (k.cy.abs().max((k.height as f32 - k.cy).abs())) / k.fy;
-    max_z_m * (1.0 + ax * ax + ay * ay).sqrt()
+    max_z_m * (1.0 + ax * ax + ay * ay).sqrt().min(MAX_FIT_RAY)
 }
 
 fn plausible(p: &Plane, rp: &RansacParams, prior: Option<Plane>) -> bool {

@@ -91,13 +91,30 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, IngestError> {
     })
 }
 
+/// Longest image side [`decode`] accepts. Camera frames and reference images are far smaller; the
+/// limit refuses, before any pixel is decoded, a small file that declares a huge image (a 244-byte
+/// progressive JPEG of 6924 x 65296 pixels found by the `color_image` fuzz target took seconds and
+/// gigabytes to decode and convert).
+pub const MAX_DECODE_SIDE_PX: u32 = 8192;
+
 /// Decode an image by its content; `path` names it in errors.
 fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage, IngestError> {
-    image::ImageReader::new(std::io::Cursor::new(bytes))
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| format_err(path, e.to_string()))?
+        .map_err(|e| format_err(path, e.to_string()))?;
+    reader.limits(decode_limits());
+    reader
         .decode()
         .map_err(|e| format_err(path, format!("cannot decode image: {e}")))
+}
+
+/// The decoder limits of [`decode`]: sides up to [`MAX_DECODE_SIDE_PX`], the `image` crate's
+/// default allocation limit.
+pub fn decode_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_DECODE_SIDE_PX);
+    limits.max_image_height = Some(MAX_DECODE_SIDE_PX);
+    limits
 }
 
 /// Read a color image (PNG, JPEG, PPM) as RGB8.
