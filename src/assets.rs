@@ -133,7 +133,16 @@ pub fn model_name(path: Option<&Path>) -> String {
 /// Read the reference image at `path` as RGB8, or the embedded default when `path` is `None`.
 pub fn load_reference(path: Option<&Path>) -> Result<image::RgbImage, AssetError> {
     let (img, name) = match path {
-        Some(p) => (image::open(p), p.to_path_buf()),
+        Some(p) => (
+            image::ImageReader::open(p)
+                .and_then(|r| r.with_guessed_format())
+                .map_err(image::ImageError::IoError)
+                .and_then(|mut r| {
+                    r.limits(crate::ingest::rgbd::decode_limits());
+                    r.decode()
+                }),
+            p.to_path_buf(),
+        ),
         None => {
             let bytes = default_reference_png().ok_or(AssetError::NoReference)?;
             (

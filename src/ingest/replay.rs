@@ -268,10 +268,14 @@ struct TruthRow {
     height_m: f32,
 }
 
-/// Decode a PNG into `buf`; returns (width, height, color type, bit depth).
+/// Decode a PNG of `want` (width, height) pixels into `buf`; returns (width, height, color type,
+/// bit depth). Another size is refused from the header, before the pixel buffer is sized (`what`
+/// names the check in the error).
 fn decode_png(
     path: &Path,
     buf: &mut Vec<u8>,
+    what: &str,
+    want: (u32, u32),
 ) -> Result<(u32, u32, png::ColorType, png::BitDepth), IngestError> {
     let file = File::open(path).map_err(io_err(path))?;
     let mut dec = png::Decoder::new(BufReader::new(file));
@@ -279,6 +283,12 @@ fn decode_png(
     let mut reader = dec
         .read_info()
         .map_err(|e| fmt_err(path, format!("not a readable PNG: {e}")))?;
+    check_size(
+        path,
+        what,
+        want,
+        (reader.info().width, reader.info().height),
+    )?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| fmt_err(path, "PNG too large"))?;
@@ -550,19 +560,18 @@ impl ReplaySource {
             .map(|(_, r)| *r)
             .ok_or_else(|| fmt_err(&truth_csv, format!("no row for seq {}", frame.seq)))?;
         let path = frame_path(&self.dir, "truth", frame.seq);
-        let (w, h, ct, bd) = decode_png(&path, &mut self.scratch)?;
+        let (w, h, ct, bd) = decode_png(
+            &path,
+            &mut self.scratch,
+            "truth labels vs depth",
+            (frame.depth.width, frame.depth.height),
+        )?;
         if ct != png::ColorType::Grayscale || bd != png::BitDepth::Eight {
             return Err(fmt_err(
                 &path,
                 format!("labels must be 8-bit grayscale, got {ct:?} {bd:?}"),
             ));
         }
-        check_size(
-            &path,
-            "truth labels vs depth",
-            (frame.depth.width, frame.depth.height),
-            (w, h),
-        )?;
         truth.reshape(w, h);
         truth.labels.copy_from_slice(&self.scratch);
         truth.instance.clear();
@@ -579,13 +588,12 @@ impl ReplaySource {
 
     fn read_color(&mut self, seq: u64, frame: &mut Frame) -> Result<(), IngestError> {
         let path = frame_path(&self.dir, "color", seq);
-        let (w, h, ct, bd) = decode_png(&path, &mut self.scratch)?;
         let k = self.color_intrinsics;
-        check_size(
+        let (w, h, ct, bd) = decode_png(
             &path,
+            &mut self.scratch,
             "color image vs camera.toml",
             (k.width, k.height),
-            (w, h),
         )?;
         if bd != png::BitDepth::Eight {
             return Err(fmt_err(&path, format!("color must be 8-bit, got {bd:?}")));
@@ -612,12 +620,11 @@ impl ReplaySource {
 
     fn read_depth(&mut self, seq: u64, frame: &mut Frame) -> Result<(), IngestError> {
         let path = frame_path(&self.dir, "depth", seq);
-        let (w, h, ct, bd) = decode_png(&path, &mut self.scratch)?;
-        check_size(
+        let (w, h, ct, bd) = decode_png(
             &path,
+            &mut self.scratch,
             "depth image vs camera.toml",
             (self.camera.width, self.camera.height),
-            (w, h),
         )?;
         if ct != png::ColorType::Grayscale || bd != png::BitDepth::Sixteen {
             return Err(fmt_err(
