@@ -63,6 +63,10 @@ pub struct Args {
     /// robot's camera).
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub perspective: f32,
+    /// Probability that a layer or the reference changes colour (grey, or permuted channels with
+    /// per-channel gains).
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub colour: f32,
 }
 
 /// Run `mosts collage`.
@@ -106,6 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         augment.small_image = SmallImage::Upscale;
     }
     augment.perspective = args.perspective;
+    augment.colour = args.colour;
     let cfg = CollageConfig {
         size: args.size,
         kind: args.kind,

@@ -143,6 +143,11 @@ pub struct Args {
     /// a robot's camera, up to 4x foreshortened at the top) [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
     pub perspective: Option<f32>,
+    /// Probability that a collage layer or reference changes colour (a third of them grey, the
+    /// others with permuted channels and per-channel gains of +-30 %), so identities cannot rest
+    /// on colour alone [default: 0]; with --resume: from there on.
+    #[arg(long, value_name = "P")]
+    pub colour: Option<f32>,
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -173,6 +178,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         split_halves: a.split_halves.then_some(true),
         real_fabric_classes: a.real_fabric_classes.then_some(true),
         perspective: a.perspective,
+        colour: a.colour,
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -324,6 +330,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         split_halves: a.split_halves,
         real_fabric_classes: a.real_fabric_classes,
         perspective: a.perspective.unwrap_or(0.0),
+        colour: a.colour.unwrap_or(0.0),
         ..TrainConfig::default()
     })
 }

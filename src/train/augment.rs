@@ -22,6 +22,13 @@
 //! row is the bottom-up running sum of `d` times the scale, its source columns are spread by `d`
 //! about the crop's centre. Flips and rotations are not applied to perspective views (the horizon
 //! stays at the top, as on a camera).
+//!
+//! Colour (opt-in, [`AugmentConfig::colour`]): with that probability a view's colours change, so
+//! that a texture's identity cannot rest on its colour alone (a pattern class such as zebra print
+//! or a carpet comes in many colours): a third of these views become grey (BT.601 luma), the
+//! others get a random channel permutation and per-channel gains in `[1 - 0.3, 1 + 0.3]` on top
+//! of the brightness gain. Each view draws its own, so a target layer and its reference usually
+//! differ in colour.
 
 use serde::{Deserialize, Serialize};
 
@@ -63,7 +70,17 @@ pub struct AugmentConfig {
     /// bottom row's).
     #[serde(default = "default_max_tilt")]
     pub perspective_max_tilt: f32,
+    /// Probability that a view's colours change (grey, or a channel permutation with per-channel
+    /// gains); 0 = never (and no random number is drawn for it, so streams without it are
+    /// unchanged).
+    #[serde(default)]
+    pub colour: f32,
 }
+
+/// Largest per-channel gain change of a colour-changed view.
+pub const COLOUR_GAIN: f32 = 0.3;
+/// Share of colour-changed views that become grey.
+pub const COLOUR_GREY: f32 = 1.0 / 3.0;
 
 fn default_max_tilt() -> f32 {
     4.0
@@ -81,6 +98,7 @@ impl Default for AugmentConfig {
             small_image: SmallImage::MirrorTile,
             perspective: 0.0,
             perspective_max_tilt: default_max_tilt(),
+            colour: 0.0,
         }
     }
 }
@@ -97,6 +115,7 @@ impl AugmentConfig {
             small_image: SmallImage::MirrorTile,
             perspective: 0.0,
             perspective_max_tilt: default_max_tilt(),
+            colour: 0.0,
         }
     }
 
@@ -124,6 +143,9 @@ impl AugmentConfig {
                 self.perspective,
                 "a probability in [0, 1]",
             ));
+        }
+        if !(0.0..=1.0).contains(&self.colour) {
+            return Err(bad("colour", self.colour, "a probability in [0, 1]"));
         }
         if !(1.5..=16.0).contains(&self.perspective_max_tilt) {
             return Err(bad(
@@ -155,7 +177,24 @@ pub struct View {
     pub gain: f32,
     /// Perspective foreshortening (top row's scale over the bottom row's); 0 = a flat view.
     pub tilt: f32,
+    /// Colour change: output channel `c` shows source channel `perm[c]` (of the grey value when
+    /// `grey`) times `channel_gain[c]` on top of `gain`. Neutral: `[0, 1, 2]`, `[1; 3]`, false.
+    pub perm: [u8; 3],
+    /// Per-channel gains of a colour change.
+    pub channel_gain: [f32; 3],
+    /// Grey view (every channel the luma).
+    pub grey: bool,
 }
+
+/// The six permutations of three channels.
+const PERMS: [[u8; 3]; 6] = [
+    [0, 1, 2],
+    [0, 2, 1],
+    [1, 0, 2],
+    [1, 2, 0],
+    [2, 0, 1],
+    [2, 1, 0],
+];
 
 impl View {
     /// Draw a view of `img` for a `size x size` output. Always draws the same count of numbers.
@@ -194,7 +233,23 @@ impl View {
         } else {
             0.0
         };
+        let (mut perm, mut channel_gain, mut grey) = ([0, 1, 2], [1.0; 3], false);
+        if cfg.colour > 0.0 {
+            let (on, kind, p) = (rng.f32(), rng.f32(), rng.below(PERMS.len()));
+            let g = [rng.f32(), rng.f32(), rng.f32()];
+            if on < cfg.colour {
+                if kind < COLOUR_GREY {
+                    grey = true;
+                } else {
+                    perm = PERMS[p];
+                    channel_gain = g.map(|d| 1.0 + COLOUR_GAIN * (2.0 * d - 1.0));
+                }
+            }
+        }
         Self {
+            perm,
+            channel_gain,
+            grey,
             tilt,
             origin_x,
             origin_y,
@@ -217,6 +272,9 @@ impl View {
             flip_y: false,
             gain: 1.0,
             tilt: 0.0,
+            perm: [0, 1, 2],
+            channel_gain: [1.0; 3],
+            grey: false,
         }
     }
 }
@@ -254,8 +312,12 @@ pub struct ViewTables {
     tu: Vec<Tap>,
     tv: Vec<Tap>,
     swap: bool,
-    /// Brightness gain in 1/256 units.
-    gain: u32,
+    /// Brightness gain (times the channel's colour gain) of each output channel in 1/256 units.
+    gain: [u32; 3],
+    /// Source channel of each output channel.
+    perm: [usize; 3],
+    /// Grey view.
+    grey: bool,
     /// Perspective view: per output row the source row tap, the source x of column 0 and the
     /// source pixels per output column (sized in `new`, filled only for perspective views).
     persp: Persp,
@@ -297,7 +359,9 @@ impl ViewTables {
             tu: z.clone(),
             tv: z.clone(),
             swap: false,
-            gain: WEIGHT_ONE,
+            gain: [WEIGHT_ONE; 3],
+            perm: [0, 1, 2],
+            grey: false,
             persp: Persp {
                 row: z.clone(),
                 x0: vec![0.0; size],
@@ -313,7 +377,12 @@ impl ViewTables {
         let (w, h, n) = (img.width, img.height, self.size);
         let last = n - 1;
         self.src_w = w;
-        self.gain = (view.gain.max(0.0) * WEIGHT_ONE as f32).round() as u32;
+        for c in 0..3 {
+            let g = view.gain * view.channel_gain[c];
+            self.gain[c] = (g.max(0.0) * WEIGHT_ONE as f32).round() as u32;
+            self.perm[c] = usize::from(view.perm[c].min(2));
+        }
+        self.grey = view.grey;
         self.perspective = view.tilt > 0.0;
         if self.perspective {
             self.prepare_perspective(h, view);
@@ -401,13 +470,23 @@ impl ViewTables {
         ) else {
             return [0; 3];
         };
-        let mut out = [0u8; 3];
-        for c in 0..3 {
-            let v = u32::from(q00[c]) * a00
+        let mut src = [0u32; 3];
+        for (c, s) in src.iter_mut().enumerate() {
+            *s = u32::from(q00[c]) * a00
                 + u32::from(q01[c]) * a01
                 + u32::from(q10[c]) * a10
                 + u32::from(q11[c]) * a11;
-            let v = (u64::from(v) * u64::from(self.gain) + (1 << 23)) >> 24;
+        }
+        if self.grey {
+            // BT.601 luma in 1/256 units (77 + 150 + 29 = 256), still 2^16-scaled.
+            let y = (u64::from(src[0]) * 77 + u64::from(src[1]) * 150 + u64::from(src[2]) * 29)
+                >> WEIGHT_BITS;
+            src = [y as u32; 3];
+        }
+        let mut out = [0u8; 3];
+        for c in 0..3 {
+            let v = src[self.perm[c]];
+            let v = (u64::from(v) * u64::from(self.gain[c]) + (1 << 23)) >> 24;
             out[c] = v.min(255) as u8;
         }
         out
@@ -548,5 +627,63 @@ mod tests {
         }
         .validate()
         .is_err());
+    }
+
+    #[test]
+    fn colour_views_permute_scale_and_grey_the_channels() {
+        let img = RgbImage {
+            width: 2,
+            height: 1,
+            data: vec![200, 100, 40, 10, 20, 30],
+        };
+        let mut t = ViewTables::new(1);
+        // Neutral colour fields copy exactly.
+        t.prepare(&img, &View::identity());
+        assert_eq!(t.pixel(&img, 0, 0), [200, 100, 40]);
+        // A permutation moves channels; gains scale the moved channel.
+        let v = View {
+            perm: [2, 0, 1],
+            channel_gain: [1.0, 0.5, 1.25],
+            ..View::identity()
+        };
+        t.prepare(&img, &v);
+        assert_eq!(t.pixel(&img, 0, 0), [40, 100, 125]);
+        // Grey: every channel the BT.601 luma (77 R + 150 G + 29 B) / 256.
+        let g = View {
+            grey: true,
+            ..View::identity()
+        };
+        t.prepare(&img, &g);
+        let y = ((200 * 77 + 100 * 150 + 40 * 29) as f32 / 256.0).round() as u8;
+        let p = t.pixel(&img, 0, 0);
+        assert!(p.iter().all(|&c| c.abs_diff(y) <= 1), "{p:?} vs {y}");
+        // Without colour no numbers are drawn for it; with it every view is changed.
+        let big = ramp(64, 64);
+        let (mut r1, mut r2) = (Rng::new(9), Rng::new(9));
+        let plain = View::random(&big, 32, &AugmentConfig::default(), &mut r1);
+        assert_eq!(
+            (plain.perm, plain.channel_gain, plain.grey),
+            ([0, 1, 2], [1.0; 3], false)
+        );
+        let on = AugmentConfig {
+            colour: 1.0,
+            ..AugmentConfig::default()
+        };
+        let mut greys = 0;
+        for i in 0..300 {
+            let c = View::random(&big, 32, &on, &mut r2);
+            if i == 0 {
+                assert_eq!((plain.origin_x, plain.scale), (c.origin_x, c.scale));
+            }
+            assert!(c.grey || c.perm != [0, 1, 2] || c.channel_gain != [1.0; 3]);
+            assert!(c
+                .channel_gain
+                .iter()
+                .all(|g| (1.0 - COLOUR_GAIN..=1.0 + COLOUR_GAIN).contains(g)));
+            greys += usize::from(c.grey);
+        }
+        assert!((70..130).contains(&greys), "{greys} grey of 300");
+        assert!(on.validate().is_ok());
+        assert!(AugmentConfig { colour: -0.1, ..on }.validate().is_err());
     }
 }

@@ -72,6 +72,8 @@ pub struct Overrides {
     pub real_fabric_classes: Option<bool>,
     /// Perspective-view probability (changes the data stream from here on).
     pub perspective: Option<f32>,
+    /// Colour-change probability (changes the data stream from here on).
+    pub colour: Option<f32>,
 }
 
 impl Overrides {
@@ -105,6 +107,9 @@ impl Overrides {
         }
         if let Some(p) = self.perspective {
             cfg.perspective = p;
+        }
+        if let Some(c) = self.colour {
+            cfg.colour = c;
         }
     }
 }

@@ -160,6 +160,10 @@ pub struct TrainConfig {
     /// robot's camera ([`super::augment::AugmentConfig::perspective`]); 0 = never.
     #[serde(default)]
     pub perspective: f32,
+    /// Probability that a collage layer or reference changes colour (grey, or permuted and
+    /// scaled channels: [`super::augment::AugmentConfig::colour`]); 0 = never.
+    #[serde(default)]
+    pub colour: f32,
 }
 
 impl Default for TrainConfig {
@@ -191,6 +195,7 @@ impl Default for TrainConfig {
             split_halves: false,
             real_fabric_classes: false,
             perspective: 0.0,
+            colour: 0.0,
         }
     }
 }
@@ -421,6 +426,7 @@ impl Trainer {
             ..CollageConfig::default()
         };
         collage.augment.perspective = cfg.perspective;
+        collage.augment.colour = cfg.colour;
         let generator = CollageGenerator::new(collage)?;
         let features = backbone.features(cfg.size)?;
         let shapes = features.feature_shapes();
@@ -566,6 +572,9 @@ impl Trainer {
 
     /// Run one training step.
     pub fn train_step(&mut self) -> Result<StepReport, TrainError> {
+        // Subnormals cost the head 4-5x on Intel cores (crate::util::fpu); the step's threads
+        // are started below, so they inherit the mode.
+        let _ftz = crate::util::fpu::FlushDenormals::new();
         let step = self.step;
         let b = self.cfg.batch;
         let feature_space = self.in_feature_phase();
@@ -643,6 +652,7 @@ impl Trainer {
         sampler: &mut EvalSampler,
         set: &TextureSet,
     ) -> Result<ValReport, TrainError> {
+        let _ftz = crate::util::fpu::FlushDenormals::new();
         let b = self.cfg.batch;
         let npx = self.cfg.size * self.cfg.size;
         let total = sampler.len();
