@@ -90,12 +90,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "kernels": kernels,
             "gemm": format!("{:?}", args.gemm).to_lowercase(),
             "threads": args.threads,
+            "denormals": mosts::util::fpu::mode_name(),
         });
         println!("{out}");
     } else {
         println!(
-            "kernels {kernels}, threads {}, {} iterations",
-            args.threads, args.iters
+            "kernels {kernels}, threads {}, {} iterations, {}",
+            args.threads,
+            args.iters,
+            mosts::util::fpu::mode_name()
         );
         for (name, (m, p, lo)) in [
             ("siamese", siamese),

@@ -11,6 +11,10 @@
 //! [`current_threads`] returns `None` and [`run`] runs every task on the caller.
 //!
 //! A panic in a task is caught on the worker, the caller waits for every task, then panics.
+//!
+//! Subnormal floats are flushed to zero on the workers (for their whole life) and on the caller
+//! inside [`ThreadPool::install`] (restored afterwards): they made the engine's head 2.6x slower
+//! on Intel cores ([`crate::util::fpu`]; `MOSTS_DENORMALS=ieee` keeps them).
 
 use std::cell::{Cell, UnsafeCell};
 use std::fmt;
@@ -120,6 +124,7 @@ impl ThreadPool {
             workers: self.inner.slots.len(),
         };
         let _restore = Installed::new(Some(team));
+        let _ftz = crate::util::fpu::FlushDenormals::new();
         f()
     }
 }
@@ -158,6 +163,8 @@ impl Drop for ThreadPool {
 }
 
 fn worker(inner: &Inner, i: usize) {
+    // The pool's own thread: flushed for its whole life (the guard lives until the thread ends).
+    let _ftz = crate::util::fpu::FlushDenormals::new();
     let slot = &inner.slots[i];
     let mut seen = 0;
     loop {
@@ -442,6 +449,25 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn every_thread_of_a_team_flushes_subnormals_and_the_caller_is_restored() {
+        if !crate::util::fpu::flush_enabled() {
+            eprintln!("skipped: MOSTS_DENORMALS=ieee in the environment");
+            return;
+        }
+        use crate::util::fpu::FlushDenormals;
+        let before = FlushDenormals::active();
+        let pool = ThreadPool::new(3).unwrap();
+        let seen: Vec<AtomicBool> = (0..3).map(|_| AtomicBool::new(false)).collect();
+        pool.install(|| {
+            run(3, &|i| {
+                seen[i].store(FlushDenormals::active(), Ordering::Relaxed)
+            });
+        });
+        assert!(seen.iter().all(|s| s.load(Ordering::Relaxed)));
+        assert_eq!(FlushDenormals::active(), before);
     }
 
     #[test]

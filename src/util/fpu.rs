@@ -10,14 +10,45 @@
 //! (1.2e-38) carry no information the network can use, so they are treated as zero (DAZ) and
 //! results that small are written as zero (FTZ), as the ML runtimes do by default.
 //!
+//! The inference engine gains as much: the head's activations produce subnormals, and with them
+//! flushed the cached query-only forward of `real-best.safetensors` took 25.6-26.7 ms instead of
+//! 67.0-67.9 ms, the Siamese forward 43.7-44.2 against 85.8-87.7 ms (`mosts bench --model
+//! fixtures/models/real-best.safetensors --threads 1`, medians of two alternating runs each, same
+//! VM). The engine's pool ([`crate::kernels::pool`]) therefore flushes on its own worker threads
+//! and, inside [`crate::kernels::pool::ThreadPool::install`], on the caller.
+//!
 //! The guard sets the two MXCSR bits and restores the previous value when dropped, so a caller's
 //! own floating-point mode is left as it was. Threads started while it lives inherit the mode
 //! (POSIX: a new thread inherits the floating-point environment); threads started before do
 //! not. Elsewhere than x86-64 it does nothing.
+//!
+//! `MOSTS_DENORMALS=ieee` in the environment (read once per process, [`flush_enabled`]) keeps
+//! IEEE subnormals everywhere: the guard then changes nothing. It exists to measure the
+//! difference and for anyone who needs IEEE results bit for bit.
 
 /// MXCSR flush-to-zero (bit 15) and denormals-are-zero (bit 6).
 #[cfg(target_arch = "x86_64")]
 const FTZ_DAZ: u32 = 0x8040;
+
+/// Environment variable that keeps IEEE subnormals (`ieee`); anything else or unset: flush.
+pub const ENV_VAR: &str = "MOSTS_DENORMALS";
+
+/// Whether the guards flush (not `MOSTS_DENORMALS=ieee`); read once per process.
+pub fn flush_enabled() -> bool {
+    static FLUSH: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FLUSH.get_or_init(|| {
+        std::env::var(ENV_VAR).map_or(true, |v| !v.trim().eq_ignore_ascii_case("ieee"))
+    })
+}
+
+/// The mode in words, for logs and `mosts bench`.
+pub fn mode_name() -> &'static str {
+    if flush_enabled() {
+        "subnormals flushed to zero"
+    } else {
+        "IEEE subnormals (MOSTS_DENORMALS=ieee)"
+    }
+}
 
 /// While alive, the calling thread flushes subnormal floats to zero (see the module doc).
 #[derive(Debug)]
@@ -28,12 +59,15 @@ pub struct FlushDenormals {
 }
 
 impl FlushDenormals {
-    /// Switch the calling thread to flush subnormals until the guard is dropped.
+    /// Switch the calling thread to flush subnormals until the guard is dropped (unless
+    /// `MOSTS_DENORMALS=ieee`: then the guard changes nothing).
     pub fn new() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
             let prev = read_mxcsr();
-            write_mxcsr(prev | FTZ_DAZ);
+            if flush_enabled() {
+                write_mxcsr(prev | FTZ_DAZ);
+            }
             Self { prev }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -92,6 +126,10 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn subnormals_flush_while_the_guard_lives_and_the_mode_comes_back() {
+        if !flush_enabled() {
+            eprintln!("skipped: {ENV_VAR}=ieee in the environment");
+            return;
+        }
         let tiny = std::hint::black_box(f32::MIN_POSITIVE);
         let half = std::hint::black_box(0.5f32);
         let before = FlushDenormals::active();
