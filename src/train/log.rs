@@ -333,18 +333,7 @@ impl RealLog {
     /// Draw `real_curves.png` next to the CSV (baselines from `real_baseline.csv` when present).
     pub fn plot(&self) -> Result<PathBuf, TrainError> {
         let path = self.path.with_file_name("real_curves.png");
-        let baselines: Vec<(String, f64)> =
-            std::fs::read_to_string(self.path.with_file_name("real_baseline.csv"))
-                .map(|t| {
-                    t.lines()
-                        .skip(1)
-                        .filter_map(|l| {
-                            let (a, b) = l.split_once(',')?;
-                            Some((a.to_string(), b.trim().parse().ok()?))
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
+        let baselines = read_real_baseline(&self.path.with_file_name("real_baseline.csv"));
         let mut pix = Pixmap::new(W, H).ok_or_else(|| TrainError::Config {
             field: "plot",
             value: "real_curves.png".into(),
@@ -426,6 +415,22 @@ pub fn progress_line(step: u64, steps: u64, loss: f64, lr: f32, sps: f64, batch:
         eta / 60 % 60,
         eta % 60
     )
+}
+
+/// `(set, mIoU)` rows of a `real_baseline.csv` (`set,miou`); empty when the file is missing or
+/// unreadable (rows that do not parse are skipped).
+pub fn read_real_baseline(path: &Path) -> Vec<(String, f64)> {
+    std::fs::read_to_string(path)
+        .map(|t| {
+            t.lines()
+                .skip(1)
+                .filter_map(|l| {
+                    let (a, b) = l.split_once(',')?;
+                    Some((a.to_string(), b.trim().parse().ok()?))
+                })
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use std::time::Instant;
 use super::checkpoint::{export_model, load_state, model_path, read_config, save_state};
 use super::committed::{check_pair, load_pair, read_pair_config};
 use super::frozen::BackboneWeights;
-use super::log::{progress_line, CsvLog, LogRow, RealLog, RealRow};
+use super::log::{progress_line, read_real_baseline, CsvLog, LogRow, RealLog, RealRow};
 use super::trainer::{PartTimes, TrainConfig, TrainError, Trainer, ValReport};
 
 /// What a finished run reports.
@@ -225,7 +225,7 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
     } else {
         None
     };
-    let mut best = read_best(out);
+    let mut best = read_best(out, &read_real_baseline(&out.join("real_baseline.csv")));
     let (mut first_loss, mut last_loss, mut last_val) = (None, None, None);
     let mut window_loss = 0.0;
     let mut window_steps = 0u64;
@@ -285,12 +285,14 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
                     })?;
                 }
                 log.plot()?;
-                let score =
-                    real.iter().map(|(_, v)| v.miou).sum::<f64>() / real.len().max(1) as f64;
-                if best.as_ref().is_none_or(|(_, b)| score > *b) {
+                let sets: Vec<(String, f64)> =
+                    real.iter().map(|(n, v)| (n.to_string(), v.miou)).collect();
+                let baseline = read_real_baseline(&out.join("real_baseline.csv"));
+                let score = best_score(&sets, &baseline);
+                if best.as_ref().is_none_or(|(_, b)| score.value > *b) {
                     export_model(&trainer, &out.join(BEST_MODEL))?;
-                    write_best(out, done, score, &real)?;
-                    best = Some((done, score));
+                    write_best(out, done, &score, &sets)?;
+                    best = Some((done, score.value));
                     line.push_str(" (best so far: best.safetensors)");
                 }
                 log::info!("{line}");
@@ -356,25 +358,72 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
 /// The model of the best real validation so far, in the run directory.
 pub const BEST_MODEL: &str = "best.safetensors";
 
-/// `(step, score)` of `best.json` in `out`, when there is one.
-fn read_best(out: &Path) -> Option<(u64, f64)> {
-    let text = std::fs::read_to_string(out.join("best.json")).ok()?;
-    let j: serde_json::Value = serde_json::from_str(&text).ok()?;
-    Some((j["step"].as_u64()?, j["score"].as_f64()?))
+/// How `best.safetensors` is chosen among the validation points of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BestScore {
+    /// Larger is better.
+    pub value: f64,
+    /// What `value` is: [`CRITERION_MARGIN`] or [`CRITERION_MEAN`].
+    pub criterion: &'static str,
 }
 
-/// Write `best.json`: the step, the score (mean mIoU over the real sets) and each set's mIoU.
+/// The default-model gate's criterion: the smallest margin of a set's mIoU over the training-free
+/// baseline of the same samples (`real_baseline.csv`), over every real set.
+pub const CRITERION_MARGIN: &str = "smallest margin over the training-free baseline";
+/// Without a baseline for every set: the mean mIoU of the sets.
+pub const CRITERION_MEAN: &str = "mean mIoU of the real sets";
+
+/// Score of one validation point: with a baseline for every set, the smallest margin over it
+/// (the gate asks for a margin on *every* set, so a point that gains on one set by losing on
+/// another is not better); otherwise the mean mIoU.
+pub fn best_score(sets: &[(String, f64)], baseline: &[(String, f64)]) -> BestScore {
+    let margins: Option<Vec<f64>> = sets
+        .iter()
+        .map(|(n, m)| baseline.iter().find(|(b, _)| b == n).map(|(_, b)| m - b))
+        .collect();
+    match margins {
+        Some(m) if !m.is_empty() => BestScore {
+            value: m.iter().copied().fold(f64::INFINITY, f64::min),
+            criterion: CRITERION_MARGIN,
+        },
+        _ => BestScore {
+            value: sets.iter().map(|(_, m)| m).sum::<f64>() / sets.len().max(1) as f64,
+            criterion: CRITERION_MEAN,
+        },
+    }
+}
+
+/// `(step, score)` of `best.json` in `out`, when there is one, scored again from its per-set
+/// mIoU by [`best_score`] (so a `best.json` written under another criterion compares fairly).
+fn read_best(out: &Path, baseline: &[(String, f64)]) -> Option<(u64, f64)> {
+    let text = std::fs::read_to_string(out.join("best.json")).ok()?;
+    let j: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let sets: Vec<(String, f64)> = j["sets"]
+        .as_object()?
+        .iter()
+        .filter_map(|(n, v)| Some((n.clone(), v.as_f64()?)))
+        .collect();
+    Some((j["step"].as_u64()?, best_score(&sets, baseline).value))
+}
+
+/// Write `best.json`: the step, the score and its criterion, and each set's mIoU.
 fn write_best(
     out: &Path,
     step: u64,
-    score: f64,
-    real: &[(&'static str, ValReport)],
+    score: &BestScore,
+    sets: &[(String, f64)],
 ) -> Result<(), TrainError> {
-    let sets: serde_json::Map<String, serde_json::Value> = real
+    let sets: serde_json::Map<String, serde_json::Value> = sets
         .iter()
-        .map(|(n, v)| (n.to_string(), serde_json::json!(v.miou)))
+        .map(|(n, v)| (n.clone(), serde_json::json!(v)))
         .collect();
-    let j = serde_json::json!({ "step": step, "score": score, "sets": sets, "model": BEST_MODEL });
+    let j = serde_json::json!({
+        "step": step,
+        "score": score.value,
+        "criterion": score.criterion,
+        "sets": sets,
+        "model": BEST_MODEL,
+    });
     let path = out.join("best.json");
     std::fs::write(
         &path,
@@ -410,6 +459,30 @@ fn check_same_backbone(trainer: &Trainer, model: &Path) -> Result<(), TrainError
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn best_point_is_the_smallest_margin_over_the_baseline() {
+        let sets = |a: f64, b: f64| vec![("fabric3".to_string(), a), ("floors3".to_string(), b)];
+        let base = sets(0.34, 0.36);
+        // A gain on one set bought by a loss on the other is not better.
+        let even = best_score(&sets(0.39, 0.41), &base);
+        let lopsided = best_score(&sets(0.38, 0.50), &base);
+        assert_eq!(even.criterion, CRITERION_MARGIN);
+        assert!((even.value - 0.05).abs() < 1e-12);
+        assert!((lopsided.value - 0.04).abs() < 1e-12);
+        assert!(even.value > lopsided.value);
+        // Without a baseline for every set: the mean.
+        let partial = vec![("fabric3".to_string(), 0.34)];
+        let mean = best_score(&sets(0.4, 0.5), &partial);
+        assert_eq!(mean.criterion, CRITERION_MEAN);
+        assert!((mean.value - 0.45).abs() < 1e-12);
+        // best.json is scored again under the current criterion.
+        let dir = tempfile::tempdir().unwrap();
+        write_best(dir.path(), 500, &mean, &sets(0.39, 0.41)).unwrap();
+        let (step, v) = read_best(dir.path(), &base).unwrap();
+        assert_eq!(step, 500);
+        assert!((v - 0.05).abs() < 1e-12);
+    }
 
     #[test]
     fn overrides_replace_only_what_is_given() {
