@@ -46,9 +46,9 @@ pub(crate) fn load_model(path: Option<&Path>, options: &EngineOptions) -> anyhow
     }
 }
 
-pub(crate) fn load_rgb8(path: &PathBuf) -> anyhow::Result<(Vec<u8>, usize, usize)> {
-    let img = image::open(path)
-        .with_context(|| format!("reading image {}", path.display()))?
+pub(crate) fn load_rgb8(path: &Path) -> anyhow::Result<(Vec<u8>, usize, usize)> {
+    let img = mosts::ingest::rgbd::open_limited(path)
+        .map_err(|e| anyhow::anyhow!("reading image {}: {e}", path.display()))?
         .to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     Ok((img.into_raw(), w, h))

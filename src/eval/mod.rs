@@ -154,10 +154,7 @@ pub fn read_gray8(path: &Path) -> Result<(Vec<u8>, usize, usize), EvalError> {
             path: path.to_path_buf(),
         });
     }
-    let img = image::ImageReader::open(path)
-        .map_err(|e| e.to_string())
-        .and_then(|r| r.with_guessed_format().map_err(|e| e.to_string()))
-        .and_then(|r| r.decode().map_err(|e| e.to_string()))
+    let img = crate::ingest::rgbd::open_limited(path)
         .map_err(|message| EvalError::Read {
             path: path.to_path_buf(),
             message,

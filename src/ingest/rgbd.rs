@@ -108,6 +108,19 @@ fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage, IngestError>
         .map_err(|e| format_err(path, format!("cannot decode image: {e}")))
 }
 
+/// Open and decode an image file (format by content) under [`decode_limits`]; the error is the
+/// reader's or decoder's message (callers name the file). For the tools' own image inputs
+/// (`mosts segment`, evaluation labels, synthetic texture folders), so that no decoder in the
+/// project sizes a buffer from an unchecked header.
+pub fn open_limited(path: &Path) -> Result<image::DynamicImage, String> {
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|e| e.to_string())?
+        .with_guessed_format()
+        .map_err(|e| e.to_string())?;
+    reader.limits(decode_limits());
+    reader.decode().map_err(|e| e.to_string())
+}
+
 /// The decoder limits of [`decode`]: sides up to [`MAX_DECODE_SIDE_PX`], the `image` crate's
 /// default allocation limit.
 pub fn decode_limits() -> image::Limits {
@@ -347,6 +360,24 @@ pub fn open3d_samples(open3d_dir: &Path) -> Vec<(String, PathBuf, PathBuf, Depth
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn open_limited_refuses_a_declared_huge_image_and_reads_a_normal_one() {
+        let dir = tempfile::tempdir().expect("tmp");
+        // A binary PPM header declaring 9000 x 10 pixels with no pixel data: refused by the
+        // limit from the header, before any buffer is sized.
+        let huge = dir.path().join("huge.ppm");
+        std::fs::write(&huge, b"P6\n9000 10\n255\n").expect("write");
+        let e = open_limited(&huge).expect_err("a 9000 px side is over the limit");
+        assert!(e.to_lowercase().contains("limit"), "{e}");
+        let ok = dir.path().join("ok.ppm");
+        let mut bytes = b"P6\n2 1\n255\n".to_vec();
+        bytes.extend_from_slice(&[1, 2, 3, 4, 5, 6]);
+        std::fs::write(&ok, &bytes).expect("write");
+        let img = open_limited(&ok).expect("a 2 x 1 image").to_rgb8();
+        assert_eq!(img.into_raw(), vec![1, 2, 3, 4, 5, 6]);
+        assert!(open_limited(&dir.path().join("missing.png")).is_err());
+    }
 
     #[test]
     fn formats_parse_and_scale() {

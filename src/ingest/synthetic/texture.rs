@@ -518,7 +518,7 @@ pub fn load_image_textures(dir: &Path) -> ImageTextures {
     }
     files.sort();
     for f in files {
-        match image::open(&f) {
+        match crate::ingest::rgbd::open_limited(&f) {
             Ok(img) => {
                 let rgb = img.to_rgb8();
                 let (w, h) = rgb.dimensions();
@@ -528,7 +528,7 @@ pub fn load_image_textures(dir: &Path) -> ImageTextures {
                     out.tiles.push((f, w, h, rgb.into_raw()));
                 }
             }
-            Err(e) => out.skipped.push((f, e.to_string())),
+            Err(e) => out.skipped.push((f, e)),
         }
     }
     out
