@@ -133,28 +133,21 @@ pub fn model_name(path: Option<&Path>) -> String {
 /// Read the reference image at `path` as RGB8, or the embedded default when `path` is `None`.
 pub fn load_reference(path: Option<&Path>) -> Result<image::RgbImage, AssetError> {
     let (img, name) = match path {
-        Some(p) => (
-            image::ImageReader::open(p)
-                .and_then(|r| r.with_guessed_format())
-                .map_err(image::ImageError::IoError)
-                .and_then(|mut r| {
-                    r.limits(crate::ingest::rgbd::decode_limits());
-                    r.decode()
-                }),
-            p.to_path_buf(),
-        ),
+        Some(p) => (crate::ingest::rgbd::open_limited(p), p.to_path_buf()),
         None => {
             let bytes = default_reference_png().ok_or(AssetError::NoReference)?;
             (
-                image::load_from_memory_with_format(bytes, image::ImageFormat::Png),
+                image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+                    .map_err(|e| e.to_string()),
                 PathBuf::from(DEFAULT_REFERENCE_NAME),
             )
         }
     };
-    img.map(|i| i.to_rgb8()).map_err(|e| AssetError::Reference {
-        path: name,
-        message: e.to_string(),
-    })
+    img.map(|i| i.to_rgb8())
+        .map_err(|message| AssetError::Reference {
+            path: name,
+            message,
+        })
 }
 
 /// Side of the default reference image, pixels: the network's input size.

@@ -103,9 +103,27 @@ fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage, IngestError>
         .with_guessed_format()
         .map_err(|e| format_err(path, e.to_string()))?;
     reader.limits(decode_limits());
-    reader
-        .decode()
+    guard_decoder(|| reader.decode().map_err(|e| e.to_string()))
         .map_err(|e| format_err(path, format!("cannot decode image: {e}")))
+}
+
+/// Run an image decoder, turning a panic inside it into an error. Decoder crates have bugs on
+/// malformed input: zune-jpeg 0.5.15 (the newest release, through `image`) asserts in its AVX2
+/// upsampler on a 683-byte JPEG the `texture_folder` fuzz target found
+/// (`fuzz/regressions/texture_folder/`). A frame, reference or texture file is data from outside,
+/// so such a file must give an error naming it, and the service must go on with the next frame.
+/// (Under the fuzzer, whose panic hook aborts, the panic is still reported.)
+pub fn guard_decoder<T>(decode: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(decode)).unwrap_or_else(|p| {
+        let what = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        Err(format!(
+            "the image decoder failed on malformed data ({what})"
+        ))
+    })
 }
 
 /// Open and decode an image file (format by content) under [`decode_limits`]; the error is the
@@ -118,7 +136,7 @@ pub fn open_limited(path: &Path) -> Result<image::DynamicImage, String> {
         .with_guessed_format()
         .map_err(|e| e.to_string())?;
     reader.limits(decode_limits());
-    reader.decode().map_err(|e| e.to_string())
+    guard_decoder(|| reader.decode().map_err(|e| e.to_string()))
 }
 
 /// The decoder limits of [`decode`]: sides up to [`MAX_DECODE_SIDE_PX`], the `image` crate's

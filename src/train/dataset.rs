@@ -278,12 +278,7 @@ pub(crate) fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, TrainDataError>
 /// Decode one file to RGB8 (any PNG/JPEG colour type is converted), within the size limits of the
 /// camera shim's decoder ([`crate::ingest::rgbd::decode_limits`]).
 pub fn decode_rgb(path: &Path) -> Result<RgbImage, String> {
-    let mut reader = image::ImageReader::open(path)
-        .map_err(|e| e.to_string())?
-        .with_guessed_format()
-        .map_err(|e| e.to_string())?;
-    reader.limits(crate::ingest::rgbd::decode_limits());
-    let img = reader.decode().map_err(|e| e.to_string())?.to_rgb8();
+    let img = crate::ingest::rgbd::open_limited(path)?.to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     if w == 0 || h == 0 {
         return Err("image has zero size".into());
