@@ -99,12 +99,18 @@ pub const MAX_DECODE_SIDE_PX: u32 = 8192;
 
 /// Decode an image by its content; `path` names it in errors.
 fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage, IngestError> {
-    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| format_err(path, e.to_string()))?;
+    decode_limited(image::ImageReader::new(std::io::Cursor::new(bytes)))
+        .map_err(|e| format_err(path, format!("cannot decode image: {e}")))
+}
+
+/// The one decoding step of every image input: format by content, [`decode_limits`], and a
+/// decoder panic turned into an error ([`guard_decoder`]).
+fn decode_limited<R: std::io::BufRead + std::io::Seek>(
+    reader: image::ImageReader<R>,
+) -> Result<image::DynamicImage, String> {
+    let mut reader = reader.with_guessed_format().map_err(|e| e.to_string())?;
     reader.limits(decode_limits());
     guard_decoder(|| reader.decode().map_err(|e| e.to_string()))
-        .map_err(|e| format_err(path, format!("cannot decode image: {e}")))
 }
 
 /// Run an image decoder, turning a panic inside it into an error. Decoder crates have bugs on
@@ -131,12 +137,7 @@ pub fn guard_decoder<T>(decode: impl FnOnce() -> Result<T, String>) -> Result<T,
 /// (`mosts segment`, evaluation labels, synthetic texture folders), so that no decoder in the
 /// project sizes a buffer from an unchecked header.
 pub fn open_limited(path: &Path) -> Result<image::DynamicImage, String> {
-    let mut reader = image::ImageReader::open(path)
-        .map_err(|e| e.to_string())?
-        .with_guessed_format()
-        .map_err(|e| e.to_string())?;
-    reader.limits(decode_limits());
-    guard_decoder(|| reader.decode().map_err(|e| e.to_string()))
+    decode_limited(image::ImageReader::open(path).map_err(|e| e.to_string())?)
 }
 
 /// The decoder limits of [`decode`]: sides up to [`MAX_DECODE_SIDE_PX`], the `image` crate's

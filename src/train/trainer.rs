@@ -572,7 +572,7 @@ impl Trainer {
 
     /// Run one training step.
     pub fn train_step(&mut self) -> Result<StepReport, TrainError> {
-        // Subnormals cost the head 4-5x on Intel cores (crate::util::fpu); the step's threads
+        // Subnormals made the head 2.7-4.6x slower on Intel cores (crate::util::fpu); the step's threads
         // are started below, so they inherit the mode.
         let _ftz = crate::util::fpu::FlushDenormals::new();
         let step = self.step;

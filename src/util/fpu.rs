@@ -5,8 +5,8 @@
 //! assist of about a hundred cycles; AMD's Zen cores handle most of them at full speed. Training
 //! produces subnormals (Adam's second moments of tiny gradients, products of small activations
 //! and gradients), and on the 2-vCPU AVX-512 Xeon VM of 2026-12-20 they made the head's forward
-//! and backward passes 4-5x slower (`mosts train` from `fixtures/models/real-run`, 30 steps:
-//! 7.3 against 19.6 samples/s, same loss to the printed digits). Values below `f32::MIN_POSITIVE`
+//! pass 4.6x and its backward pass 2.7x slower (`mosts train` from `fixtures/models/real-run`,
+//! 30 steps: 7.3 against 19.6 samples/s, same loss to the printed digits). Values below `f32::MIN_POSITIVE`
 //! (1.2e-38) carry no information the network can use, so they are treated as zero (DAZ) and
 //! results that small are written as zero (FTZ), as the ML runtimes do by default.
 //!
