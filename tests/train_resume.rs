@@ -232,3 +232,77 @@ fn mismatched_pair_is_refused_before_loading_textures() {
         "{msg}"
     );
 }
+
+/// `keep_points` keeps every validation point's model (`points/step-NNNNNN.safetensors`) without
+/// changing the weights: the last point is the run's final model (same tensors and metadata), and the run's
+/// state is the same as without it. Two points average (`mosts soup`) into a file the engine loads,
+/// with each differing tensor the mean of the two.
+#[test]
+fn kept_points_are_the_runs_models_and_average() {
+    use mosts::nn::soup::soup;
+    use mosts::train::run::{point_file_name, POINTS_DIR};
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tex = dir.path().join("textures");
+    train_util::make_textures(&tex, 6, 2, 72, 3);
+    let plain = dir.path().join("plain");
+    let kept = dir.path().join("kept");
+    run(cfg(&tex, 4, OptimizerKind::Adam), &plain, false, false).expect("plain run");
+    let with_points = TrainConfig {
+        keep_points: true,
+        ..cfg(&tex, 4, OptimizerKind::Adam)
+    };
+    run(with_points, &kept, false, false).expect("run keeping points");
+    let points = kept.join(POINTS_DIR);
+    let mut names: Vec<String> = std::fs::read_dir(&points)
+        .expect("points folder")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, vec![point_file_name(2), point_file_name(4)]);
+    assert!(!plain.join(POINTS_DIR).exists());
+    // (Compared as read: the header's key order is not fixed by the safetensors writer.)
+    let last = read_safetensors(&points.join(point_file_name(4))).expect("last point");
+    let model = read_safetensors(&kept.join("model.safetensors")).expect("model");
+    assert!(last == model, "the last point is not the run's model");
+    let a = read_safetensors(&state_path(&plain)).expect("plain state");
+    let b = read_safetensors(&state_path(&kept)).expect("kept state");
+    for (name, t) in &a.tensors {
+        assert!(
+            t.data == b.tensors[name].data,
+            "{name} differs with keep_points"
+        );
+    }
+
+    let p2 = points.join(point_file_name(2));
+    let p4 = points.join(point_file_name(4));
+    let s = soup(&[p2.clone(), p4.clone()]).expect("soup");
+    assert!(
+        s.averaged > 0 && s.copied > 0,
+        "{} / {}",
+        s.averaged,
+        s.copied
+    );
+    let (x, y) = (
+        read_safetensors(&p2).expect("p2"),
+        read_safetensors(&p4).expect("p4"),
+    );
+    for (name, t) in &s.file.tensors {
+        let (u, v) = (
+            x.tensors[name].to_f32().unwrap(),
+            y.tensors[name].to_f32().unwrap(),
+        );
+        for ((m, a), b) in t.to_f32().unwrap().iter().zip(&u).zip(&v) {
+            let want = ((f64::from(*a) + f64::from(*b)) / 2.0) as f32;
+            assert_eq!(m.to_bits(), want.to_bits(), "{name}");
+        }
+    }
+    let out = dir.path().join("soup.safetensors");
+    mosts::nn::checkpoint::write_safetensors(
+        &out,
+        s.file.tensors.iter().map(|(n, t)| (n.as_str(), t)),
+        &s.file.metadata,
+    )
+    .expect("write soup");
+    mosts::nn::Engine::load(&out).expect("the soup loads");
+}

@@ -18,6 +18,7 @@ pub mod record;
 pub mod reference;
 pub mod run;
 pub mod segment;
+pub mod soup;
 pub mod threshold;
 pub mod train;
 
@@ -75,6 +76,8 @@ pub enum Command {
     Train(Box<train::Args>),
     /// Print or set the operating threshold stored in a model file's metadata.
     Threshold(threshold::Args),
+    /// Average several model files of one architecture (a weight average, "model soup").
+    Soup(soup::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -100,5 +103,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Reference(a) => reference::run(a),
         Command::Train(a) => train::run(*a),
         Command::Threshold(a) => threshold::run(a),
+        Command::Soup(a) => soup::run(a),
     }
 }

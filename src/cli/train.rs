@@ -148,6 +148,10 @@ pub struct Args {
     /// on colour alone [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
     pub colour: Option<f32>,
+    /// Keep the model of every validation point in OUT/points/step-NNNNNN.safetensors (for a
+    /// weight average over part of the run, `mosts soup`); with --resume: from there on.
+    #[arg(long)]
+    pub keep_points: bool,
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -179,6 +183,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         real_fabric_classes: a.real_fabric_classes.then_some(true),
         perspective: a.perspective,
         colour: a.colour,
+        keep_points: a.keep_points.then_some(true),
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -331,6 +336,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         real_fabric_classes: a.real_fabric_classes,
         perspective: a.perspective.unwrap_or(0.0),
         colour: a.colour.unwrap_or(0.0),
+        keep_points: a.keep_points,
         ..TrainConfig::default()
     })
 }

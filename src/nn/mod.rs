@@ -13,6 +13,7 @@ pub mod model;
 pub mod npy;
 pub mod ops;
 pub mod profile;
+pub mod soup;
 pub mod weights;
 
 pub use error::NnError;

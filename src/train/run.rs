@@ -74,6 +74,8 @@ pub struct Overrides {
     pub perspective: Option<f32>,
     /// Colour-change probability (changes the data stream from here on).
     pub colour: Option<f32>,
+    /// Keep every validation point's model from here on (does not change the weights).
+    pub keep_points: Option<bool>,
 }
 
 impl Overrides {
@@ -110,6 +112,9 @@ impl Overrides {
         }
         if let Some(c) = self.colour {
             cfg.colour = c;
+        }
+        if let Some(k) = self.keep_points {
+            cfg.keep_points = k;
         }
     }
 }
@@ -257,6 +262,14 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
             ];
             let val_point = (cfg.val_every > 0 && done % cfg.val_every == 0) || last;
             let val = if val_point { trainer.validate()? } else { None };
+            if val_point && cfg.keep_points {
+                let dir = out.join(POINTS_DIR);
+                std::fs::create_dir_all(&dir).map_err(|e| TrainError::Io {
+                    path: dir.clone(),
+                    source: e,
+                })?;
+                export_model(&trainer, &dir.join(point_file_name(done)))?;
+            }
             if let Some(v) = &val {
                 log::info!(
                     "step {done}: held-out mIoU {:.4}, loss {:.4} ({:?})",
@@ -353,6 +366,14 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
         samples_per_s: samples / train_wall.max(1e-9),
         times: trainer.times,
     })
+}
+
+/// Folder of the run directory where `keep_points` keeps every validation point's model.
+pub const POINTS_DIR: &str = "points";
+
+/// File name of the model kept at `step` in [`POINTS_DIR`] (zero-padded, so names sort by step).
+pub fn point_file_name(step: u64) -> String {
+    format!("step-{step:06}.safetensors")
 }
 
 /// The model of the best real validation so far, in the run directory.

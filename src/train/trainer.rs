@@ -164,6 +164,10 @@ pub struct TrainConfig {
     /// scaled channels: [`super::augment::AugmentConfig::colour`]); 0 = never.
     #[serde(default)]
     pub colour: f32,
+    /// Keep the model of every validation point as `points/step-NNNNNN.safetensors` in the run
+    /// directory (for a weight average over a stretch of the run: `mosts soup`).
+    #[serde(default)]
+    pub keep_points: bool,
 }
 
 impl Default for TrainConfig {
@@ -196,6 +200,7 @@ impl Default for TrainConfig {
             real_fabric_classes: false,
             perspective: 0.0,
             colour: 0.0,
+            keep_points: false,
         }
     }
 }
