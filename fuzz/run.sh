@@ -41,6 +41,10 @@ for t in "${targets[@]}"; do
         color_image|depth_image) ;;
     esac
     log="artifacts/$t/run.log"
+    # Crash inputs of earlier runs stay in artifacts/ (fixed ones are kept in regressions/):
+    # count only the files this run writes.
+    marker="artifacts/$t/.run-start"
+    touch "$marker"
     set +e
     start=$(date +%s)
     "$bin_dir/$t" "target/corpus/$t" "corpus/$t" "${extra[@]}" \
@@ -49,8 +53,8 @@ for t in "${targets[@]}"; do
     rc=$?
     set -e
     execs=$(grep -m1 -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo "?")
-    crashes=$(find "artifacts/$t" -maxdepth 1 -name 'crash-*' -o -maxdepth 1 -name 'oom-*' -o -maxdepth 1 -name 'timeout-*' | wc -l)
-    summary+=("$(printf '%-22s %12s execs %6s s  %3s crash/oom/timeout files  rc %s' "$t" "$execs" "$(($(date +%s) - start))" "$crashes" "$rc")")
+    crashes=$(find "artifacts/$t" -maxdepth 1 -newer "$marker" \( -name 'crash-*' -o -name 'oom-*' -o -name 'timeout-*' \) | wc -l)
+    summary+=("$(printf '%-22s %12s execs %6s s  %3s new crash/oom/timeout files  rc %s' "$t" "$execs" "$(($(date +%s) - start))" "$crashes" "$rc")")
     printf '%s\n' "${summary[-1]}"
 done
 printf '%s\n' "${summary[@]}"

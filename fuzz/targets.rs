@@ -16,6 +16,18 @@ use mosts::publish::payload::{CameraFrameHeader, ReferenceHeader};
 use mosts::publish::publisher::reference_sample_ok;
 use mosts::train::dataset::{LoadOptions, TextureSet};
 
+/// Run once before fuzzing (each target's `init`): put back Rust's default panic hook in place of
+/// the one libfuzzer-sys installs, which aborts on *every* panic, even one the library catches on
+/// purpose. The library turns an image decoder's panic into an error naming the file
+/// (`mosts::ingest::rgbd::guard_decoder`, for a known zune-jpeg bug), so under the aborting hook
+/// that handled case would be reported as a crash on every run. With the default hook a panic
+/// the library does not catch still unwinds out of the target into libfuzzer-sys's own
+/// `catch_unwind`, which aborts: it is still reported as a crash, with its message printed (set
+/// `RUST_BACKTRACE=1` for the stack, which the abort no longer shows from the panic's frame).
+pub fn init() {
+    let _ = std::panic::take_hook();
+}
+
 /// A target's name and body.
 pub type Target = (&'static str, fn(&[u8]));
 
