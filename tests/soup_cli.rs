@@ -77,3 +77,30 @@ fn averages_one_lineage_and_refuses_others() {
         String::from_utf8_lossy(&r.stderr)
     );
 }
+
+/// The committed candidate `real-soup.safetensors` is a soup (its source says so) with the frozen
+/// backbone of `real-best` byte for byte, a head that is neither ingredient's, and the operating
+/// threshold chosen for it on DAS validation data (0.3, model card).
+#[test]
+fn committed_real_soup_is_a_soup_of_real_best_with_its_threshold() {
+    let s = read_safetensors(&models().join("real-soup.safetensors")).expect("real-soup");
+    let b = read_safetensors(&models().join("real-best.safetensors")).expect("real-best");
+    assert!(
+        s.metadata["mosts.source"].starts_with("mosts soup: mean of 2 models")
+            && s.metadata["mosts.source"].contains("real-best.safetensors"),
+        "{:?}",
+        s.metadata
+    );
+    assert_eq!(s.metadata[THRESHOLD_KEY], "0.3");
+    assert_eq!(
+        s.tensors.keys().collect::<Vec<_>>(),
+        b.tensors.keys().collect::<Vec<_>>()
+    );
+    for (name, t) in &s.tensors {
+        if name.starts_with("encode.") {
+            assert!(t.data == b.tensors[name].data, "{name}");
+        }
+    }
+    assert!(s.tensors["embedding.0.weight"].data != b.tensors["embedding.0.weight"].data);
+    mosts::nn::Engine::load(&models().join("real-soup.safetensors")).expect("loads");
+}
