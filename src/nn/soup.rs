@@ -309,7 +309,10 @@ mod tests {
             assert!(e.contains(&p.display().to_string()), "{e}");
             assert!(e.contains(what), "{e}");
         }
-        assert!(matches!(soup(std::slice::from_ref(&a)), Err(SoupError::TooFew(1))));
+        assert!(matches!(
+            soup(std::slice::from_ref(&a)),
+            Err(SoupError::TooFew(1))
+        ));
         let e = soup(&[a, d.path().join("absent.safetensors")]).unwrap_err();
         assert!(e.to_string().contains("absent.safetensors"), "{e}");
     }
