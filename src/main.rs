@@ -29,12 +29,7 @@ const CLOSED_STDOUT_STATUS: i32 = 141;
 fn quiet_on_closed_stdout() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
-        let msg = info
-            .payload()
-            .downcast_ref::<String>()
-            .map(String::as_str)
-            .or_else(|| info.payload().downcast_ref::<&str>().copied())
-            .unwrap_or("");
+        let msg = mosts::ingest::rgbd::panic_message(info.payload()).unwrap_or("");
         if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
             std::process::exit(CLOSED_STDOUT_STATUS);
         }

@@ -121,15 +121,20 @@ fn decode_limited<R: std::io::BufRead + std::io::Seek>(
 /// (Under the fuzzer, whose panic hook aborts, the panic is still reported.)
 pub fn guard_decoder<T>(decode: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(decode)).unwrap_or_else(|p| {
-        let what = p
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| p.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "no message".into());
+        let what = panic_message(p.as_ref()).unwrap_or("no message");
         Err(format!(
             "the image decoder failed on malformed data ({what})"
         ))
     })
+}
+
+/// The message of a panic payload (`panic!` with a literal gives `&str`, with arguments
+/// `String`), for [`guard_decoder`] and the binary's panic hook.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> Option<&str> {
+    payload
+        .downcast_ref::<&str>()
+        .copied()
+        .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
 }
 
 /// Open and decode an image file (format by content) under [`decode_limits`]; the error is the

@@ -263,12 +263,8 @@ pub fn run_from(start: Start, out: &Path, progress: bool) -> Result<RunSummary, 
             let val_point = (cfg.val_every > 0 && done % cfg.val_every == 0) || last;
             let val = if val_point { trainer.validate()? } else { None };
             if val_point && cfg.keep_points {
-                let dir = out.join(POINTS_DIR);
-                std::fs::create_dir_all(&dir).map_err(|e| TrainError::Io {
-                    path: dir.clone(),
-                    source: e,
-                })?;
-                export_model(&trainer, &dir.join(point_file_name(done)))?;
+                // (export_model creates the folder.)
+                export_model(&trainer, &out.join(POINTS_DIR).join(point_file_name(done)))?;
             }
             if let Some(v) = &val {
                 log::info!(
