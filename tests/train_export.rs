@@ -10,6 +10,10 @@ use mosts::train::trainer::{TrainConfig, Trainer};
 use mosts::util::rng::Rng;
 
 fn check(shared: bool, backbone: &str) {
+    check_with(shared, backbone, 0.0);
+}
+
+fn check_with(shared: bool, backbone: &str, residual: f32) {
     let dir = tempfile::tempdir().expect("tempdir");
     let tex = dir.path().join("textures");
     train_util::make_textures(&tex, 4, 2, 80, 5);
@@ -24,6 +28,7 @@ fn check(shared: bool, backbone: &str) {
         val_every: 0,
         checkpoint_every: 0,
         log_every: 1,
+        baseline_residual: residual,
         ..TrainConfig::default()
     };
     let out = dir.path().join("run");
@@ -34,6 +39,8 @@ fn check(shared: bool, backbone: &str) {
     assert_eq!(trainer.step, 3);
     let mut engine =
         Engine::load_with(&model_path(&out), &EngineOptions::default()).expect("engine");
+    let carried = engine.meta().baseline_residual;
+    assert_eq!(carried, (residual > 0.0).then_some(residual));
     let mut rng = Rng::new(9);
     let n = 64 * 64 * 3;
     let q: Vec<f32> = (0..n).map(|_| rng.f32()).collect();
@@ -64,4 +71,11 @@ fn exported_model_matches_trainer_two_embeddings() {
 #[test]
 fn exported_model_matches_trainer_shared_embedding() {
     check(true, "mobilenetv2");
+}
+
+/// With a baseline residual the exported file carries it and the engine adds the same map; the
+/// run started at the baseline (output convolution at zero) and moved from there in 3 steps.
+#[test]
+fn exported_model_matches_trainer_with_baseline_residual() {
+    check_with(false, "mobilenetv3", 50.0);
 }

@@ -1,5 +1,6 @@
 //! Command-line interface: one file per subcommand, each with an `Args` (clap) and a `run`.
 
+pub mod baseline_residual;
 pub mod bench;
 pub mod c_header;
 pub mod collage;
@@ -76,6 +77,9 @@ pub enum Command {
     Train(Box<train::Args>),
     /// Print or set the operating threshold stored in a model file's metadata.
     Threshold(threshold::Args),
+    /// Print or set a model's baseline residual: the training-free baseline's similarity map
+    /// added to the network's logits with this scale (metadata only).
+    BaselineResidual(baseline_residual::Args),
     /// Average several model files of one architecture (a weight average, "model soup").
     Soup(soup::Args),
 }
@@ -103,6 +107,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Reference(a) => reference::run(a),
         Command::Train(a) => train::run(*a),
         Command::Threshold(a) => threshold::run(a),
+        Command::BaselineResidual(a) => baseline_residual::run(a),
         Command::Soup(a) => soup::run(a),
     }
 }

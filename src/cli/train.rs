@@ -152,6 +152,12 @@ pub struct Args {
     /// weight average over part of the run, `mosts soup`); with --resume: from there on.
     #[arg(long)]
     pub keep_points: bool,
+    /// Add the training-free baseline's similarity map to the logits with this scale
+    /// (`mosts.baseline_residual` of the exported models; see `mosts baseline-residual`). A new
+    /// run then starts with the output convolution at zero, at the baseline's own map, and the
+    /// head learns what to add [default: 0, none]; with --resume: from there on.
+    #[arg(long, value_name = "S")]
+    pub baseline_residual: Option<f32>,
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -184,6 +190,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         perspective: a.perspective,
         colour: a.colour,
         keep_points: a.keep_points.then_some(true),
+        baseline_residual: a.baseline_residual,
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -337,6 +344,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         perspective: a.perspective.unwrap_or(0.0),
         colour: a.colour.unwrap_or(0.0),
         keep_points: a.keep_points,
+        baseline_residual: a.baseline_residual.unwrap_or(0.0),
         ..TrainConfig::default()
     })
 }

@@ -89,6 +89,12 @@ pub enum NnError {
     /// The query-only forward was called before any reference was set.
     #[error("no reference set: call set_reference before forward_query")]
     NoReference,
+    /// A model with a baseline residual was given reference embeddings without images.
+    #[error(
+        "this model has a baseline residual (mosts.baseline_residual): it needs each reference's \
+         image (set_references), not only its embedding"
+    )]
+    NeedsReferenceImage,
     /// A kernel set was requested that this CPU cannot run.
     #[error("kernel set {requested} is not available on this CPU (available: {available})")]
     KernelsUnavailable {

@@ -226,12 +226,20 @@ pub struct Head {
     d32: Vec<f32>,
     d64: Vec<f32>,
     logits: Vec<f32>,
+    /// The baseline residual's scale ([`ModelMeta::baseline_residual`]).
+    ///
+    /// [`ModelMeta::baseline_residual`]: super::weights::ModelMeta::baseline_residual
+    residual: Option<f32>,
+    raw_sim: Vec<f32>,
+    raw_one: Vec<f32>,
+    raw_up: Vec<f32>,
 }
 
 impl Head {
     /// Read the head's tensors for backbone features of `shapes` (stride 4, 8, 16, 32).
     pub fn load(ws: &mut WeightStore, shapes: [Shape; 4], input_size: usize) -> Self {
         ws.bn_eps = super::weights::BN_EPS;
+        let residual = ws.meta.baseline_residual;
         let [c1, c2, c3, c4] = shapes.map(|s| s.c);
         let te_query = TextureEmbedding::load(ws, "encode_texture", c4);
         let te_ref = TextureEmbedding::load(ws, "encode_texture1", c4);
@@ -312,6 +320,17 @@ impl Head {
             d32: vec![0.0; shapes[1].npix() * 256],
             d64: vec![0.0; shapes[0].npix() * 128],
             logits: vec![0.0; shapes[0].npix()],
+            residual,
+            raw_sim: vec![0.0; if residual.is_some() { n4 } else { 0 }],
+            raw_one: vec![0.0; if residual.is_some() { n4 } else { 0 }],
+            raw_up: vec![
+                0.0;
+                if residual.is_some() {
+                    input_size * input_size
+                } else {
+                    0
+                }
+            ],
         }
     }
 
@@ -337,14 +356,22 @@ impl Head {
         Ok(())
     }
 
+    /// The model's baseline residual scale, if it has one.
+    pub fn baseline_residual(&self) -> Option<f32> {
+        self.residual
+    }
+
     /// Run the query branch's head on the query's four features with pooled reference embeddings
     /// `refs` (`EMBED_DIM` floats each, concatenated, at least one); writes `input_size^2`
-    /// probabilities.
+    /// probabilities. `raw_refs` are the references' average-pooled stride-32 backbone features
+    /// (the stride-32 channel count each, in the order of `refs`), read only by a model with a
+    /// baseline residual.
     pub fn forward(
         &mut self,
         ctx: &Ctx,
         feats: [&[f32]; 4],
         refs: &[f32],
+        raw_refs: &[f32],
         prob: &mut [f32],
     ) -> Result<(), NnError> {
         let [s1, s2, s3, s4] = self.shapes;
@@ -504,11 +531,76 @@ impl Head {
                 layer: "output resize",
                 source,
             })?;
+        if let Some(scale) = self.residual {
+            self.add_baseline_residual(
+                ctx,
+                scale,
+                feats[3],
+                refs.len() / EMBED_DIM,
+                raw_refs,
+                prob,
+            )?;
+        }
         ctx.kernels
             .act_inplace_f32(prob, n * n, 1, 1, KAct::Sigmoid)
             .map_err(|source| NnError::Kernel {
                 layer: "output sigmoid",
                 source,
             })
+    }
+
+    /// `logits += scale * (c - mean(c))`: `c` the baseline's similarity map (per stride-32
+    /// position the maximum over references of the cosine similarity of the raw backbone
+    /// features, as the head's own map takes the maximum), upsampled like the logits.
+    fn add_baseline_residual(
+        &mut self,
+        ctx: &Ctx,
+        scale: f32,
+        feat4: &[f32],
+        n_refs: usize,
+        raw_refs: &[f32],
+        logits: &mut [f32],
+    ) -> Result<(), NnError> {
+        let s4 = self.shapes[3];
+        let n = self.input_size;
+        if n_refs == 0 || raw_refs.len() != n_refs * s4.c {
+            return Err(NnError::InputShape {
+                what: "pooled reference backbone features".into(),
+                found: vec![raw_refs.len()],
+                expected: vec![n_refs, s4.c],
+            });
+        }
+        self.raw_sim.fill(f32::NEG_INFINITY);
+        for r in raw_refs.chunks_exact(s4.c) {
+            ops::cosine_map(feat4, s4.npix(), s4.c, r, COS_EPS, &mut self.raw_one);
+            self.raw_sim
+                .iter_mut()
+                .zip(&self.raw_one)
+                .for_each(|(m, v)| *m = m.max(*v));
+        }
+        ctx.kernels
+            .resize_bilinear_f32(
+                &self.raw_sim,
+                s4.h,
+                s4.w,
+                1,
+                1,
+                &mut self.raw_up,
+                n,
+                n,
+                1,
+                0..n,
+            )
+            .map_err(|source| NnError::Kernel {
+                layer: "baseline residual resize",
+                source,
+            })?;
+        let mean = self.raw_up.iter().map(|&v| v as f64).sum::<f64>() / (n * n) as f64;
+        let mean = mean as f32;
+        logits
+            .iter_mut()
+            .zip(&self.raw_up)
+            .for_each(|(z, c)| *z += scale * (c - mean));
+        Ok(())
     }
 }

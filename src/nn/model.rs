@@ -30,6 +30,10 @@ pub struct Engine {
     features_ref: Option<Features>,
     head: Head,
     refs: Vec<f32>,
+    /// The references' average-pooled stride-32 backbone features (`raw_c` each), kept only for a
+    /// model with a baseline residual.
+    raw_refs: Vec<f32>,
+    raw_c: usize,
     n_refs: usize,
     max_refs: usize,
     prob: Vec<f32>,
@@ -74,6 +78,11 @@ impl Engine {
         let head = Head::load(&mut ws, features.feature_shapes(), meta.input_size);
         ws.finish()?;
         let max_refs = max_references.max(1);
+        let raw_c = if meta.baseline_residual.is_some() {
+            features.feature_shapes()[3].c
+        } else {
+            0
+        };
         let threads = options.threads.clamp(1, super::MAX_THREADS);
         let pool =
             ThreadPool::new(threads).map_err(|source| NnError::Threads { threads, source })?;
@@ -84,6 +93,8 @@ impl Engine {
             features_ref,
             head,
             refs: vec![0.0; max_refs * EMBED_DIM],
+            raw_refs: vec![0.0; max_refs * raw_c],
+            raw_c,
             n_refs: 0,
             max_refs,
             ctx: Ctx {
@@ -171,16 +182,33 @@ impl Engine {
             });
         }
         let mut r = std::mem::take(&mut self.refs);
+        let c = self.raw_c;
         let result = references.iter().enumerate().try_for_each(|(i, x)| {
-            self.reference_embedding(x, &mut r[i * EMBED_DIM..(i + 1) * EMBED_DIM])
+            self.reference_embedding(x, &mut r[i * EMBED_DIM..(i + 1) * EMBED_DIM])?;
+            // The backbone still holds the reference's features.
+            let (f4, s4) = self.features.feature(3);
+            ops::global_avg(
+                f4,
+                s4.npix(),
+                s4.c,
+                c,
+                &mut self.raw_refs[i * c..(i + 1) * c],
+            );
+            Ok(())
         });
         self.refs = r;
         self.n_refs = if result.is_ok() { references.len() } else { 0 };
         result
     }
 
-    /// Cache pooled reference embeddings computed elsewhere (each `EMBED_DIM` floats).
+    /// Cache pooled reference embeddings computed elsewhere (each `EMBED_DIM` floats). A model
+    /// with a baseline residual also needs each reference's backbone features, which an embedding
+    /// does not carry: it refuses ([`NnError::NeedsReferenceImage`]); use
+    /// [`set_references`](Self::set_references).
     pub fn set_reference_embeddings(&mut self, embeddings: &[&[f32]]) -> Result<(), NnError> {
+        if self.raw_c > 0 {
+            return Err(NnError::NeedsReferenceImage);
+        }
         if embeddings.is_empty() || embeddings.len() > self.max_refs {
             return Err(NnError::InputShape {
                 what: "reference embeddings".into(),
@@ -215,10 +243,11 @@ impl Engine {
         }
         let (features, head, ctx) = (&mut self.features, &mut self.head, &self.ctx);
         let (refs, prob) = (&self.refs[..self.n_refs * EMBED_DIM], &mut self.prob);
+        let raw_refs = &self.raw_refs[..self.n_refs * self.raw_c];
         self.pool.install(|| {
             features.forward(ctx, query)?;
             let feats = [0, 1, 2, 3].map(|i| features.feature(i).0);
-            head.forward(ctx, feats, refs, prob)
+            head.forward(ctx, feats, refs, raw_refs, prob)
         })?;
         Ok(&self.prob)
     }
@@ -243,19 +272,22 @@ impl Engine {
         };
         let (fq, head, ctx) = (&mut self.features, &mut self.head, &self.ctx);
         let (refs, prob) = (&mut self.refs[..EMBED_DIM], &mut self.prob);
+        let raw_refs = &mut self.raw_refs[..self.raw_c];
         self.n_refs = 0;
         self.pool.install(|| {
             let (rq, rr) = pool::join(
                 || fq.forward(&half_a, query),
                 || {
                     features_ref.forward(&half_b, reference)?;
-                    head.reference_embedding(&half_b, features_ref.feature(3).0, refs)
+                    let (f4, s4) = features_ref.feature(3);
+                    ops::global_avg(f4, s4.npix(), s4.c, raw_refs.len(), raw_refs);
+                    head.reference_embedding(&half_b, f4, refs)
                 },
             );
             rq?;
             rr?;
             let feats = [0, 1, 2, 3].map(|i| fq.feature(i).0);
-            head.forward(ctx, feats, refs, prob)
+            head.forward(ctx, feats, refs, raw_refs, prob)
         })?;
         self.n_refs = 1;
         Ok(&self.prob)

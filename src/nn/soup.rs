@@ -18,11 +18,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::checkpoint::{read_safetensors, CheckpointError, DType, SafetensorsFile, Tensor};
-use super::weights::THRESHOLD_KEY;
+use super::weights::{RESIDUAL_KEY, THRESHOLD_KEY};
 
 /// Metadata keys that may differ between the inputs (they describe one file, not the
-/// architecture): the provenance and the operating threshold.
-const PER_FILE_KEYS: [&str; 2] = ["mosts.source", THRESHOLD_KEY];
+/// architecture): the provenance, the operating threshold and the baseline residual (both
+/// chosen on validation data for one set of weights, so the soup drops them).
+const PER_FILE_KEYS: [&str; 3] = ["mosts.source", THRESHOLD_KEY, RESIDUAL_KEY];
 
 /// Everything that can go wrong averaging model files. Each variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -142,6 +143,7 @@ pub fn soup(paths: &[PathBuf]) -> Result<Soup, SoupError> {
     }
     let mut metadata = first.metadata.clone();
     metadata.remove(THRESHOLD_KEY);
+    metadata.remove(RESIDUAL_KEY);
     let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     metadata.insert(
         "mosts.source".into(),

@@ -75,6 +75,11 @@ pub struct ModelMeta {
     /// which a ground pixel counts as drivable, chosen on validation data when the model was
     /// made); `None` when the file does not say.
     pub drivable_threshold: Option<f32>,
+    /// The baseline residual (`mosts.baseline_residual`): a scale `s` with which the engine adds
+    /// `s * (c - mean(c))` to the logits, `c` the training-free baseline's similarity map (cosine
+    /// of the query's and the pooled reference's stride-32 backbone features, upsampled to the
+    /// input size). `None` (the authors' network): the network alone.
+    pub baseline_residual: Option<f32>,
 }
 
 impl Default for ModelMeta {
@@ -87,6 +92,7 @@ impl Default for ModelMeta {
             mean: [0.0; 3],
             std: [1.0; 3],
             drivable_threshold: None,
+            baseline_residual: None,
         }
     }
 }
@@ -145,6 +151,12 @@ fn parse_triple(path: &Path, key: &str, value: &str) -> Result<[f32; 3], NnError
 /// Metadata key of a model's operating threshold ([`ModelMeta::drivable_threshold`]).
 pub const THRESHOLD_KEY: &str = "mosts.drivable_threshold";
 
+/// Metadata key of a model's baseline residual ([`ModelMeta::baseline_residual`]).
+pub const RESIDUAL_KEY: &str = "mosts.baseline_residual";
+/// The largest baseline residual a file may declare (a cosine difference of 1 then moves a logit
+/// by 1000: far past saturation).
+pub const RESIDUAL_MAX: f32 = 1000.0;
+
 fn parse_meta(
     path: &Path,
     md: Option<&std::collections::HashMap<String, String>>,
@@ -194,6 +206,19 @@ fn parse_meta(
         meta.drivable_threshold = match v.trim().parse::<f32>() {
             Ok(t) if (0.0..=1.0).contains(&t) => Some(t),
             _ => return Err(meta_err(path, THRESHOLD_KEY, v, "a probability in [0, 1]")),
+        };
+    }
+    if let Some(v) = md.get(RESIDUAL_KEY) {
+        meta.baseline_residual = match v.trim().parse::<f32>() {
+            Ok(s) if s > 0.0 && s <= RESIDUAL_MAX => Some(s),
+            _ => {
+                return Err(meta_err(
+                    path,
+                    RESIDUAL_KEY,
+                    v,
+                    "a scale in (0, 1000] (remove the key for the network alone)",
+                ))
+            }
         };
     }
     Ok(meta)
@@ -456,6 +481,25 @@ mod tests {
             err.contains("mosts.input_size") && err.contains("250"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn baseline_residual_metadata() {
+        let mut md = std::collections::HashMap::new();
+        let parse = |md: &std::collections::HashMap<String, String>| {
+            parse_meta(Path::new("m.safetensors"), Some(md)).map(|m| m.baseline_residual)
+        };
+        assert_eq!(parse(&md).expect("absent"), None);
+        md.insert(RESIDUAL_KEY.to_string(), " 12.5".to_string());
+        assert_eq!(parse(&md).expect("valid"), Some(12.5));
+        for bad in ["0", "-1", "NaN", "inf", "1000.5", "x"] {
+            md.insert(RESIDUAL_KEY.to_string(), bad.to_string());
+            let err = parse(&md).expect_err(bad).to_string();
+            assert!(
+                err.contains("m.safetensors") && err.contains(RESIDUAL_KEY) && err.contains(bad),
+                "{err}"
+            );
+        }
     }
 
     #[test]

@@ -201,6 +201,13 @@ pub fn export_model(trainer: &Trainer, path: &Path) -> Result<(), TrainError> {
     let items = tensors
         .iter()
         .map(|(n, s, d)| (n.as_str(), s.as_slice(), d.as_slice()));
-    write_f32_safetensors(path, items, &meta.to_map())?;
+    let mut map = meta.to_map();
+    if trainer.cfg.baseline_residual > 0.0 {
+        map.insert(
+            crate::nn::weights::RESIDUAL_KEY.into(),
+            trainer.cfg.baseline_residual.to_string(),
+        );
+    }
+    write_f32_safetensors(path, items, &map)?;
     Ok(())
 }

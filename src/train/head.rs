@@ -116,6 +116,10 @@ struct Acts {
     dec: [DecActs; 3],
     logits: Vec<f32>,
     up: Vec<f32>,
+    /// The baseline residual's pooled raw reference features, similarity map and its upsampling.
+    res_pool: Vec<f32>,
+    res_sim: Vec<f32>,
+    res_up: Vec<f32>,
 }
 
 /// One batch of frozen-backbone features: query features at strides 4, 8, 16, 32 and the
@@ -154,6 +158,11 @@ pub struct TrainHead {
     pub shared: bool,
     /// Threads of the GEMMs.
     pub threads: usize,
+    /// The baseline residual's scale (`mosts.baseline_residual` of the exported model; 0: none):
+    /// the forward adds `residual * (c - mean(c))` to the logits, `c` the cosine map of the raw
+    /// stride-32 backbone features of the query and the pooled reference, upsampled. It is a
+    /// constant of the sample, so the backward is unchanged.
+    pub residual: f32,
     te_q: Embed,
     te_r: Embed,
     dw: usize,
@@ -287,6 +296,7 @@ impl TrainHead {
             input_size,
             shared,
             threads: 1,
+            residual: 0.0,
             te_q,
             te_r,
             dw,
@@ -339,6 +349,9 @@ impl TrainHead {
             }),
             logits: vec![0.0; fine[2]],
             up: vec![0.0; batch * n * n],
+            res_pool: Vec::new(),
+            res_sim: Vec::new(),
+            res_up: Vec::new(),
         };
     }
 
@@ -497,7 +510,18 @@ impl TrainHead {
         a.logits.iter_mut().for_each(|v| *v += b);
         let n = self.input_size;
         resize_forward(&a.logits, batch, s1.h, s1.w, 1, n, n, &mut a.up, false);
+        if self.residual > 0.0 {
+            add_baseline_residual(self.residual, f, s4, n, a);
+        }
         &self.acts.up
+    }
+
+    /// Zero the output convolution (`decode4.3`, weight and bias): the head then starts at
+    /// logit 0 everywhere, so with a baseline residual the first forward is the baseline's map
+    /// (`sigmoid(residual * (c - mean(c)))`) and training adds to it.
+    pub fn zero_output(&mut self) {
+        self.params.values[self.out_w].fill(0.0);
+        self.params.values[self.out_b].fill(0.0);
     }
 
     /// Probabilities of the last forward (`sigmoid` of its logits) into `out`.
@@ -687,6 +711,37 @@ impl TrainHead {
         let (te_q, te_r) = (self.te_q, self.te_r);
         embed_backward(ps, te_q, &a.q, &f.query[3], batch, s4, t, dq);
         embed_backward(ps, te_r, &a.r, &f.reference, batch, s4, t, dr);
+    }
+}
+
+/// `a.up += scale * (c - mean(c))` per sample: `c` the cosine similarity of the raw stride-32
+/// query features with the sample's pooled raw reference features, upsampled to `n x n` (the
+/// engine's `nn::head` does the same).
+fn add_baseline_residual(scale: f32, f: &BatchFeatures, s4: Shape, n: usize, a: &mut Acts) {
+    let batch = f.batch;
+    let n4 = s4.npix();
+    a.res_pool.resize(batch * s4.c, 0.0);
+    a.res_sim.resize(batch * n4, 0.0);
+    a.res_up.resize(batch * n * n, 0.0);
+    avg_pool_forward(&f.reference, batch, n4, s4.c, &mut a.res_pool);
+    cosine_forward(
+        &f.query[3],
+        batch,
+        n4,
+        s4.c,
+        &a.res_pool,
+        COS_EPS,
+        &mut a.res_sim,
+    );
+    resize_forward(&a.res_sim, batch, s4.h, s4.w, 1, n, n, &mut a.res_up, false);
+    for (z, c) in
+        a.up.chunks_exact_mut(n * n)
+            .zip(a.res_up.chunks_exact(n * n))
+    {
+        let mean = (c.iter().map(|&v| v as f64).sum::<f64>() / (n * n) as f64) as f32;
+        z.iter_mut()
+            .zip(c)
+            .for_each(|(z, c)| *z += scale * (c - mean));
     }
 }
 

@@ -108,3 +108,42 @@ fn head_gradients_match_finite_differences() {
         }
     }
 }
+
+#[test]
+fn zeroed_output_with_residual_starts_at_the_baseline_map() {
+    let mut rng = Rng::new(5);
+    let (batch, n, scale) = (2, 16, 7.0f32);
+    let f = features(&mut rng, batch);
+    let mut head = TrainHead::new(shapes(), n, false, 3);
+    head.zero_output();
+    head.residual = scale;
+    let z = head.forward(&f, false).to_vec();
+    let s4 = shapes()[3];
+    for b in 0..batch {
+        // By hand: pooled reference, cosine per stride-32 cell, bilinear to n x n, centred.
+        let q = &f.query[3][b * s4.len()..(b + 1) * s4.len()];
+        let r = &f.reference[b * s4.len()..(b + 1) * s4.len()];
+        let mut pooled = vec![0.0f32; s4.c];
+        crate::nn::ops::global_avg(r, s4.npix(), s4.c, s4.c, &mut pooled);
+        let mut cos = vec![0.0f32; s4.npix()];
+        crate::nn::ops::cosine_map(q, s4.npix(), s4.c, &pooled, 1e-8, &mut cos);
+        let mut up = vec![0.0f32; n * n];
+        crate::eval::predictor::resize_map(&cos, s4.w, s4.h, &mut up, n, n);
+        let mean = up.iter().map(|&v| v as f64).sum::<f64>() / (n * n) as f64;
+        for (i, c) in up.iter().enumerate() {
+            let want = scale * (*c - mean as f32);
+            let got = z[b * n * n + i];
+            assert!(
+                (got - want).abs() < 1e-4,
+                "sample {b} pixel {i}: {got} vs {want}"
+            );
+        }
+        assert!(
+            up.iter().any(|&c| (c as f64 - mean).abs() > 1e-3),
+            "flat map"
+        );
+    }
+    // Without the residual a zeroed output is 0 everywhere.
+    head.residual = 0.0;
+    assert!(head.forward(&f, false).iter().all(|&v| v == 0.0));
+}

@@ -76,6 +76,8 @@ pub struct Overrides {
     pub colour: Option<f32>,
     /// Keep every validation point's model from here on (does not change the weights).
     pub keep_points: Option<bool>,
+    /// Baseline residual scale from here on (changes the output; the weights are kept).
+    pub baseline_residual: Option<f32>,
 }
 
 impl Overrides {
@@ -115,6 +117,9 @@ impl Overrides {
         }
         if let Some(k) = self.keep_points {
             cfg.keep_points = k;
+        }
+        if let Some(s) = self.baseline_residual {
+            cfg.baseline_residual = s;
         }
     }
 }

@@ -168,6 +168,13 @@ pub struct TrainConfig {
     /// directory (for a weight average over a stretch of the run: `mosts soup`).
     #[serde(default)]
     pub keep_points: bool,
+    /// The baseline residual's scale (0 = none): the head's logits get
+    /// `baseline_residual * (c - mean(c))` added, `c` the training-free baseline's cosine map
+    /// ([`super::head::TrainHead::residual`]); the exported model carries it as
+    /// `mosts.baseline_residual`. A new run with it starts with the output convolution at zero,
+    /// that is at the baseline's own map.
+    #[serde(default)]
+    pub baseline_residual: f32,
 }
 
 impl Default for TrainConfig {
@@ -201,6 +208,7 @@ impl Default for TrainConfig {
             perspective: 0.0,
             colour: 0.0,
             keep_points: false,
+            baseline_residual: 0.0,
         }
     }
 }
@@ -253,6 +261,13 @@ impl TrainConfig {
             "log_every",
             self.log_every.to_string(),
             "at least 1",
+        )?;
+        check(
+            self.baseline_residual.is_finite()
+                && (0.0..=crate::nn::weights::RESIDUAL_MAX).contains(&self.baseline_residual),
+            "baseline_residual",
+            self.baseline_residual.to_string(),
+            "a scale in [0, 1000] (0: none)",
         )?;
         Ok(kind)
     }
@@ -440,6 +455,11 @@ impl Trainer {
             .collect();
         let mut head = TrainHead::new(shapes, cfg.size, cfg.shared_embedding, cfg.seed);
         head.threads = cfg.threads;
+        head.residual = cfg.baseline_residual;
+        if cfg.baseline_residual > 0.0 {
+            // A resumed run loads its weights over this.
+            head.zero_output();
+        }
         let opt = Optimizer::new(cfg.optim.clone(), &head.params);
         let ctx = Ctx {
             kernels: crate::kernels::best(),
