@@ -88,7 +88,7 @@ planner a
 pa=$planner_pid
 planner b --sleep-ms 200
 pb=$planner_pid
-no_floor="$repo/fixtures/models/default_curves.png"
+no_floor="$repo/fixtures/models/v2_curves.png"
 floor="$repo/fixtures/references/default.png"
 
 hz=$(getconf CLK_TCK)

@@ -344,9 +344,9 @@ mod tests {
 
     #[test]
     fn companion_names() {
-        let m = Path::new("fixtures/models/default.safetensors");
+        let m = Path::new("fixtures/models/v2.safetensors");
         let t = train_path_for(m);
-        assert_eq!(t, Path::new("fixtures/models/default.train.safetensors"));
+        assert_eq!(t, Path::new("fixtures/models/v2.train.safetensors"));
         assert_eq!(model_path_for(&t).as_deref(), Some(m));
         assert_eq!(model_path_for(Path::new("x/state.safetensors")), None);
     }
@@ -354,8 +354,7 @@ mod tests {
     #[test]
     fn committed_companion_config_still_loads() {
         // Written before `feature_warmup` existed: the field defaults to 0 (image space only).
-        let t =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/models/default.train.safetensors");
+        let t = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/models/v2.train.safetensors");
         let cfg = read_pair_config(&t).expect("committed companion config");
         assert_eq!(cfg.feature_warmup, 0);
         assert!(cfg.steps > 0);
