@@ -138,3 +138,70 @@ fn siamese_and_cached_paths_agree_and_embeddings_alone_are_refused() {
         .set_reference_embeddings(&[&e])
         .expect("a plain model takes embeddings");
 }
+
+#[test]
+fn the_command_sets_reads_and_removes_the_scale_and_refuses_bad_values() {
+    use std::process::Command;
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/models/mobilenetv2-v0.safetensors");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (
+        dir.path().join("a.safetensors"),
+        dir.path().join("b.safetensors"),
+    );
+    let mosts = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
+            .arg("baseline-residual")
+            .args(args)
+            .output()
+            .expect("runs");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, stdout, stderr) = mosts(&[
+        src.as_os_str(),
+        "--set".as_ref(),
+        "12".as_ref(),
+        "--out".as_ref(),
+        a.as_os_str(),
+    ]);
+    assert!(
+        ok && stdout.contains("mosts.baseline_residual = 12"),
+        "{stdout}{stderr}"
+    );
+    let (ok, stdout, _) = mosts(&[a.as_os_str()]);
+    assert!(ok && stdout.contains("= 12"), "{stdout}");
+    assert_eq!(
+        Engine::load(&a).expect("loads").meta().baseline_residual,
+        Some(12.0)
+    );
+    // Metadata only: every tensor is byte for byte the source's.
+    let (x, y) = (
+        mosts::nn::checkpoint::read_safetensors(&src).expect("source"),
+        mosts::nn::checkpoint::read_safetensors(&a).expect("written"),
+    );
+    assert_eq!(x.tensors, y.tensors);
+    let (ok, _, _) = mosts(&[
+        a.as_os_str(),
+        "--set".as_ref(),
+        "0".as_ref(),
+        "--out".as_ref(),
+        b.as_os_str(),
+    ]);
+    assert!(ok);
+    let (ok, stdout, _) = mosts(&[b.as_os_str()]);
+    assert!(
+        ok && stdout.contains("no mosts.baseline_residual"),
+        "{stdout}"
+    );
+    for bad in ["--set=-1", "--set=1001", "--set=NaN"] {
+        let (ok, _, stderr) = mosts(&[a.as_os_str(), bad.as_ref()]);
+        assert!(
+            !ok && stderr.contains("baseline residual"),
+            "{bad}: {stderr}"
+        );
+    }
+}

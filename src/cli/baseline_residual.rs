@@ -9,7 +9,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mosts::nn::checkpoint::{read_safetensors, write_safetensors};
 use mosts::nn::weights::{WeightStore, RESIDUAL_KEY, RESIDUAL_MAX};
 
 /// Arguments of `mosts baseline-residual`.
@@ -43,21 +42,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if !(s.is_finite() && (0.0..=RESIDUAL_MAX).contains(&s)) {
         anyhow::bail!("--set {s}: the baseline residual is a scale in [0, {RESIDUAL_MAX}]");
     }
-    let mut file = read_safetensors(&a.model)
-        .with_context(|| format!("reading model {}", a.model.display()))?;
-    if s == 0.0 {
-        file.metadata.remove(RESIDUAL_KEY);
-    } else {
-        file.metadata
-            .insert(RESIDUAL_KEY.to_string(), s.to_string());
-    }
-    let out = a.out.unwrap_or_else(|| a.model.clone());
-    write_safetensors(
-        &out,
-        file.tensors.iter().map(|(n, t)| (n.as_str(), t)),
-        &file.metadata,
-    )
-    .with_context(|| format!("writing {}", out.display()))?;
+    let value = (s > 0.0).then(|| s.to_string());
+    let out = super::threshold::rewrite_metadata(&a.model, a.out, RESIDUAL_KEY, value.as_deref())?;
     println!("{}: {RESIDUAL_KEY} = {s}", out.display());
     Ok(())
 }

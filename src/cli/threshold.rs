@@ -2,7 +2,7 @@
 //! (`mosts.drivable_threshold` metadata; the service uses it unless `network.drivable_threshold`
 //! overrides it). Setting it rewrites the file's metadata only: every tensor stays byte for byte.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mosts::nn::checkpoint::{read_safetensors, write_safetensors};
@@ -39,17 +39,31 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&t) {
         anyhow::bail!("--set {t}: a threshold is a probability in [0, 1]");
     }
-    let mut file = read_safetensors(&a.model)
-        .with_context(|| format!("reading model {}", a.model.display()))?;
-    file.metadata
-        .insert(THRESHOLD_KEY.to_string(), t.to_string());
-    let out = a.out.unwrap_or_else(|| a.model.clone());
+    let out = rewrite_metadata(&a.model, a.out, THRESHOLD_KEY, Some(&t.to_string()))?;
+    println!("{}: {THRESHOLD_KEY} = {t}", out.display());
+    Ok(())
+}
+
+/// Set (`Some`) or remove (`None`) one metadata key of a model file, every tensor byte for byte,
+/// writing to `out` or in place; returns the path written.
+pub fn rewrite_metadata(
+    model: &Path,
+    out: Option<PathBuf>,
+    key: &str,
+    value: Option<&str>,
+) -> anyhow::Result<PathBuf> {
+    let mut file =
+        read_safetensors(model).with_context(|| format!("reading model {}", model.display()))?;
+    match value {
+        Some(v) => file.metadata.insert(key.to_string(), v.to_string()),
+        None => file.metadata.remove(key),
+    };
+    let out = out.unwrap_or_else(|| model.to_path_buf());
     write_safetensors(
         &out,
         file.tensors.iter().map(|(n, t)| (n.as_str(), t)),
         &file.metadata,
     )
     .with_context(|| format!("writing {}", out.display()))?;
-    println!("{}: {THRESHOLD_KEY} = {t}", out.display());
-    Ok(())
+    Ok(out)
 }
