@@ -15,7 +15,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use mosts::kernels::{
     conv_out_size, for_isa, thread_cpu_time, Act, Conv3x3Weights, DepthwiseWeights, Isa, Kernels,
-    PackedWeights,
+    PackedWeights, QuantParams, QuantWeights,
 };
 use std::hint::black_box;
 use std::time::Instant;
@@ -132,6 +132,55 @@ fn gemm(c: &mut Criterion) {
                 kern.gemm_acc_f32(m, black_box(&a), k, &pw, Act::Relu, &mut out, n)
                     .unwrap()
             });
+        }
+    }
+    g.finish();
+}
+
+/// The quantised GEMM beside the fp32 one on EfficientNet-Lite0's 1x1 convs at 256x256 (the
+/// default model's backbone: expand and project of blocks 1, 2, 4, 6 and 12, and the head conv),
+/// input quantisation included: `int8-<set>` against `fp32-<set>` in one group.
+fn gemm_q8(c: &mut Criterion) {
+    let shapes: &[(usize, usize, usize)] = &[
+        (16384, 16, 96),
+        (4096, 24, 144),
+        (4096, 144, 24),
+        (1024, 40, 240),
+        (1024, 240, 40),
+        (256, 80, 480),
+        (256, 480, 80),
+        (64, 192, 1152),
+        (64, 1152, 192),
+        (64, 320, 1280),
+    ];
+    let mut g = c.benchmark_group("kernels/gemm_q8");
+    for &(m, k, n) in shapes {
+        let a = data(1, m * k);
+        let (w_kn, bias) = (data(2, k * n), data(3, n));
+        let pw = PackedWeights::from_kn(&w_kn, k, n, Some(&bias)).unwrap();
+        let qp = QuantParams::from_range(-1.0, 1.0).unwrap();
+        let qw = QuantWeights::from_kn(&w_kn, k, n, Some(&bias), qp).unwrap();
+        let mut out = vec![0.0f32; m * n];
+        g.throughput(Throughput::Elements((2 * m * k * n) as u64));
+        let shape = format!("{m}x{k}x{n}");
+        for kern in sets(false) {
+            let isa = kern.isa().name();
+            run(
+                &mut g,
+                BenchmarkId::new(format!("fp32-{isa}"), &shape),
+                || {
+                    kern.gemm_f32(m, black_box(&a), k, &pw, Act::Relu6, &mut out, n)
+                        .unwrap()
+                },
+            );
+            run(
+                &mut g,
+                BenchmarkId::new(format!("int8-{isa}"), &shape),
+                || {
+                    kern.gemm_q8_f32(m, black_box(&a), k, &qw, Act::Relu6, &mut out, n, false)
+                        .unwrap()
+                },
+            );
         }
     }
     g.finish();
@@ -292,5 +341,5 @@ fn elementwise(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, gemm, depthwise, conv3x3, elementwise);
+criterion_group!(benches, gemm, gemm_q8, depthwise, conv3x3, elementwise);
 criterion_main!(benches);

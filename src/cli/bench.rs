@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use mosts::nn::{EngineOptions, GemmChoice, KernelChoice};
+use mosts::nn::{EngineOptions, GemmChoice, KernelChoice, Precision};
 use mosts::util::rng::Rng;
 
 /// Arguments of `mosts bench`.
@@ -23,6 +23,9 @@ pub struct Args {
     /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.
     #[arg(long, default_value = "kernels")]
     pub gemm: GemmChoice,
+    /// Layer arithmetic: fp32, or int8 (needs a model file made by `mosts quantize`).
+    #[arg(long, default_value = "fp32")]
+    pub precision: Precision,
     /// Timed iterations per mode (after as many warm-up runs as a tenth of that, at least 3).
     #[arg(long, default_value_t = 50)]
     pub iters: usize,
@@ -61,6 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         kernels: args.kernels,
         gemm: args.gemm,
         max_references: 1,
+        precision: args.precision,
     };
     let mut engine = super::segment::load_model(args.model.as_deref(), &options)?;
     let n = engine.input_size();
@@ -90,12 +94,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "kernels": kernels,
             "gemm": format!("{:?}", args.gemm).to_lowercase(),
             "threads": args.threads,
+            "precision": args.precision.name(),
+            "int8_layers": engine.int8_layers(),
             "denormals": mosts::util::fpu::mode_name(),
         });
         println!("{out}");
     } else {
         println!(
-            "kernels {kernels}, threads {}, {} iterations, {}",
+            "kernels {kernels}, {} ({} int8 layers), threads {}, {} iterations, {}",
+            args.precision.name(),
+            engine.int8_layers(),
             args.threads,
             args.iters,
             mosts::util::fpu::mode_name()

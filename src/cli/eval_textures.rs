@@ -10,7 +10,7 @@ use mosts::eval::{
     resolve_model, Baseline, BaselineConfig, BaselineFeatures, Predictor, ThresholdRule,
     AMBIENTCG_HOLDOUT,
 };
-use mosts::nn::EngineOptions;
+use mosts::nn::{EngineOptions, Precision};
 use mosts::train::augment::SmallImage;
 use mosts::train::collage::CollageKind;
 use mosts::train::dataset::{fold_classes, ClassSelection, LabelMode, LoadOptions, TextureSet};
@@ -35,6 +35,9 @@ pub struct PredictorArgs {
     /// Evaluate the trivial predictor that marks every pixel as the target.
     #[arg(long)]
     pub all_target: bool,
+    /// Layer arithmetic of the model: fp32, or int8 (needs a file made by `mosts quantize`).
+    #[arg(long, default_value = "fp32")]
+    pub precision: Precision,
 }
 
 impl PredictorArgs {
@@ -56,18 +59,23 @@ impl PredictorArgs {
                 .with_context(|| format!("loading backbone weights from {}", path.display()))?;
             return Ok(Predictor::Baseline(Box::new(b)));
         }
+        let options = EngineOptions {
+            precision: self.precision,
+            ..EngineOptions::default()
+        };
         let engine =
-            resolve_model(self.model.as_deref(), &EngineOptions::default()).with_context(|| {
-                match &self.model {
-                    Some(p) => format!("loading model {}", p.display()),
-                    None => "resolving the default model".to_string(),
-                }
+            resolve_model(self.model.as_deref(), &options).with_context(|| match &self.model {
+                Some(p) => format!("loading model {}", p.display()),
+                None => "resolving the default model".to_string(),
             })?;
-        let name = self
+        let mut name = self
             .model
             .as_ref()
             .map(|p| p.display().to_string())
             .unwrap_or_else(|| "embedded default".into());
+        if self.precision == Precision::Int8 {
+            name.push_str(&format!(" (int8, {} layers)", engine.int8_layers()));
+        }
         Ok(Predictor::model(engine, name))
     }
 }

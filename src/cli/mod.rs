@@ -15,6 +15,7 @@ pub mod ground;
 pub mod import;
 pub mod logging;
 pub mod make_das;
+pub mod quantize;
 pub mod record;
 pub mod reference;
 pub mod run;
@@ -82,6 +83,8 @@ pub enum Command {
     BaselineResidual(baseline_residual::Args),
     /// Average several model files of one architecture (a weight average, "model soup").
     Soup(soup::Args),
+    /// Calibrate a model for int8 on real photos (input ranges in its metadata; tensors kept).
+    Quantize(quantize::Args),
 }
 
 /// Parse the command line and run the chosen subcommand.
@@ -109,5 +112,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Threshold(a) => threshold::run(a),
         Command::BaselineResidual(a) => baseline_residual::run(a),
         Command::Soup(a) => soup::run(a),
+        Command::Quantize(a) => quantize::run(a),
     }
 }

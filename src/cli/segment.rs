@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mosts::nn::npy::write_npy;
-use mosts::nn::{Engine, EngineOptions, GemmChoice, KernelChoice};
+use mosts::nn::{Engine, EngineOptions, GemmChoice, KernelChoice, Precision};
 
 /// Arguments of `mosts segment`.
 #[derive(Debug, clap::Args)]
@@ -34,6 +34,9 @@ pub struct Args {
     /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.
     #[arg(long, default_value = "kernels")]
     pub gemm: GemmChoice,
+    /// Layer arithmetic: fp32, or int8 (needs a model file made by `mosts quantize`).
+    #[arg(long, default_value = "fp32")]
+    pub precision: Precision,
 }
 
 /// The model at `path`, or the embedded default; without either the error says to pass `--model`.
@@ -61,6 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         kernels: args.kernels,
         gemm: args.gemm,
         max_references: 1,
+        precision: args.precision,
     };
     let mut engine = load_model(args.model.as_deref(), &options)?;
     let n = engine.input_size();

@@ -8,6 +8,7 @@ use std::ops::Range;
 
 use super::{
     conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, Isa, KernelError, Kernels, PackedWeights,
+    QuantWeights,
 };
 
 /// Floats needed by `rows` rows of `width` values with stride `ld`.
@@ -113,6 +114,32 @@ impl Kernels {
         }
         // SAFETY: lengths and strides checked above.
         unsafe { (self.gemm_acc)(m, a, lda, w, act, c, ldc) };
+        Ok(())
+    }
+
+    /// Quantised GEMM / 1x1 convolution (see `quant`): the rows of `a` are quantised with
+    /// `w.input()`, multiplied by the int8 weights with exact i32 sums, and dequantised with
+    /// bias and activation fused: `c[p * ldc + j] = act(acc[p, j] * scale[j] + bias'[j])`, or
+    /// `act(c[p * ldc + j] + ...)` with `accumulate`. Shapes and strides as
+    /// [`gemm_f32`](Self::gemm_f32); every kernel set gives the same bits.
+    pub fn gemm_q8_f32(
+        &self,
+        m: usize,
+        a: &[f32],
+        lda: usize,
+        w: &QuantWeights,
+        act: Act,
+        c: &mut [f32],
+        ldc: usize,
+        accumulate: bool,
+    ) -> Result<(), KernelError> {
+        check_buf("gemm_q8 a", a.len(), m, w.k, lda)?;
+        check_buf("gemm_q8 c", c.len(), m, w.n, ldc)?;
+        if m == 0 {
+            return Ok(());
+        }
+        // SAFETY: lengths and strides checked above.
+        unsafe { (self.gemm_q8)(m, a, lda, w, act, c, ldc, accumulate) };
         Ok(())
     }
 

@@ -1,6 +1,8 @@
 //! AVX-512F kernel set: 512-bit registers, masked loads and stores for channel tails, GEMM
 //! micro-tile 6 rows x 64 columns (24 accumulators, four weight panels).
 
+/// The quantised GEMM runs the AVX2 body (no VNNI body yet).
+pub(super) use super::quant_avx2::gemm_q8;
 use std::arch::x86_64::*;
 
 use super::gemm::{

@@ -79,6 +79,7 @@
 mod api;
 pub mod cloud;
 pub mod pool;
+mod quant;
 mod scalar;
 mod weights;
 
@@ -93,8 +94,12 @@ mod depthwise;
 #[cfg(target_arch = "x86_64")]
 mod gemm;
 #[cfg(target_arch = "x86_64")]
+mod quant_avx2;
+#[cfg(target_arch = "x86_64")]
 mod simd;
 
+#[cfg(test)]
+mod quant_tests;
 #[cfg(test)]
 mod tests;
 
@@ -102,6 +107,9 @@ use std::fmt;
 use std::ops::Range;
 use std::sync::OnceLock;
 
+pub use quant::{
+    supports_act as quant_supports_act, QuantParams, QuantWeights, K_MAX as QUANT_K_MAX, QW_MAX,
+};
 pub use weights::{Conv3x3Weights, DepthwiseWeights, PackedWeights};
 
 /// Instruction set of a kernel table.
@@ -196,7 +204,7 @@ impl Act {
 }
 
 /// Errors of the kernel layer: bad selection, or arguments that do not fit together.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum KernelError {
     /// The name is not one of `scalar`, `avx2`, `avx512`, `auto`.
     #[error("unknown kernel set {name:?}: expected scalar, avx2, avx512 or auto")]
@@ -240,6 +248,21 @@ pub enum KernelError {
         /// The value required.
         expected: usize,
     },
+    /// A quantisation range that is not finite or has `min > max` (or a scale that is not
+    /// positive).
+    #[error("quantisation range [{min}, {max}] is not a finite range with min <= max")]
+    BadQuantRange {
+        /// Low end.
+        min: f32,
+        /// High end.
+        max: f32,
+    },
+    /// A weight or bias to quantise is NaN or infinite.
+    #[error("weight or bias {value} is not finite: cannot quantise it")]
+    NonFiniteWeight {
+        /// The value.
+        value: f32,
+    },
     /// An output row range outside the output image.
     #[error("output rows {start}..{end} outside 0..{h_out}")]
     BadRows {
@@ -265,6 +288,8 @@ pub fn conv_out_size(size: usize, ksize: usize, stride: usize) -> usize {
 // Internal entry-point signatures, identical in scalar.rs, avx2.rs, avx512.rs. Arguments are
 // validated by the `Kernels` methods (api.rs) before the call; the SIMD bodies rely on it.
 type GemmFn = unsafe fn(usize, &[f32], usize, &PackedWeights, Act, &mut [f32], usize);
+/// (m, a, lda, weights, act, c, ldc, accumulate)
+type GemmQ8Fn = unsafe fn(usize, &[f32], usize, &QuantWeights, Act, &mut [f32], usize, bool);
 /// (input, in_row0, h, w, ld_in, weights, stride, act, out, ld_out, rows)
 type DepthwiseFn = unsafe fn(
     &[f32],
@@ -316,6 +341,7 @@ pub struct Kernels {
     isa: Isa,
     gemm: GemmFn,
     gemm_acc: GemmFn,
+    gemm_q8: GemmQ8Fn,
     depthwise: DepthwiseFn,
     conv3x3: Conv3x3Fn,
     act: ActFn,
@@ -340,6 +366,7 @@ macro_rules! kernel_table {
             isa: $isa,
             gemm: $m::gemm,
             gemm_acc: $m::gemm_acc,
+            gemm_q8: $m::gemm_q8,
             depthwise: $m::depthwise,
             conv3x3: $m::conv3x3,
             act: $m::act,

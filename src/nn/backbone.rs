@@ -444,6 +444,25 @@ fn efficientnet_lite0(ws: &mut WeightStore, prefix: &str) -> BackboneDesc {
 }
 
 impl BackboneDesc {
+    /// Every convolution, in order (for quantising them at load).
+    pub fn convs_mut(&mut self) -> Vec<&mut Conv2d> {
+        let mut v = Vec::new();
+        for u in &mut self.units {
+            match u {
+                Unit::Conv(c) => v.push(&mut **c),
+                Unit::Block(b) => {
+                    let b = &mut **b;
+                    if let Some(e) = &mut b.expand {
+                        v.push(e);
+                    }
+                    v.push(&mut b.dw);
+                    v.push(&mut b.project);
+                }
+            }
+        }
+        v
+    }
+
     /// Read a backbone's tensors (names under `prefix`, e.g. `encode.` in a MOSTS model file).
     pub fn load(ws: &mut WeightStore, kind: BackboneKind, prefix: &str) -> Self {
         let saved_eps = ws.bn_eps;

@@ -64,6 +64,13 @@ pub enum NnError {
         /// The dtype found.
         dtype: String,
     },
+    /// `--precision int8` / `network.precision = "int8"` with a model file that has no int8
+    /// calibration.
+    #[error("{path}: no int8 calibration in the model file (metadata mosts.int8): make one with `mosts quantize --model {path} --calibration DIR --out M.int8.safetensors`, or run fp32")]
+    NotCalibrated {
+        /// The file.
+        path: PathBuf,
+    },
     /// A metadata value is not understood.
     #[error("{path}: metadata {key} = {value:?} is invalid: {expected}")]
     Metadata {

@@ -165,10 +165,12 @@ impl DecoderStep {
                 bias,
             )
         };
-        Self {
-            wide: pw(c_up, split(0, c_up), vec![0.0; cout], Act::Identity),
-            skip: pw(c_skip, split(c_up, cin), b, Act::Relu),
-        }
+        // One file tensor split in two layers: each half is a layer of its own for int8.
+        let mut wide = pw(c_up, split(0, c_up), vec![0.0; cout], Act::Identity);
+        wide.set_name(format!("{p}.0.weight[up]"));
+        let mut skip = pw(c_skip, split(c_up, cin), b, Act::Relu);
+        skip.set_name(format!("{p}.0.weight[skip]"));
+        Self { wide, skip }
     }
 
     /// `x` at `xs`, `skip` at twice the size; `low` scratch at `xs` with `cout` channels.
@@ -236,6 +238,21 @@ pub struct Head {
 }
 
 impl Head {
+    /// Every convolution (for quantising them at load; the channel attention's FC layers are
+    /// not convolutions and stay fp32).
+    pub fn convs_mut(&mut self) -> Vec<&mut Conv2d> {
+        let mut v = Vec::new();
+        for te in [&mut self.te_query, &mut self.te_ref] {
+            v.extend([&mut te.te1, &mut te.te2, &mut te.te3]);
+        }
+        v.extend([&mut self.group_dw, &mut self.group_pw]);
+        for d in [&mut self.dec2, &mut self.dec3, &mut self.dec4] {
+            v.extend([&mut d.wide, &mut d.skip]);
+        }
+        v.push(&mut self.out_conv);
+        v
+    }
+
     /// Read the head's tensors for backbone features of `shapes` (stride 4, 8, 16, 32).
     pub fn load(ws: &mut WeightStore, shapes: [Shape; 4], input_size: usize) -> Self {
         ws.bn_eps = super::weights::BN_EPS;
@@ -276,7 +293,7 @@ impl Head {
         let dec4 = DecoderStep::load(ws, "decode4", 256, c1, 128);
         let out_w = ws.take("decode4.3.weight", &[1, 128, 1, 1]);
         let out_b = ws.take("decode4.3.bias", &[1]);
-        let out_conv = Conv2d::from_torch(
+        let mut out_conv = Conv2d::from_torch(
             ConvKind::Pointwise,
             128,
             1,
@@ -287,6 +304,7 @@ impl Head {
             &out_w,
             out_b,
         );
+        out_conv.set_name("decode4.3.weight");
         let n4 = shapes[3].npix();
         let embed = EmbedBufs {
             a: vec![0.0; n4 * 256],

@@ -6,7 +6,7 @@
 use super::ops::{self, kernel_act, Ctx, Geom};
 use super::weights::{fold_bn, WeightStore};
 use super::{GemmChoice, NnError};
-use crate::kernels::{Conv3x3Weights, DepthwiseWeights, PackedWeights};
+use crate::kernels::{Conv3x3Weights, DepthwiseWeights, PackedWeights, QuantParams, QuantWeights};
 
 /// Activation functions of the supported networks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -88,6 +88,12 @@ pub struct Conv2d {
     dw: Option<DepthwiseWeights>,
     /// The kernels' dense 3x3 weights (symmetric padding; others use im2col + GEMM).
     conv3: Option<Conv3x3Weights>,
+    /// The weight tensor's name in the model file (empty for layers built from parts): the key
+    /// of its calibrated input range (`mosts.int8`).
+    name: String,
+    /// Int8 weights with the input's quantisation, when the engine runs this layer in int8
+    /// ([`quantize`](Self::quantize)).
+    quant: Option<QuantWeights>,
 }
 
 fn kerr(layer: &'static str) -> impl Fn(crate::kernels::KernelError) -> NnError {
@@ -139,7 +145,55 @@ impl Conv2d {
         } else {
             ConvKind::Dense
         };
-        Self::from_torch(kind, s.cin, s.cout, s.k, s.stride, s.padding, s.act, &w, b)
+        let mut conv =
+            Self::from_torch(kind, s.cin, s.cout, s.k, s.stride, s.padding, s.act, &w, b);
+        conv.name = s.weight.to_string();
+        conv
+    }
+
+    /// The weight tensor's name (the key of the layer's calibrated input range).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Name a layer built with [`from_torch`](Self::from_torch).
+    pub fn set_name(&mut self, name: impl Into<String>) {
+        self.name = name.into();
+    }
+
+    /// Whether int8 can run this layer: a 1x1 convolution (GEMM) with more than one output
+    /// channel (the decoder's last 1x1 is a dot product) whose activation the quantised GEMM
+    /// fuses exactly, and `cin` within the kernels' limit.
+    pub fn supports_int8(&self) -> bool {
+        self.kind == ConvKind::Pointwise
+            && self.cout > 1
+            && self.cin <= crate::kernels::QUANT_K_MAX
+            && crate::kernels::quant_supports_act(kernel_act(self.act))
+    }
+
+    /// Run this layer in int8 from now on, its input quantised over the calibrated range
+    /// `[min, max]`; weights quantised per output channel (after BatchNorm folding). Returns
+    /// `false` (and changes nothing) for a layer int8 does not run ([`supports_int8`]).
+    ///
+    /// [`supports_int8`]: Self::supports_int8
+    pub fn quantize(&mut self, min: f32, max: f32) -> Result<bool, crate::kernels::KernelError> {
+        if !self.supports_int8() {
+            return Ok(false);
+        }
+        let input = QuantParams::from_range(min, max)?;
+        self.quant = Some(QuantWeights::from_kn(
+            &self.weight,
+            self.cin,
+            self.cout,
+            Some(&self.bias),
+            input,
+        )?);
+        Ok(true)
+    }
+
+    /// Whether the layer runs in int8.
+    pub fn is_quantized(&self) -> bool {
+        self.quant.is_some()
     }
 
     /// Build from a folded PyTorch-layout weight `[cout, cin/groups, k, k]` and bias.
@@ -218,6 +272,8 @@ impl Conv2d {
             packed,
             dw,
             conv3,
+            name: String::new(),
+            quant: None,
         }
     }
 
@@ -243,6 +299,16 @@ impl Conv2d {
             out,
             |rows, out| {
                 let (m, a) = (rows.len(), &a[rows.start * lda..]);
+                if let (Some(q), true) = (&self.quant, kdim == self.cin) {
+                    let act = kernel_act(self.act);
+                    if let Err(e) = ctx
+                        .kernels
+                        .gemm_q8_f32(m, a, lda, q, act, out, ld_out, false)
+                    {
+                        *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                    }
+                    return;
+                }
                 match (&self.packed, ctx.gemm) {
                     (Some(p), GemmChoice::Kernels) => {
                         if let Err(e) =
@@ -279,6 +345,25 @@ impl Conv2d {
         ld_out: usize,
         _tmp: &mut [f32],
     ) -> Result<(), NnError> {
+        super::calibrate::observe(&self.name, input, npix, self.cin, ld_in);
+        if let Some(q) = &self.quant {
+            let err = std::sync::Mutex::new(None);
+            let act = kernel_act(self.act);
+            let macs = npix * self.cin * self.cout;
+            ops::par_rows(ctx, npix, ld_out, macs, out, |rows, out| {
+                let a = &input[rows.start * ld_in..];
+                if let Err(e) =
+                    ctx.kernels
+                        .gemm_q8_f32(rows.len(), a, ld_in, q, act, out, ld_out, true)
+                {
+                    *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                }
+            });
+            return match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+                Some(e) => Err(kerr("int8 gemm (accumulate)")(e)),
+                None => Ok(()),
+            };
+        }
         match (&self.packed, ctx.gemm) {
             (Some(p), GemmChoice::Kernels) => {
                 let err = std::sync::Mutex::new(None);
@@ -441,7 +526,10 @@ impl Conv2d {
         let g = self.geom(h, w);
         let npix = g.oh * g.ow;
         match self.kind {
-            ConvKind::Pointwise => self.gemm(ctx, npix, self.cin, input, ld_in, out, ld_out)?,
+            ConvKind::Pointwise => {
+                super::calibrate::observe(&self.name, input, npix, self.cin, ld_in);
+                self.gemm(ctx, npix, self.cin, input, ld_in, out, ld_out)?
+            }
             ConvKind::Depthwise => match &self.dw {
                 Some(dw) => {
                     let err = std::sync::Mutex::new(None);

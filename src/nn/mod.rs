@@ -4,6 +4,7 @@
 //! cached-reference modes ([`model`]).
 
 pub mod backbone;
+pub mod calibrate;
 pub mod checkpoint;
 pub mod error;
 pub mod features;
@@ -64,6 +65,28 @@ pub enum GemmChoice {
     Kernels,
 }
 
+/// Arithmetic of the network's layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Precision {
+    /// Every layer in float32.
+    #[default]
+    Fp32,
+    /// The 1x1 convolutions the model file's int8 calibration covers (`mosts quantize`) in int8
+    /// (u8 inputs, 7-bit per-channel weights, i32 sums, fused fp32 output); the rest in float32.
+    Int8,
+}
+
+impl Precision {
+    /// The spelling of the command line and configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fp32 => "fp32",
+            Self::Int8 => "int8",
+        }
+    }
+}
+
 /// How an [`Engine`] is built.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EngineOptions {
@@ -75,6 +98,8 @@ pub struct EngineOptions {
     pub gemm: GemmChoice,
     /// Capacity of the cached-reference store (several floor textures at once).
     pub max_references: usize,
+    /// Layer arithmetic (int8 needs a calibrated model file).
+    pub precision: Precision,
 }
 
 impl Default for EngineOptions {
@@ -84,6 +109,7 @@ impl Default for EngineOptions {
             kernels: KernelChoice::Auto,
             gemm: GemmChoice::Kernels,
             max_references: 4,
+            precision: Precision::Fp32,
         }
     }
 }
@@ -103,6 +129,9 @@ pub struct NetworkConfig {
     pub gemm: GemmChoice,
     /// Intra-op threads of the network stage.
     pub threads: usize,
+    /// Layer arithmetic: fp32, or int8 (the model file must carry an int8 calibration, made by
+    /// `mosts quantize`).
+    pub precision: Precision,
     /// Model file (safetensors, authors' names). Absent: the embedded default.
     pub model_path: Option<PathBuf>,
     /// Reference images of the drivable floor texture(s), cached at start (cached mode).
@@ -111,7 +140,7 @@ pub struct NetworkConfig {
     pub max_references: usize,
     /// Probability at or above which a ground pixel counts as drivable. Absent (the default): the
     /// model file's own operating threshold (`mosts.drivable_threshold` metadata, chosen on
-    /// validation data when the model was made: 0.1 for the default model v2), else the paper's
+    /// validation data when the model was made: 0.1 for the default model v3), else the paper's
     /// 0.5 ([`NetworkConfig::threshold_for`]). Set it to override the model.
     pub drivable_threshold: Option<f32>,
     /// When the fusion ignores the network for a frame (`[network.fail_safe]`).
@@ -124,6 +153,7 @@ impl Default for NetworkConfig {
             kernels: KernelChoice::Auto,
             gemm: GemmChoice::Kernels,
             threads: 1,
+            precision: Precision::Fp32,
             model_path: None,
             reference_paths: Vec::new(),
             max_references: 4,
@@ -180,6 +210,7 @@ impl NetworkConfig {
             kernels: self.kernels,
             gemm: self.gemm,
             max_references: self.max_references,
+            precision: self.precision,
         }
     }
 }

@@ -41,6 +41,8 @@ pub struct Engine {
     threads: usize,
     /// The intra-op workers (`threads - 1`), started once here.
     pool: ThreadPool,
+    precision: super::Precision,
+    int8_layers: usize,
 }
 
 impl Engine {
@@ -73,10 +75,34 @@ impl Engine {
             });
         }
         let desc = BackboneDesc::load(&mut ws, meta.backbone, "encode.");
-        let features = Features::new(desc, meta.input_size);
-        let features_ref = (options.threads >= 2).then(|| features.clone());
-        let head = Head::load(&mut ws, features.feature_shapes(), meta.input_size);
+        let mut features = Features::new(desc, meta.input_size);
+        let mut head = Head::load(&mut ws, features.feature_shapes(), meta.input_size);
+        let path = ws.path().to_path_buf();
         ws.finish()?;
+        let int8_layers = match options.precision {
+            super::Precision::Fp32 => 0,
+            super::Precision::Int8 => {
+                let Some(cal) = &meta.int8 else {
+                    return Err(NnError::NotCalibrated { path });
+                };
+                let convs = features
+                    .desc
+                    .convs_mut()
+                    .into_iter()
+                    .chain(head.convs_mut());
+                let report = super::calibrate::apply(&path, cal, convs)?;
+                if !report.uncalibrated.is_empty() {
+                    log::warn!(
+                        "{}: {} layer(s) int8 could run have no calibrated range and stay fp32: {}",
+                        path.display(),
+                        report.uncalibrated.len(),
+                        report.uncalibrated.join(", ")
+                    );
+                }
+                report.int8.len()
+            }
+        };
+        let features_ref = (options.threads >= 2).then(|| features.clone());
         let max_refs = max_references.max(1);
         let raw_c = if meta.baseline_residual.is_some() {
             features.feature_shapes()[3].c
@@ -105,7 +131,19 @@ impl Engine {
             },
             threads,
             pool,
+            precision: options.precision,
+            int8_layers,
         })
+    }
+
+    /// The layer arithmetic the engine was built with.
+    pub fn precision(&self) -> super::Precision {
+        self.precision
+    }
+
+    /// How many layers run in int8 (0 in fp32).
+    pub fn int8_layers(&self) -> usize {
+        self.int8_layers
     }
 
     /// The model facts (backbone, input size, normalisation).

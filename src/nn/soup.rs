@@ -17,13 +17,15 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use super::calibrate::INT8_KEY;
 use super::checkpoint::{read_safetensors, CheckpointError, DType, SafetensorsFile, Tensor};
 use super::weights::{RESIDUAL_KEY, THRESHOLD_KEY};
 
 /// Metadata keys that may differ between the inputs (they describe one file, not the
 /// architecture): the provenance, the operating threshold and the baseline residual (both
-/// chosen on validation data for one set of weights, so the soup drops them).
-const PER_FILE_KEYS: [&str; 3] = ["mosts.source", THRESHOLD_KEY, RESIDUAL_KEY];
+/// chosen on validation data for one set of weights, so the soup drops them), and the int8
+/// calibration (measured on one set of weights: the soup must be calibrated again).
+const PER_FILE_KEYS: [&str; 4] = ["mosts.source", THRESHOLD_KEY, RESIDUAL_KEY, INT8_KEY];
 
 /// Everything that can go wrong averaging model files. Each variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -144,6 +146,7 @@ pub fn soup(paths: &[PathBuf]) -> Result<Soup, SoupError> {
     let mut metadata = first.metadata.clone();
     metadata.remove(THRESHOLD_KEY);
     metadata.remove(RESIDUAL_KEY);
+    metadata.remove(INT8_KEY);
     let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     metadata.insert(
         "mosts.source".into(),
@@ -241,6 +244,7 @@ mod tests {
                 META[0],
                 META[1],
                 (THRESHOLD_KEY, "0.3"),
+                (INT8_KEY, "{}"),
                 ("mosts.source", "a"),
             ],
         );
@@ -265,6 +269,7 @@ mod tests {
         assert_eq!(s.file.tensors["bb.w"].to_f32().unwrap(), vec![0.1]);
         assert_eq!(s.file.metadata["mosts.kind"], "model");
         assert!(!s.file.metadata.contains_key(THRESHOLD_KEY));
+        assert!(!s.file.metadata.contains_key(INT8_KEY));
         assert!(s.file.metadata["mosts.source"].contains("mean of 3 models"));
     }
 

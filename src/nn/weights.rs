@@ -80,6 +80,9 @@ pub struct ModelMeta {
     /// of the query's and the pooled reference's stride-32 backbone features, upsampled to the
     /// input size). `None` (the authors' network): the network alone.
     pub baseline_residual: Option<f32>,
+    /// The int8 calibration (`mosts.int8`, written by `mosts quantize`): input ranges of the
+    /// layers `--precision int8` runs in int8. `None`: the file runs in fp32 only.
+    pub int8: Option<super::calibrate::Int8Calibration>,
 }
 
 impl Default for ModelMeta {
@@ -93,6 +96,7 @@ impl Default for ModelMeta {
             std: [1.0; 3],
             drivable_threshold: None,
             baseline_residual: None,
+            int8: None,
         }
     }
 }
@@ -220,6 +224,9 @@ fn parse_meta(
                 ))
             }
         };
+    }
+    if let Some(v) = md.get(super::calibrate::INT8_KEY) {
+        meta.int8 = Some(super::calibrate::Int8Calibration::parse(path, v)?);
     }
     Ok(meta)
 }

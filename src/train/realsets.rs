@@ -68,6 +68,36 @@ pub fn floor_holdout_files() -> Vec<String> {
         .collect()
 }
 
+/// Whether `path` (best canonicalised, so links into `shared/textures/` count) is one of the real
+/// held-out photos: a listed floor file under `indoor-floors/`, a held-out class of
+/// `fabric-patterns/` or of `ambientcg/`. Tools that take any image folder (calibration of the
+/// int8 path) skip these so no choice is made on the validation photos.
+pub fn is_real_holdout(path: &Path) -> bool {
+    let parts: Vec<String> = path
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    for (i, part) in parts.iter().enumerate() {
+        let class = parts.get(i + 1);
+        match (part.as_str(), class) {
+            (FLOORS_DIR, Some(class)) => {
+                if let Some(file) = parts.get(i + 2) {
+                    let name = format!("{class}/{file}");
+                    if FLOOR_HOLDOUT_LIST.lines().any(|l| l.trim() == name) {
+                        return true;
+                    }
+                }
+            }
+            (FABRIC_DIR, Some(class)) if FABRIC_HOLDOUT.contains(&class.as_str()) => return true,
+            (AMBIENTCG_DIR, Some(class)) if AMBIENTCG_HOLDOUT.contains(&class.as_str()) => {
+                return true
+            }
+            _ => {}
+        }
+    }
+    false
+}
+
 fn load(
     root: &Path,
     select: ClassSelection,
@@ -337,6 +367,20 @@ pub fn load_real_training(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn held_out_paths_are_recognised() {
+        let t = |p: &str| is_real_holdout(Path::new(p));
+        assert!(t(
+            "../shared/textures/indoor-floors/carpet/validation_1.jpg"
+        ));
+        assert!(!t("../shared/textures/indoor-floors/carpet/train_1.jpg"));
+        assert!(t("/x/fabric-patterns/zebra/12.jpg"));
+        assert!(!t("/x/fabric-patterns/plaid/12.jpg"));
+        assert!(t("/x/ambientcg/Grass/Grass001.png"));
+        assert!(!t("/x/ambientcg/Bricks/Bricks001.png"));
+        assert!(!t("carpet/validation_1.jpg"));
+    }
     use super::*;
     use crate::train::dataset::RgbImage;
 

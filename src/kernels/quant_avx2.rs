@@ -1,0 +1,168 @@
+//! AVX2 body of the quantised GEMM ([`super::quant`]): input rows quantised 8 floats at a time
+//! into a stack block, then `R x 16` register tiles (`R <= 4` rows, two 8-column panels) of
+//! `vpmaddubsw` (u8 x i8 pairs into i16, never saturating with 7-bit weights) and `vpmaddwd` with
+//! ones (i16 pairs into i32), the fp32 epilogue fused. Every column tile streams its panels once
+//! per row block, so a weight panel stays in L1 while the block's row tiles use it.
+
+use std::arch::x86_64::*;
+
+use super::avx2::Avx2;
+use super::quant::{QuantWeights, ROW_BUF};
+use super::simd::{act_v, Simd};
+use super::Act;
+
+/// Quantise `rows` rows of `w.k` floats (stride `lda`) into `buf` (stride `w.kp`, padding 0):
+/// the same bits as `quant::quantize_rows`.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn quantize_rows(a: *const f32, lda: usize, rows: usize, w: &QuantWeights, buf: *mut u8) {
+    // SAFETY: the caller guarantees `rows` rows of `w.k` floats at stride `lda` behind `a` and
+    // `rows * w.kp` bytes behind `buf`.
+    unsafe {
+        let inv = _mm256_set1_ps(w.inv_in);
+        let zp = _mm256_set1_ps(w.zp);
+        let (lo, hi) = (_mm256_setzero_ps(), _mm256_set1_ps(255.0));
+        for r in 0..rows {
+            let src = a.add(r * lda);
+            let dst = buf.add(r * w.kp);
+            let mut kk = 0;
+            while kk + 8 <= w.k {
+                let v = _mm256_add_ps(_mm256_mul_ps(_mm256_loadu_ps(src.add(kk)), inv), zp);
+                // max(v, 0) returns 0 for a NaN v (its second operand), as the reference does.
+                let v = _mm256_min_ps(_mm256_max_ps(v, lo), hi);
+                let q = _mm256_cvtps_epi32(v);
+                // 8 i32 in 0..=255 -> 8 bytes.
+                let q16 =
+                    _mm_packs_epi32(_mm256_castsi256_si128(q), _mm256_extracti128_si256(q, 1));
+                let q8 = _mm_packus_epi16(q16, q16);
+                _mm_storel_epi64(dst.add(kk) as *mut __m128i, q8);
+                kk += 8;
+            }
+            for t in kk..w.k {
+                *dst.add(t) = w.input().quantize(*src.add(t));
+            }
+            for t in w.k..w.kp {
+                *dst.add(t) = 0;
+            }
+        }
+    }
+}
+
+/// One `R x (8 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `kp`, `wp`
+/// the tile's first panel (the second is `pstride` bytes on). Writes columns `j0 .. j0 + cols`.
+#[inline(always)]
+unsafe fn tile<const R: usize, const NV: usize>(
+    ab: *const u8,
+    kp: usize,
+    wp: *const i8,
+    pstride: usize,
+    w: &QuantWeights,
+    j0: usize,
+    cols: usize,
+    act: Act,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+) {
+    // SAFETY: the caller guarantees the tile's rows and panels are in bounds and `c` holds `R`
+    // rows of `j0 + cols` floats at stride `ldc`.
+    unsafe {
+        let ones = _mm256_set1_epi16(1);
+        let mut acc = [[_mm256_setzero_si256(); NV]; R];
+        for g in 0..kp / 4 {
+            let mut wv = [_mm256_setzero_si256(); NV];
+            for (v, wv) in wv.iter_mut().enumerate() {
+                *wv = _mm256_loadu_si256(wp.add(v * pstride + g * 32) as *const __m256i);
+            }
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let q = (ab.add(r * kp + g * 4) as *const i32).read_unaligned();
+                let av = _mm256_set1_epi32(q);
+                for v in 0..NV {
+                    let t = _mm256_madd_epi16(_mm256_maddubs_epi16(av, wv[v]), ones);
+                    acc[v] = _mm256_add_epi32(acc[v], t);
+                }
+            }
+        }
+        for (r, acc) in acc.iter().enumerate() {
+            for (v, acc) in acc.iter().enumerate() {
+                let col0 = v * 8;
+                if col0 >= cols {
+                    break;
+                }
+                let nc = (cols - col0).min(8);
+                let j = j0 + col0;
+                let s = _mm256_loadu_ps(w.scale.as_ptr().add(j));
+                let b = _mm256_loadu_ps(w.bias.as_ptr().add(j));
+                let mut y = _mm256_fmadd_ps(_mm256_cvtepi32_ps(*acc), s, b);
+                let dst = c.add(r * ldc + j);
+                if accumulate {
+                    y = _mm256_add_ps(y, Avx2::load_part(dst, nc));
+                }
+                let y = act_v::<Avx2>(y, act);
+                if nc == 8 {
+                    _mm256_storeu_ps(dst, y);
+                } else {
+                    Avx2::store_part(dst, y, nc);
+                }
+            }
+        }
+    }
+}
+
+/// AVX2 quantised GEMM (contract of `quant::gemm_q8`).
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn gemm_q8(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &QuantWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let mut buf = [0u8; ROW_BUF];
+    let mb = w.block_rows();
+    let kp = w.kp;
+    let pstride = kp * QuantWeights::PANEL;
+    let (ap, cp) = (a.as_ptr(), c.as_mut_ptr());
+    // SAFETY: api.rs checked `a` (m rows of k at lda) and `c` (m rows of n at ldc); `mb * kp <=
+    // ROW_BUF`; panels are `np / 8` blocks of `pstride` bytes and tiles stay below `np`.
+    unsafe {
+        let mut i0 = 0;
+        while i0 < m {
+            let rows = mb.min(m - i0);
+            quantize_rows(ap.add(i0 * lda), lda, rows, w, buf.as_mut_ptr());
+            let mut j0 = 0;
+            while j0 < w.n {
+                let cols = (w.n - j0).min(16);
+                let wp = w.panels.as_ptr().add((j0 / 8) * pstride);
+                let mut r0 = 0;
+                while r0 < rows {
+                    let rr = (rows - r0).min(4);
+                    let ab = buf.as_ptr().add(r0 * kp);
+                    let cr = cp.add((i0 + r0) * ldc);
+                    macro_rules! t {
+                        ($r:literal, $nv:literal) => {
+                            tile::<$r, $nv>(
+                                ab, kp, wp, pstride, w, j0, cols, act, cr, ldc, accumulate,
+                            )
+                        };
+                    }
+                    match (rr, cols > 8) {
+                        (4, true) => t!(4, 2),
+                        (3, true) => t!(3, 2),
+                        (2, true) => t!(2, 2),
+                        (1, true) => t!(1, 2),
+                        (4, false) => t!(4, 1),
+                        (3, false) => t!(3, 1),
+                        (2, false) => t!(2, 1),
+                        _ => t!(1, 1),
+                    }
+                    r0 += rr;
+                }
+                j0 += cols;
+            }
+            i0 += rows;
+        }
+    }
+}

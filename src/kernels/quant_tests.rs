@@ -1,0 +1,251 @@
+//! Tests of the quantised GEMM: the scalar reference against a textbook loop over the
+//! dequantised values and against the fp32 GEMM, every SIMD set against the scalar reference bit
+//! for bit (proptest over shapes that hit the 4-row x 16-column tiles and every tail), and the
+//! saturation and bad-input edges.
+
+use proptest::prelude::*;
+
+use super::tests::{config, data, simd_sets};
+use super::*;
+
+const QACTS: [Act; 5] = [
+    Act::None,
+    Act::Relu,
+    Act::Relu6,
+    Act::HardSwish,
+    Act::HardSigmoid,
+];
+
+fn scalar() -> &'static Kernels {
+    for_isa(Isa::Scalar).expect("scalar set")
+}
+
+/// Weights `k x n` in `[-1, 1)` scaled per column (so per-channel scales differ), bias, input.
+fn case(seed: u64, m: usize, k: usize, n: usize, lda: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut w = data(seed, k * n);
+    for (i, v) in w.iter_mut().enumerate() {
+        *v *= 0.1 + (i % n) as f32 * 0.37;
+    }
+    let b = data(seed + 1, n);
+    let a = data(seed + 2, m * lda).iter().map(|v| v * 3.0).collect();
+    (w, b, a)
+}
+
+fn run(
+    k: &Kernels,
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &QuantWeights,
+    act: Act,
+    ldc: usize,
+    accumulate: bool,
+) -> Vec<f32> {
+    let mut c: Vec<f32> = data(99, m * ldc);
+    k.gemm_q8_f32(m, a, lda, w, act, &mut c, ldc, accumulate)
+        .expect("gemm_q8");
+    c
+}
+
+#[test]
+fn range_parameters_contain_zero() {
+    let p = QuantParams::from_range(0.0, 6.0).unwrap();
+    assert_eq!(p.zero_point, 0);
+    assert!((p.scale - 6.0 / 255.0).abs() < 1e-9);
+    assert_eq!(p.quantize(0.0), 0);
+    assert_eq!(p.quantize(6.0), 255);
+    assert_eq!(p.quantize(100.0), 255);
+    assert_eq!(p.quantize(-1.0), 0);
+    let p = QuantParams::from_range(-2.0, 6.0).unwrap();
+    assert_eq!(p.quantize(0.0), p.zero_point);
+    assert_eq!(p.zero_point, 64);
+    // A positive-only range is widened to contain 0.
+    let p = QuantParams::from_range(1.0, 5.0).unwrap();
+    assert_eq!(p.zero_point, 0);
+    assert_eq!(p.quantize(f32::NAN), 0);
+    assert!(QuantParams::from_range(f32::NAN, 1.0).is_err());
+    assert!(QuantParams::from_range(2.0, 1.0).is_err());
+    assert!(QuantParams::from_range(0.0, f32::INFINITY).is_err());
+    assert_eq!(QuantParams::from_range(0.0, 0.0).unwrap().scale, 1.0);
+}
+
+#[test]
+fn bad_weights_are_errors() {
+    let q = QuantParams::from_range(0.0, 1.0).unwrap();
+    assert!(QuantWeights::from_kn(&[1.0; 6], 2, 3, None, q).is_ok());
+    assert!(QuantWeights::from_kn(&[1.0; 5], 2, 3, None, q).is_err());
+    assert!(QuantWeights::from_kn(&[1.0; 6], 2, 3, Some(&[0.0; 2]), q).is_err());
+    assert!(QuantWeights::from_kn(&[], 0, 3, None, q).is_err());
+    assert!(QuantWeights::from_kn(&[1.0, f32::NAN], 1, 2, None, q).is_err());
+    let big = vec![0.0; (QUANT_K_MAX + 1) * 8];
+    assert!(QuantWeights::from_kn(&big, QUANT_K_MAX + 1, 8, None, q).is_err());
+    let bad = QuantParams {
+        scale: 0.0,
+        zero_point: 0,
+    };
+    assert!(QuantWeights::from_kn(&[1.0; 6], 2, 3, None, bad).is_err());
+    // Short buffers are errors, not panics.
+    let w = QuantWeights::from_kn(&[1.0; 6], 2, 3, None, q).unwrap();
+    let mut c = [0.0; 3];
+    assert!(scalar()
+        .gemm_q8_f32(2, &[0.0; 2], 2, &w, Act::None, &mut c, 3, false)
+        .is_err());
+}
+
+/// Weights quantise per column to at most 63 in magnitude, the largest to exactly 63.
+#[test]
+fn weights_are_seven_bit_per_channel() {
+    let (k, n) = (37, 19);
+    let (w, b, _) = case(3, 1, k, n, k);
+    let q = QuantWeights::from_kn(
+        &w,
+        k,
+        n,
+        Some(&b),
+        QuantParams::from_range(-1.0, 1.0).unwrap(),
+    )
+    .unwrap();
+    for j in 0..n {
+        let qs: Vec<i32> = (0..k).map(|kk| q.get(kk, j) as i32).collect();
+        assert_eq!(qs.iter().map(|v| v.abs()).max(), Some(QW_MAX));
+        for kk in 0..k {
+            let back = q.get(kk, j) as f32 * q.weight_scale(j);
+            assert!((back - w[kk * n + j]).abs() <= q.weight_scale(j) * 0.5 + 1e-6);
+        }
+    }
+}
+
+/// The scalar reference equals a textbook loop over the dequantised input and weights, and is
+/// close to the fp32 GEMM on the unquantised weights.
+#[test]
+fn reference_matches_textbook_dequantised_loop() {
+    let (m, k, n) = (5, 45, 21);
+    let (w, b, a) = case(11, m, k, n, k);
+    let p = QuantParams::from_range(-3.0, 3.0).unwrap();
+    let q = QuantWeights::from_kn(&w, k, n, Some(&b), p).unwrap();
+    for act in QACTS {
+        let got = run(scalar(), m, &a, k, &q, act, n, false);
+        let fp = {
+            let pw = PackedWeights::from_kn(&w, k, n, Some(&b)).unwrap();
+            let mut c = vec![0.0; m * n];
+            scalar().gemm_f32(m, &a, k, &pw, act, &mut c, n).unwrap();
+            c
+        };
+        for i in 0..m {
+            for j in 0..n {
+                let mut s = 0.0f64;
+                for kk in 0..k {
+                    let x =
+                        (p.quantize(a[i * k + kk]) as f64 - p.zero_point as f64) * p.scale as f64;
+                    s += x * q.get(kk, j) as f64 * q.weight_scale(j) as f64;
+                }
+                let want = act.apply((s + b[j] as f64) as f32);
+                let y = got[i * n + j];
+                assert!(
+                    (y - want).abs() <= 1e-4 * want.abs().max(1.0),
+                    "{act:?} {y} {want}"
+                );
+                // Against fp32: within the worst-case rounding of each term (half an input
+                // step times |w|, half a weight step times |x|, and their product), times the
+                // activations' largest slope (h-swish: 1.5).
+                let bound: f64 = (0..k)
+                    .map(|kk| {
+                        let (x, wv) = (a[i * k + kk].abs() as f64, w[kk * n + j].abs() as f64);
+                        let (si, sw) = (p.scale as f64 / 2.0, q.weight_scale(j) as f64 / 2.0);
+                        wv * si + x * sw + si * sw
+                    })
+                    .sum();
+                let e = (y - fp[i * n + j]).abs() as f64;
+                assert!(
+                    e <= 1.5 * bound + 1e-4,
+                    "{act:?} error {e} over bound {bound}"
+                );
+            }
+        }
+    }
+}
+
+/// Full-scale inputs and weights: the largest `vpmaddubsw` pairs (255 * 63 * 2) do not
+/// saturate, so every set equals the scalar sums.
+#[test]
+fn full_scale_does_not_saturate() {
+    let (m, k, n) = (6, 64, 24);
+    let w: Vec<f32> = (0..k * n)
+        .map(|i| if (i / n) % 3 == 0 { -1.0 } else { 1.0 })
+        .collect();
+    let a = vec![10.0f32; m * k];
+    let q =
+        QuantWeights::from_kn(&w, k, n, None, QuantParams::from_range(0.0, 1.0).unwrap()).unwrap();
+    let reference = run(scalar(), m, &a, k, &q, Act::None, n, false);
+    // Every input code is 255, every weight +-63: acc = 255 * 63 * (pos - neg).
+    let (neg, pos) = ((k as i64 + 2) / 3, k as i64 - (k as i64 + 2) / 3);
+    let acc = (255 * 63 * (pos - neg)) as f32;
+    let want = acc * (1.0 / 255.0) * (1.0 / 63.0);
+    assert!(
+        (reference[0] - want).abs() < 1e-3,
+        "{} {want}",
+        reference[0]
+    );
+    for set in simd_sets() {
+        let got = run(set, m, &a, k, &q, Act::None, n, false);
+        assert_eq!(got, reference, "{}", set.isa());
+    }
+}
+
+/// NaN and infinite inputs quantise as the reference does (NaN to 0, +inf to 255).
+#[test]
+fn non_finite_inputs_match_the_reference() {
+    let (m, k, n) = (3, 19, 10);
+    let (w, b, mut a) = case(5, m, k, n, k);
+    a[0] = f32::NAN;
+    a[9] = f32::INFINITY;
+    a[17] = f32::NEG_INFINITY;
+    a[30] = f32::NAN;
+    let q = QuantWeights::from_kn(
+        &w,
+        k,
+        n,
+        Some(&b),
+        QuantParams::from_range(-3.0, 3.0).unwrap(),
+    )
+    .unwrap();
+    let reference = run(scalar(), m, &a, k, &q, Act::Relu6, n, false);
+    assert!(reference.iter().all(|v| v.is_finite()));
+    for set in simd_sets() {
+        assert_eq!(run(set, m, &a, k, &q, Act::Relu6, n, false), reference);
+    }
+}
+
+proptest! {
+    #![proptest_config(config(160))]
+
+    /// Every SIMD set gives the scalar reference's bits: rows 1..40 (row tiles of 4 and the
+    /// 16-row blocks), k 1..300 (vector body and tail of the input quantisation, k % 4 != 0),
+    /// n 1..70 (16-column tiles, an 8-column tail, partial stores), strides past the widths,
+    /// accumulation and every fused activation, signed and unsigned input ranges.
+    #[test]
+    fn simd_sets_equal_the_reference(
+        m in 1usize..40,
+        k in 1usize..300,
+        n in 1usize..70,
+        pad_a in 0usize..5,
+        pad_c in 0usize..5,
+        acc in any::<bool>(),
+        act_i in 0usize..5,
+        signed in any::<bool>(),
+        seed in 0u64..1000,
+    ) {
+        let lda = k + pad_a;
+        let ldc = n + pad_c;
+        let (w, b, a) = case(seed, m, k, n, lda);
+        let lo = if signed { -2.5 } else { 0.0 };
+        let q = QuantWeights::from_kn(&w, k, n, Some(&b), QuantParams::from_range(lo, 2.5).unwrap())
+            .unwrap();
+        let act = QACTS[act_i];
+        let reference = run(scalar(), m, &a, lda, &q, act, ldc, acc);
+        for set in simd_sets() {
+            let got = run(set, m, &a, lda, &q, act, ldc, acc);
+            prop_assert!(got == reference, "{}: m {m} k {k} n {n}", set.isa());
+        }
+    }
+}
