@@ -138,8 +138,8 @@ fn gemm(c: &mut Criterion) {
 }
 
 /// The quantised GEMM beside the fp32 one on EfficientNet-Lite0's 1x1 convs at 256x256 (the
-/// default model's backbone: expand and project of blocks 1, 2, 4, 6 and 12, and the head conv),
-/// input quantisation included: `int8-<set>` against `fp32-<set>` in one group.
+/// default model's backbone: expand and project of blocks 1, 2, 4, 6 and 12, and the head conv;
+/// the MOSTS head's texture embedding and grouping 1x1s), input quantisation included: `int8-<set>` against `fp32-<set>` in one group.
 fn gemm_q8(c: &mut Criterion) {
     let shapes: &[(usize, usize, usize)] = &[
         (16384, 16, 96),
@@ -152,6 +152,8 @@ fn gemm_q8(c: &mut Criterion) {
         (64, 192, 1152),
         (64, 1152, 192),
         (64, 320, 1280),
+        (64, 1280, 256),
+        (256, 512, 1024),
     ];
     let mut g = c.benchmark_group("kernels/gemm_q8");
     for &(m, k, n) in shapes {
@@ -182,6 +184,24 @@ fn gemm_q8(c: &mut Criterion) {
                 },
             );
         }
+    }
+    g.finish();
+}
+
+/// The machine's multiply-accumulate peak for the fp32 FMA step and the int8 step of the
+/// quantised GEMM (`kernels::peak`): their ratio bounds what int8 can gain here.
+fn peak(c: &mut Criterion) {
+    use mosts::kernels::peak::{run as peak_run, PeakLoop};
+    let mut g = c.benchmark_group("kernels/peak");
+    let iters = 100_000;
+    for (name, which) in [("fma_f32", PeakLoop::FmaF32), ("madd_u8i8", PeakLoop::MaddU8I8)] {
+        if peak_run(which, 1).is_none() {
+            continue;
+        }
+        g.throughput(Throughput::Elements(which.macs(iters)));
+        run(&mut g, BenchmarkId::new(name, iters), || {
+            black_box(peak_run(which, black_box(iters)));
+        });
     }
     g.finish();
 }
@@ -341,5 +361,5 @@ fn elementwise(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, gemm, gemm_q8, depthwise, conv3x3, elementwise);
+criterion_group!(benches, gemm, gemm_q8, peak, depthwise, conv3x3, elementwise);
 criterion_main!(benches);

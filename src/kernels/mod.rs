@@ -78,6 +78,7 @@
 
 mod api;
 pub mod cloud;
+pub mod peak;
 pub mod pool;
 mod quant;
 mod scalar;
