@@ -194,7 +194,10 @@ fn peak(c: &mut Criterion) {
     use mosts::kernels::peak::{run as peak_run, PeakLoop};
     let mut g = c.benchmark_group("kernels/peak");
     let iters = 100_000;
-    for (name, which) in [("fma_f32", PeakLoop::FmaF32), ("madd_u8i8", PeakLoop::MaddU8I8)] {
+    for (name, which) in [
+        ("fma_f32", PeakLoop::FmaF32),
+        ("madd_u8i8", PeakLoop::MaddU8I8),
+    ] {
         if peak_run(which, 1).is_none() {
             continue;
         }
@@ -361,5 +364,13 @@ fn elementwise(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, gemm, gemm_q8, peak, depthwise, conv3x3, elementwise);
+criterion_group!(
+    benches,
+    gemm,
+    gemm_q8,
+    peak,
+    depthwise,
+    conv3x3,
+    elementwise
+);
 criterion_main!(benches);

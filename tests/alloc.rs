@@ -6,9 +6,10 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
+use mosts::nn::calibrate::{Int8Calibration, Recording};
 use mosts::nn::model::random_store;
 use mosts::nn::weights::ModelMeta;
-use mosts::nn::{Engine, EngineOptions};
+use mosts::nn::{Engine, EngineOptions, Precision};
 
 struct Counting;
 
@@ -43,20 +44,34 @@ static GLOBAL: Counting = Counting;
 /// Steady-state forwards of an engine with `threads` intra-op threads; returns the number of
 /// allocations counted. The counter is global, so the two thread counts run in one test, one
 /// after the other (the pool's workers are idle between forwards).
-fn count_steady_state_allocations(threads: usize) -> usize {
-    let meta = ModelMeta {
+fn count_steady_state_allocations(threads: usize, precision: Precision) -> usize {
+    let mut meta = ModelMeta {
         input_size: 128,
         ..ModelMeta::default()
     };
     let options = EngineOptions {
         max_references: 2,
         threads,
+        precision,
         ..EngineOptions::default()
     };
-    let mut engine = Engine::from_store(random_store(&meta, 5), &options).expect("random model");
-    let n = engine.input_size();
+    let n = meta.input_size;
     let q: Vec<f32> = (0..n * n * 3).map(|i| (i % 255) as f32 / 255.0).collect();
     let r: Vec<f32> = (0..n * n * 3).map(|i| (i % 97) as f32 / 97.0).collect();
+    if precision == Precision::Int8 {
+        // Calibrate on the pair itself (the recording allocates; it ends before counting).
+        let mut fp = Engine::from_store(random_store(&meta, 5), &EngineOptions::default())
+            .expect("random model");
+        let rec = Recording::start();
+        fp.forward(&q, &r).expect("calibration forward");
+        meta.int8 = Some(Int8Calibration {
+            version: 1,
+            images: 1,
+            ranges: rec.finish(),
+        });
+    }
+    let mut engine = Engine::from_store(random_store(&meta, 5), &options).expect("random model");
+    assert_eq!(engine.int8_layers() > 0, precision == Precision::Int8);
     // Warm-up (lazy initialisation in dependencies, thread-locals of the caller and of every
     // worker: the first GEMM with k >= 32 on a thread reserves its packing buffer).
     for _ in 0..2 {
@@ -82,11 +97,13 @@ fn count_steady_state_allocations(threads: usize) -> usize {
 #[test]
 fn forwards_allocate_nothing_after_warm_up() {
     // 3 threads: the Siamese forward splits them 1 + 2, so nested splits run too.
-    for threads in [1, 2, 3] {
-        let n_alloc = count_steady_state_allocations(threads);
-        assert_eq!(
-            n_alloc, 0,
-            "{n_alloc} allocations during steady-state forwards with {threads} threads"
-        );
+    for precision in [Precision::Fp32, Precision::Int8] {
+        for threads in [1, 2, 3] {
+            let n_alloc = count_steady_state_allocations(threads, precision);
+            assert_eq!(
+                n_alloc, 0,
+                "{n_alloc} allocations during steady-state {precision:?} forwards with {threads} threads"
+            );
+        }
     }
 }

@@ -2,7 +2,9 @@
 //! with `Precision::Int8` quantises exactly those, stays close to fp32 (and measurably further off
 //! with a wrong calibration, so the comparison can fail); its Siamese and cached paths and its
 //! thread counts give the same bits; a model without calibration is refused with the file named;
-//! `mosts quantize` writes a file `--precision int8` runs, skipping the real held-out photos.
+//! `mosts quantize` writes a file `--precision int8` runs, skipping the real held-out photos; the
+//! embedded default model carries a calibration, so `mosts segment --precision int8` and
+//! `network.precision = "int8"` work with it.
 //! Seeded random EfficientNet-Lite0 model and the committed default model; no shared data.
 
 use std::path::Path;
@@ -222,7 +224,8 @@ fn quantize_cli_writes_a_model_int8_runs_and_skips_held_out_photos() {
     };
     let (ok, text) = bench(&out);
     assert!(ok && text.contains("int8 (43 int8 layers)"), "{text}");
-    let (ok, text) = bench(&model);
+    let uncalibrated = model.with_file_name("real-soup.safetensors");
+    let (ok, text) = bench(&uncalibrated);
     assert!(!ok && text.contains("no int8 calibration"), "{text}");
     // A folder of held-out photos only is an error that says so.
     let held = dir.path().join("held/fabric-patterns/zebra");
@@ -240,4 +243,64 @@ fn quantize_cli_writes_a_model_int8_runs_and_skips_held_out_photos() {
         !ok && text.contains("outside the real held-out sets"),
         "{text}"
     );
+}
+
+#[test]
+fn embedded_default_runs_in_int8_and_the_config_accepts_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The committed synthetic floor (the embedded reference) as query, its own crop as reference.
+    let q = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/references/default.png");
+    let r = dir.path().join("r.png");
+    let img = image::open(&q).expect("reference png").to_rgb8();
+    let (w, h) = (img.width(), img.height());
+    image::imageops::crop_imm(&img, w / 4, h / 4, w / 2, h / 2)
+        .to_image()
+        .save(&r)
+        .expect("crop");
+    let probs = |precision: &str| {
+        let out = dir.path().join(format!("{precision}.npy"));
+        let (ok, text) = mosts(&[
+            "segment".as_ref(),
+            "--query".as_ref(),
+            q.as_os_str(),
+            "--reference".as_ref(),
+            r.as_os_str(),
+            "--precision".as_ref(),
+            precision.as_ref(),
+            "--probabilities".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(ok, "{text}");
+        let bytes = std::fs::read(&out).expect("npy");
+        // float32 .npy: the last 256 * 256 * 4 bytes are the map.
+        let data = &bytes[bytes.len() - 256 * 256 * 4..];
+        data.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect::<Vec<f32>>()
+    };
+    let (fp, q8) = (probs("fp32"), probs("int8"));
+    assert!(fp != q8, "int8 changed nothing");
+    let d = mean_abs_diff(&fp, &q8);
+    // Decisions at the model's operating threshold (0.1) that int8 flips.
+    let flips = fp
+        .iter()
+        .zip(&q8)
+        .filter(|(a, b)| (**a >= 0.1) != (**b >= 0.1))
+        .count();
+    let flipped = flips as f64 / fp.len() as f64;
+    eprintln!(
+        "embedded default: int8 vs fp32 mean abs prob diff {d:.4}, decisions flipped {flipped:.4}"
+    );
+    // Measured: 0.026 mean difference (the baseline residual's scale of 20 magnifies the int8
+    // backbone's change of the cosine map), 0.08 % of the decisions flipped.
+    assert!(d < 0.05, "embedded default: int8 {d} off fp32 on average");
+    assert!(flipped < 0.02, "int8 flips {flipped} of the decisions");
+
+    let cfg = dir.path().join("mosts.toml");
+    std::fs::write(&cfg, "[network]\nprecision = \"int8\"\n").expect("config");
+    let (ok, text) = mosts(&["config".as_ref(), "--check".as_ref(), cfg.as_os_str()]);
+    assert!(ok, "{text}");
+    std::fs::write(&cfg, "[network]\nprecision = \"int4\"\n").expect("config");
+    let (ok, text) = mosts(&["config".as_ref(), "--check".as_ref(), cfg.as_os_str()]);
+    assert!(!ok && text.contains("precision"), "{text}");
 }

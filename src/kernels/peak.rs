@@ -62,7 +62,9 @@ unsafe fn fma_loop(iters: usize) -> u32 {
             *acc = _mm256_fmadd_ps(*acc, b, c);
         }
     }
-    let s = acc.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
+    let s = acc
+        .iter()
+        .fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
     _mm256_cvtss_f32(s).to_bits()
 }
 
