@@ -34,7 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibration_list import calibration_photos  # noqa: E402
 
 
-def time_ms(fn, iters: int) -> float:
+def time_ms(fn, iters: int):
+    """(median, minimum) latency in ms after warm-up."""
     for _ in range(max(3, iters // 10)):
         fn()
     samples = []
@@ -42,7 +43,7 @@ def time_ms(fn, iters: int) -> float:
         t = time.perf_counter()
         fn()
         samples.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(samples)
+    return statistics.median(samples), min(samples)
 
 
 def load(path: Path) -> np.ndarray:
@@ -156,26 +157,30 @@ def main() -> int:
                 j = run_ours(fp32_model if n == "mosts_fp32" else args.int8_model, n[6:])
                 kernels = j["kernels"]
                 for m in ("siamese", "query_only"):
-                    rounds[(n, m)].append(j[m]["median_ms"])
+                    rounds[(n, m)].append((j[m]["median_ms"], j[m]["min_ms"]))
             else:
                 for m in ("siamese", "query_only"):
                     rounds[(n, m)].append(run_peer(n, m))
         print(f"round {rnd + 1}: " + ", ".join(
-            f"{n} {rounds[(n, 'query_only')][-1]:.2f}" for n in names) + " ms query-only",
+            f"{n} {rounds[(n, 'query_only')][-1][0]:.2f}" for n in names) + " ms query-only median",
             file=sys.stderr)
-    med = {k: statistics.median(v) for k, v in rounds.items()}
+    # Median over rounds of each round's median, and the fastest single forward of all rounds
+    # (on a shared VM the minimum is the figure least disturbed by other tenants).
+    med = {k: statistics.median(x[0] for x in v) for k, v in rounds.items()}
+    best = {k: min(x[1] for x in v) for k, v in rounds.items()}
     print(f"openvino {ov.__version__}, nncf {nncf.__version__}, onnxruntime {ort.__version__}, "
           f"mosts kernels {kernels}, threads {args.threads}, {args.iters} iterations x "
           f"{args.rounds} rounds (median of round medians), {len(photos)} calibration photos")
-    print(f"{'mode':<12}" + "".join(f"{n:>12}" for n in names) + f"{'int8/fp32':>11}{'vs OV int8':>11}")
+    print(f"{'ms':<20}" + "".join(f"{n:>12}" for n in names) + f"{'int8/fp32':>11}{'vs OV int8':>11}")
     result = {"threads": args.threads, "kernels": kernels, "openvino": ov.__version__,
               "onnxruntime": ort.__version__}
-    for m in ("siamese", "query_only"):
-        row = "".join(f"{med[(n, m)]:>12.2f}" for n in names)
-        own = med[("mosts_fp32", m)] / med[("mosts_int8", m)]
-        vs_ov = med[("ov_int8", m)] / med[("mosts_int8", m)]
-        print(f"{m:<12}{row}{own:>10.2f}x{vs_ov:>10.2f}x")
-        result[m] = {n: med[(n, m)] for n in names}
+    for stat, table in (("median", med), ("min", best)):
+        for m in ("siamese", "query_only"):
+            row = "".join(f"{table[(n, m)]:>12.2f}" for n in names)
+            own = table[("mosts_fp32", m)] / table[("mosts_int8", m)]
+            vs_ov = table[("ov_int8", m)] / table[("mosts_int8", m)]
+            print(f"{m + ' ' + stat:<20}{row}{own:>10.2f}x{vs_ov:>10.2f}x")
+            result[f"{m}_{stat}"] = {n: table[(n, m)] for n in names}
     print(json.dumps(result))
     return 0
 

@@ -1,10 +1,9 @@
 //! Register-only loops that measure a CPU's multiply-accumulate peak for the two inner loops of
 //! the GEMMs: fp32 FMA (`vfmadd231ps`, 8 MACs) and the int8 step of the quantised GEMM
 //! (`vpmaddubsw` + `vpmaddwd` + `vpaddd`, 32 MACs). Their ratio bounds what int8 can gain on a
-//! machine: where the integer multiplies share one pipe (AMD Zen 2) it is about 1, where they have
-//! two (Intel Skylake and its successors, the UP Xtreme's Whiskey Lake) about 2. For
-//! `benches/kernels.rs` (`kernels/peak`); no memory traffic, independent accumulators enough to
-//! hide the latencies.
+//! machine's GEMMs (about 2 where the two integer multiplies have two pipes, as on Intel since
+//! Skylake and on AMD Zen 3). For `benches/kernels.rs` (`kernels/peak`); no memory traffic,
+//! independent chains enough to hide the latencies, all in registers.
 
 /// Which loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,18 +17,21 @@ pub enum PeakLoop {
 impl PeakLoop {
     /// Multiply-accumulates per call of [`run`] with `iters`.
     pub fn macs(self, iters: usize) -> u64 {
-        let per = match self {
-            PeakLoop::FmaF32 => 8,
-            PeakLoop::MaddU8I8 => 32,
-        };
-        (iters * UNROLL * per) as u64
+        match self {
+            PeakLoop::FmaF32 => (iters * UNROLL * 8) as u64,
+            PeakLoop::MaddU8I8 => ((iters * UNROLL / MADD_CHAINS) * MADD_CHAINS * 32) as u64,
+        }
     }
 }
 
-/// Independent dependency chains (enough to hide the latencies).
+/// Independent dependency chains of the FMA loop (enough to hide the latencies); the int8 loop
+/// runs the same number of steps over [`MADD_CHAINS`] chains.
 const UNROLL: usize = 12;
+/// Chains of the int8 loop: enough to cover the `vpmaddubsw` + `vpmaddwd` + `vpaddd` latency,
+/// few enough to stay in registers (eight measured 7 % below twelve on a Zen 3 VM).
+const MADD_CHAINS: usize = 12;
 
-/// Run `iters` x 12 steps (12 independent chains) of the loop; returns a value derived from the
+/// Run about `iters` x 12 steps of the loop ([`PeakLoop::macs`] counts them exactly); returns a value derived from the
 /// accumulators (so the work is not optimised away), or `None` without AVX2 + FMA.
 pub fn run(which: PeakLoop, iters: usize) -> Option<u32> {
     #[cfg(target_arch = "x86_64")]
@@ -73,18 +75,23 @@ unsafe fn fma_loop(iters: usize) -> u32 {
 unsafe fn madd_loop(iters: usize) -> u32 {
     use std::arch::x86_64::*;
     // Register-only arithmetic: safe inside this avx2 + fma function. Each chain feeds its i32
-    // sums back as the next step's bytes (`x = madd(maddubs(x, w), 1)`, plus the `vpaddd` into
-    // an accumulator the GEMM does), so no step can be computed once for all.
-    let mut x: [__m256i; UNROLL] = std::array::from_fn(|j| _mm256_set1_epi8(j as i8 + 1));
-    let mut acc = [_mm256_setzero_si256(); UNROLL];
-    let (w, ones) = (_mm256_set1_epi8(-7), _mm256_set1_epi16(1));
-    for _ in 0..iters {
-        for (x, acc) in x.iter_mut().zip(acc.iter_mut()) {
-            *x = _mm256_madd_epi16(_mm256_maddubs_epi16(*x, w), ones);
-            *acc = _mm256_add_epi32(*acc, *x);
+    // sums back as the next step's bytes (`x = madd(maddubs(x, w), 1) + c`: the GEMM's three
+    // instructions per step), so no step can be computed once for all. Twelve chains, 15 ymm
+    // registers in all: a separate accumulator per chain (this loop's first version) needed 26
+    // of the 16, and the spills, not the multiplies, set its pace (50 against 81 GMAC/s on a
+    // Zen 3 VM).
+    let mut x: [__m256i; MADD_CHAINS] = std::array::from_fn(|j| _mm256_set1_epi8(j as i8 + 1));
+    let (w, ones, c) = (
+        _mm256_set1_epi8(-7),
+        _mm256_set1_epi16(1),
+        _mm256_set1_epi32(0x0101_0101),
+    );
+    for _ in 0..iters * UNROLL / MADD_CHAINS {
+        for x in x.iter_mut() {
+            *x = _mm256_add_epi32(_mm256_madd_epi16(_mm256_maddubs_epi16(*x, w), ones), c);
         }
     }
-    let s = acc
+    let s = x
         .iter()
         .fold(_mm256_setzero_si256(), |s, v| _mm256_add_epi32(s, *v));
     _mm256_extract_epi32(s, 0) as u32

@@ -346,58 +346,50 @@ impl Conv2d {
         _tmp: &mut [f32],
     ) -> Result<(), NnError> {
         super::calibrate::observe(&self.name, input, npix, self.cin, ld_in);
-        if let Some(q) = &self.quant {
-            let err = std::sync::Mutex::new(None);
-            let act = kernel_act(self.act);
-            let macs = npix * self.cin * self.cout;
-            ops::par_rows(ctx, npix, ld_out, macs, out, |rows, out| {
-                let a = &input[rows.start * ld_in..];
-                if let Err(e) =
-                    ctx.kernels
-                        .gemm_q8_f32(rows.len(), a, ld_in, q, act, out, ld_out, true)
-                {
-                    *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                }
-            });
-            return match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
-                Some(e) => Err(kerr("int8 gemm (accumulate)")(e)),
-                None => Ok(()),
-            };
+        let packed = match ctx.gemm {
+            GemmChoice::Kernels => self.packed.as_ref(),
+            GemmChoice::Faer => None,
+        };
+        if self.quant.is_none() && packed.is_none() {
+            ops::gemm(
+                npix,
+                self.cin,
+                self.cout,
+                input,
+                ld_in,
+                &self.weight,
+                out,
+                ld_out,
+                true,
+            );
+            ops::bias_act(out, npix, ld_out, &self.bias, self.act);
+            return Ok(());
         }
-        match (&self.packed, ctx.gemm) {
-            (Some(p), GemmChoice::Kernels) => {
-                let err = std::sync::Mutex::new(None);
-                let act = kernel_act(self.act);
-                let macs = npix * self.cin * self.cout;
-                ops::par_rows(ctx, npix, ld_out, macs, out, |rows, out| {
-                    let a = &input[rows.start * ld_in..];
-                    if let Err(e) =
-                        ctx.kernels
-                            .gemm_acc_f32(rows.len(), a, ld_in, p, act, out, ld_out)
-                    {
-                        *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                    }
-                });
-                match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
-                    Some(e) => Err(kerr("gemm (accumulate)")(e)),
-                    None => Ok(()),
-                }
+        // The kernels' accumulating GEMM, int8 where the layer is quantised.
+        let err = std::sync::Mutex::new(None);
+        let act = kernel_act(self.act);
+        let macs = npix * self.cin * self.cout;
+        ops::par_rows(ctx, npix, ld_out, macs, out, |rows, out| {
+            let (m, a) = (rows.len(), &input[rows.start * ld_in..]);
+            let r = match (&self.quant, packed) {
+                (Some(q), _) => ctx
+                    .kernels
+                    .gemm_q8_f32(m, a, ld_in, q, act, out, ld_out, true),
+                (None, Some(p)) => ctx.kernels.gemm_acc_f32(m, a, ld_in, p, act, out, ld_out),
+                (None, None) => Ok(()),
+            };
+            if let Err(e) = r {
+                *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
             }
-            _ => {
-                ops::gemm(
-                    npix,
-                    self.cin,
-                    self.cout,
-                    input,
-                    ld_in,
-                    &self.weight,
-                    out,
-                    ld_out,
-                    true,
-                );
-                ops::bias_act(out, npix, ld_out, &self.bias, self.act);
-                Ok(())
-            }
+        });
+        let what = if self.quant.is_some() {
+            "int8 gemm (accumulate)"
+        } else {
+            "gemm (accumulate)"
+        };
+        match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            Some(e) => Err(kerr(what)(e)),
+            None => Ok(()),
         }
     }
 
