@@ -1,4 +1,4 @@
-//! The int8 path end to end: calibration records every 1x1 convolution int8 runs; an engine built
+//! The int8 path end to end: calibration records every convolution int8 runs; an engine built
 //! with `Precision::Int8` quantises exactly those, stays close to fp32 (and measurably further off
 //! with a wrong calibration, so the comparison can fail); its Siamese and cached paths and its
 //! thread counts give the same bits; a model without calibration is refused with the file named;
@@ -77,9 +77,11 @@ fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
 #[test]
 fn int8_engine_follows_fp32_and_its_paths_agree() {
     let cal = calibration();
-    // Lite0: 15 expand + 16 project + the final 1x1; head: 2 x 2 embedding 1x1s, the grouping
-    // 1x1, 3 x 2 decoder halves. The decoder's 128 -> 1 output conv stays fp32.
-    assert_eq!(cal.ranges.len(), 44, "{:?}", cal.ranges.keys());
+    // Lite0: 15 expand + 16 project + the final 1x1; head: 2 x 2 embedding 1x1s, the two
+    // embeddings' 3x3s, the grouping 1x1, 3 x 2 decoder halves, and the decoder's 128 -> 1
+    // output conv, which is recorded but stays fp32 (a dot product). The RGB stem stays fp32.
+    assert_eq!(cal.ranges.len(), 46, "{:?}", cal.ranges.keys());
+    assert!(cal.ranges.contains_key("encode_texture.TE2.0.weight"));
     assert!(cal
         .ranges
         .contains_key("encode._blocks.3._expand_conv.weight"));
@@ -89,7 +91,7 @@ fn int8_engine_follows_fp32_and_its_paths_agree() {
     let mut fp = engine(None, Precision::Fp32, 1);
     let p_fp = fp.forward(&q, &r).expect("fp32").to_vec();
     let mut int8 = engine(Some(cal.clone()), Precision::Int8, 1);
-    assert_eq!(int8.int8_layers(), 43);
+    assert_eq!(int8.int8_layers(), 45);
     assert_eq!(int8.precision(), Precision::Int8);
     let p8 = int8.forward(&q, &r).expect("int8").to_vec();
     let d = mean_abs_diff(&p8, &p_fp);
@@ -203,7 +205,7 @@ fn quantize_cli_writes_a_model_int8_runs_and_skips_held_out_photos() {
     assert!(ok, "{text}");
     assert!(text.contains("from 2 calibration photos"), "{text}");
     assert!(text.contains("(2 real held-out photos skipped)"), "{text}");
-    assert!(text.contains("43 layers run in int8"), "{text}");
+    assert!(text.contains("45 layers run in int8"), "{text}");
     let f = mosts::nn::checkpoint::read_safetensors(&out).expect("written");
     let src = mosts::nn::checkpoint::read_safetensors(&model).expect("source");
     assert!(f.metadata.contains_key(INT8_KEY));
@@ -223,7 +225,7 @@ fn quantize_cli_writes_a_model_int8_runs_and_skips_held_out_photos() {
         ])
     };
     let (ok, text) = bench(&out);
-    assert!(ok && text.contains("int8 (43 int8 layers)"), "{text}");
+    assert!(ok && text.contains("int8 (45 int8 layers)"), "{text}");
     let uncalibrated = model.with_file_name("real-soup.safetensors");
     let (ok, text) = bench(&uncalibrated);
     assert!(!ok && text.contains("no int8 calibration"), "{text}");

@@ -96,6 +96,10 @@ pub struct Conv2d {
     quant: Option<QuantWeights>,
 }
 
+/// Fewest input channels of a dense convolution that int8 runs (the RGB stem, 3 channels, stays
+/// fp32: its GEMM is 27 deep, and its input is the image).
+pub const INT8_DENSE_MIN_CIN: usize = 16;
+
 fn kerr(layer: &'static str) -> impl Fn(crate::kernels::KernelError) -> NnError {
     move |source| NnError::Kernel { layer, source }
 }
@@ -161,14 +165,29 @@ impl Conv2d {
         self.name = name.into();
     }
 
-    /// Whether int8 can run this layer: a 1x1 convolution (GEMM) with more than one output
-    /// channel (the decoder's last 1x1 is a dot product) whose activation the quantised GEMM
-    /// fuses exactly, and `cin` within the kernels' limit.
+    /// Whether int8 can run this layer: a 1x1 convolution (GEMM), or a dense k x k convolution
+    /// on a feature map (at least [`INT8_DENSE_MIN_CIN`] input channels: not the RGB stem) run as
+    /// im2col + GEMM, with more than one output channel (the decoder's last 1x1 is a dot
+    /// product), an activation the quantised GEMM fuses exactly, and `k * k * cin` within the
+    /// kernels' limit.
     pub fn supports_int8(&self) -> bool {
-        self.kind == ConvKind::Pointwise
+        let shape = match self.kind {
+            ConvKind::Pointwise => true,
+            ConvKind::Dense => self.cin >= INT8_DENSE_MIN_CIN,
+            ConvKind::Depthwise => false,
+        };
+        shape
             && self.cout > 1
-            && self.cin <= crate::kernels::QUANT_K_MAX
+            && self.gemm_k() <= crate::kernels::QUANT_K_MAX
             && crate::kernels::quant_supports_act(kernel_act(self.act))
+    }
+
+    /// The GEMM's inner dimension: `cin` for a 1x1, `k * k * cin` for im2col.
+    fn gemm_k(&self) -> usize {
+        match self.kind {
+            ConvKind::Dense => self.k * self.k * self.cin,
+            _ => self.cin,
+        }
     }
 
     /// Run this layer in int8 from now on, its input quantised over the calibrated range
@@ -183,7 +202,7 @@ impl Conv2d {
         let input = QuantParams::from_range(min, max)?;
         self.quant = Some(QuantWeights::from_kn(
             &self.weight,
-            self.cin,
+            self.gemm_k(),
             self.cout,
             Some(&self.bias),
             input,
@@ -299,7 +318,7 @@ impl Conv2d {
             out,
             |rows, out| {
                 let (m, a) = (rows.len(), &a[rows.start * lda..]);
-                if let (Some(q), true) = (&self.quant, kdim == self.cin) {
+                if let (Some(q), true) = (&self.quant, kdim == self.gemm_k()) {
                     let act = kernel_act(self.act);
                     if let Err(e) = ctx
                         .kernels
@@ -517,6 +536,9 @@ impl Conv2d {
     ) -> Result<(usize, usize), NnError> {
         let g = self.geom(h, w);
         let npix = g.oh * g.ow;
+        if self.kind == ConvKind::Dense && self.supports_int8() {
+            super::calibrate::observe(&self.name, input, h * w, self.cin, ld_in);
+        }
         match self.kind {
             ConvKind::Pointwise => {
                 super::calibrate::observe(&self.name, input, npix, self.cin, ld_in);
@@ -561,6 +583,13 @@ impl Conv2d {
                 ),
             },
             ConvKind::Dense => match (&self.conv3, ctx.gemm) {
+                _ if self.quant.is_some() => {
+                    // Int8: im2col, then the quantised GEMM. Padding taps are 0.0, which every
+                    // calibrated range contains (and quantises exactly).
+                    let kk = self.k * self.k * self.cin;
+                    ops::im2col(input, ld_in, g, self.cin, scratch);
+                    self.gemm(ctx, npix, kk, scratch, kk, out, ld_out)?;
+                }
                 (Some(c3), GemmChoice::Kernels) => {
                     // One scratch block per task: rows split over as many tasks as fit.
                     let per = c3.scratch_len().max(1);
@@ -835,6 +864,78 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Int8 dense convolutions (im2col + quantised GEMM): near the naive fp32 loop (within the
+    /// quantisation's error, far tighter than a wrong range gives), equal bits on every kernel
+    /// set and thread count (the kernels are bit-exact), and the RGB stem is not offered.
+    #[test]
+    fn int8_dense_conv_follows_the_naive_loop() {
+        let mut rng = Rng::new(9);
+        for (h, w, cin, cout, s, pad) in [
+            (8, 8, 32, 24, 1, Padding::Symmetric),
+            (9, 7, 20, 9, 2, Padding::Same),
+        ] {
+            let k = 3;
+            let wt: Vec<f32> = (0..cout * cin * k * k)
+                .map(|_| rng.normal() * 0.1)
+                .collect();
+            let b: Vec<f32> = (0..cout).map(|_| rng.normal() * 0.1).collect();
+            let x: Vec<f32> = (0..h * w * cin).map(|_| rng.f32() * 4.0 - 1.0).collect();
+            let act = Act::Relu;
+            let mut conv =
+                Conv2d::from_torch(ConvKind::Dense, cin, cout, k, s, pad, act, &wt, b.clone());
+            assert!(conv.supports_int8());
+            let g = conv.geom(h, w);
+            let want = naive_conv(
+                &x, h, w, cin, &wt, &b, cout, k, s, 1, g.pad_t, g.pad_l, g.oh, g.ow, act,
+            );
+            let mut scratch = vec![0.0; conv.scratch_len(h, w)];
+            let mut out = vec![0.0; g.oh * g.ow * cout];
+            let mean_err = |conv: &Conv2d, out: &mut Vec<f32>, scratch: &mut Vec<f32>| {
+                let mut first: Option<Vec<f32>> = None;
+                for ctx in all_ctx() {
+                    out.fill(f32::NAN);
+                    conv.forward(&ctx, &x, h, w, cin, out, cout, scratch)
+                        .expect("forward");
+                    match &first {
+                        None => first = Some(out.clone()),
+                        Some(f) if conv.is_quantized() => assert_eq!(f, out, "{:?}", ctx.gemm),
+                        Some(_) => {}
+                    }
+                }
+                // Mean absolute error over the outputs.
+                out.iter()
+                    .zip(&want)
+                    .map(|(a, b)| (a - b).abs() as f64)
+                    .sum::<f64>()
+                    / out.len() as f64
+            };
+            assert!(conv.quantize(-1.0, 3.0).expect("range"));
+            let e8 = mean_err(&conv, &mut out, &mut scratch);
+            // Per tap an input step of 4 / 255 and a weight step of max|w| / 63 (~0.006): about
+            // 0.005 of rounding per tap, random over 9 * cin taps: a few hundredths (measured
+            // 0.014 and 0.009; a clipping range 0.78 and 0.91).
+            assert!(e8 > 0.0 && e8 < 0.05, "int8 mean error {e8}");
+            assert!(conv.quantize(-0.05, 0.15).expect("range"));
+            let wrong = mean_err(&conv, &mut out, &mut scratch);
+            assert!(
+                wrong > 10.0 * e8,
+                "a clipping range gives {wrong} against {e8}"
+            );
+        }
+        let stem = Conv2d::from_torch(
+            ConvKind::Dense,
+            3,
+            16,
+            3,
+            2,
+            Padding::Symmetric,
+            Act::Relu,
+            &vec![0.1; 16 * 27],
+            vec![0.0; 16],
+        );
+        assert!(!stem.supports_int8());
     }
 
     #[test]
