@@ -19,19 +19,16 @@ impl PeakLoop {
     pub fn macs(self, iters: usize) -> u64 {
         match self {
             PeakLoop::FmaF32 => (iters * UNROLL * 8) as u64,
-            PeakLoop::MaddU8I8 => ((iters * UNROLL / MADD_CHAINS) * MADD_CHAINS * 32) as u64,
+            PeakLoop::MaddU8I8 => (iters * UNROLL * 32) as u64,
         }
     }
 }
 
-/// Independent dependency chains of the FMA loop (enough to hide the latencies); the int8 loop
-/// runs the same number of steps over [`MADD_CHAINS`] chains.
+/// Independent dependency chains of both loops: enough to hide the latencies, few enough to stay
+/// in registers (the int8 loop with eight measured 7 % below twelve on a Zen 3 VM).
 const UNROLL: usize = 12;
-/// Chains of the int8 loop: enough to cover the `vpmaddubsw` + `vpmaddwd` + `vpaddd` latency,
-/// few enough to stay in registers (eight measured 7 % below twelve on a Zen 3 VM).
-const MADD_CHAINS: usize = 12;
 
-/// Run about `iters` x 12 steps of the loop ([`PeakLoop::macs`] counts them exactly); returns a value derived from the
+/// Run `iters` x 12 steps (12 independent chains) of the loop; returns a value derived from the
 /// accumulators (so the work is not optimised away), or `None` without AVX2 + FMA.
 pub fn run(which: PeakLoop, iters: usize) -> Option<u32> {
     #[cfg(target_arch = "x86_64")]
@@ -80,13 +77,13 @@ unsafe fn madd_loop(iters: usize) -> u32 {
     // registers in all: a separate accumulator per chain (this loop's first version) needed 26
     // of the 16, and the spills, not the multiplies, set its pace (50 against 81 GMAC/s on a
     // Zen 3 VM).
-    let mut x: [__m256i; MADD_CHAINS] = std::array::from_fn(|j| _mm256_set1_epi8(j as i8 + 1));
+    let mut x: [__m256i; UNROLL] = std::array::from_fn(|j| _mm256_set1_epi8(j as i8 + 1));
     let (w, ones, c) = (
         _mm256_set1_epi8(-7),
         _mm256_set1_epi16(1),
         _mm256_set1_epi32(0x0101_0101),
     );
-    for _ in 0..iters * UNROLL / MADD_CHAINS {
+    for _ in 0..iters {
         for x in x.iter_mut() {
             *x = _mm256_add_epi32(_mm256_madd_epi16(_mm256_maddubs_epi16(*x, w), ones), c);
         }

@@ -536,14 +536,12 @@ impl Conv2d {
     ) -> Result<(usize, usize), NnError> {
         let g = self.geom(h, w);
         let npix = g.oh * g.ow;
-        if self.kind == ConvKind::Dense && self.supports_int8() {
+        // Calibration: every 1x1's input, and every dense conv's int8 can run.
+        if self.kind == ConvKind::Pointwise || self.supports_int8() {
             super::calibrate::observe(&self.name, input, h * w, self.cin, ld_in);
         }
         match self.kind {
-            ConvKind::Pointwise => {
-                super::calibrate::observe(&self.name, input, npix, self.cin, ld_in);
-                self.gemm(ctx, npix, self.cin, input, ld_in, out, ld_out)?
-            }
+            ConvKind::Pointwise => self.gemm(ctx, npix, self.cin, input, ld_in, out, ld_out)?,
             ConvKind::Depthwise => match &self.dw {
                 Some(dw) => {
                     let err = std::sync::Mutex::new(None);
@@ -586,7 +584,7 @@ impl Conv2d {
                 _ if self.quant.is_some() => {
                     // Int8: im2col, then the quantised GEMM. Padding taps are 0.0, which every
                     // calibrated range contains (and quantises exactly).
-                    let kk = self.k * self.k * self.cin;
+                    let kk = self.gemm_k();
                     ops::im2col(input, ld_in, g, self.cin, scratch);
                     self.gemm(ctx, npix, kk, scratch, kk, out, ld_out)?;
                 }
