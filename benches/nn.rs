@@ -2,13 +2,46 @@
 //! `nn/query_only` (cached reference) and `nn/backbone` (MobileNetV3-Large alone). Uses the parity
 //! fixture's model when the shared folder is present (`MOSTS_SHARED`, `../shared`, `/work/shared`),
 //! else a seeded random model of the same architecture (same cost). `MOSTS_KERNELS` picks the set.
+//!
+//! `nn_default/<fp32|int8>/<query_only|backbone>`: the model the binary ships (the embedded
+//! default, EfficientNet-Lite0, with its int8 calibration), when this build embeds it.
+//!
+//! On a shared machine set `MOSTS_BENCH_CPU_TIME=1`: each sample is then the thread's CPU time
+//! (`kernels::thread_cpu_time`) instead of wall time (one thread: the forward's whole work).
 
 use std::path::PathBuf;
 
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use std::time::Instant;
+
+use criterion::measurement::WallTime;
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion, Throughput};
+use mosts::kernels::thread_cpu_time;
 use mosts::nn::model::random_store;
 use mosts::nn::weights::{ModelMeta, WeightStore};
-use mosts::nn::{Engine, EngineOptions};
+use mosts::nn::{Engine, EngineOptions, Precision};
+
+/// Time `f` as one bench: wall time, or thread CPU time with `MOSTS_BENCH_CPU_TIME=1`.
+fn run(g: &mut BenchmarkGroup<'_, WallTime>, id: &str, mut f: impl FnMut()) {
+    let cpu = std::env::var("MOSTS_BENCH_CPU_TIME").is_ok_and(|v| v == "1")
+        && thread_cpu_time().is_some();
+    g.bench_function(id, |b| {
+        b.iter_custom(|iters| {
+            if cpu {
+                let t0 = thread_cpu_time().unwrap_or_default();
+                for _ in 0..iters {
+                    f();
+                }
+                thread_cpu_time().unwrap_or_default().saturating_sub(t0)
+            } else {
+                let t0 = Instant::now();
+                for _ in 0..iters {
+                    f();
+                }
+                t0.elapsed()
+            }
+        })
+    });
+}
 
 fn model_store() -> WeightStore {
     let candidates = [
@@ -33,14 +66,44 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("nn");
     g.throughput(Throughput::Elements(1));
     g.sample_size(20);
-    g.bench_function("siamese", |b| {
-        b.iter(|| engine.forward(&q, &r).map(|p| p[0]).ok())
+    run(&mut g, "siamese", || {
+        let _ = engine.forward(&q, &r).map(|p| p[0]);
     });
     engine.set_reference(&r).expect("reference");
-    g.bench_function("query_only", |b| {
-        b.iter(|| engine.forward_query(&q).map(|p| p[0]).ok())
+    run(&mut g, "query_only", || {
+        let _ = engine.forward_query(&q).map(|p| p[0]);
     });
-    g.bench_function("backbone", |b| b.iter(|| engine.forward_backbone(&q).ok()));
+    run(&mut g, "backbone", || {
+        let _ = engine.forward_backbone(&q);
+    });
+    g.finish();
+
+    // The shipped model, both precisions.
+    if mosts::assets::default_model().is_none() {
+        eprintln!("nn_default: this build embeds no default model; skipped");
+        return;
+    }
+    let mut g = c.benchmark_group("nn_default");
+    g.throughput(Throughput::Elements(1));
+    g.sample_size(20);
+    for precision in [Precision::Fp32, Precision::Int8] {
+        let options = EngineOptions {
+            precision,
+            ..EngineOptions::default()
+        };
+        let mut engine = mosts::assets::load_engine(None, &options).expect("default model");
+        let n = engine.input_size();
+        let q: Vec<f32> = (0..n * n * 3).map(|i| (i % 251) as f32 / 251.0).collect();
+        let r: Vec<f32> = (0..n * n * 3).map(|i| (i % 241) as f32 / 241.0).collect();
+        engine.set_reference(&r).expect("reference");
+        let name = precision.name();
+        run(&mut g, &format!("{name}/query_only"), || {
+            let _ = engine.forward_query(&q).map(|p| p[0]);
+        });
+        run(&mut g, &format!("{name}/backbone"), || {
+            let _ = engine.forward_backbone(&q);
+        });
+    }
     g.finish();
 }
 

@@ -8,7 +8,7 @@ use std::ops::Range;
 
 use super::{
     conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, Isa, KernelError, Kernels, PackedWeights,
-    QuantWeights,
+    QuantWeights, Window,
 };
 
 /// Floats needed by `rows` rows of `width` values with stride `ld`.
@@ -33,6 +33,24 @@ fn check_buf(
     let needed = need(rows, width, ld);
     if len < needed {
         return Err(KernelError::BufferTooSmall { what, len, needed });
+    }
+    Ok(())
+}
+
+/// A valid [`Window`] for kernel size `k`: stride 1 or 2, padding before at most `k / 2`.
+fn check_window(win: Window, k: usize) -> Result<(), KernelError> {
+    check_stride(win.stride)?;
+    for (what, pad) in [
+        ("convolution padding before the first row", win.pad_top),
+        ("convolution padding before the first column", win.pad_left),
+    ] {
+        if pad > k / 2 {
+            return Err(KernelError::ShapeMismatch {
+                what,
+                got: pad,
+                expected: k / 2,
+            });
+        }
     }
     Ok(())
 }
@@ -202,20 +220,40 @@ impl Kernels {
         ld_out: usize,
         rows: Range<usize>,
     ) -> Result<(), KernelError> {
-        check_stride(stride)?;
-        let c = weights.c;
-        let (h_out, w_out) = (
-            conv_out_size(h, weights.ksize, stride),
-            conv_out_size(w, weights.ksize, stride),
-        );
+        let win = Window::symmetric(weights.ksize, stride);
+        self.depthwise_rows_padded_f32(
+            input, in_row0, h, w, ld_in, weights, win, act, out, ld_out, rows,
+        )
+    }
+
+    /// [`depthwise_rows_f32`](Self::depthwise_rows_f32) with the padding before the first row
+    /// and column given by `win` (TensorFlow "SAME" at stride 2): `out(oy, ox, ch) = act(bias[ch]
+    /// + sum_{ky,kx} in(oy * s + ky - pad_top, ox * s + kx - pad_left, ch) * w[ch, ky, kx])`,
+    /// zeros outside the image, output size `conv_out_size` as there. The band holds the rows
+    /// `rows.start * s - pad_top ..= (rows.end - 1) * s + ksize - 1 - pad_top`, clipped to `0..h`.
+    pub fn depthwise_rows_padded_f32(
+        &self,
+        input: &[f32],
+        in_row0: usize,
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        weights: &DepthwiseWeights,
+        win: Window,
+        act: Act,
+        out: &mut [f32],
+        ld_out: usize,
+        rows: Range<usize>,
+    ) -> Result<(), KernelError> {
+        check_window(win, weights.ksize)?;
+        let (c, ks, stride) = (weights.c, weights.ksize, win.stride);
+        let (h_out, w_out) = (conv_out_size(h, ks, stride), conv_out_size(w, ks, stride));
         check_rows(&rows, h_out)?;
         check_buf("depthwise out", out.len(), rows.len() * w_out, c, ld_out)?;
         if rows.is_empty() || w_out == 0 {
             return Ok(());
         }
-        let pad = weights.ksize / 2;
-        let lo = (rows.start * stride).saturating_sub(pad);
-        let hi = ((rows.end - 1) * stride + pad + 1).min(h);
+        let (lo, hi) = win.input_rows(&rows, ks, h);
         if in_row0 > lo {
             return Err(KernelError::ShapeMismatch {
                 what: "depthwise first input row held (in_row0)",
@@ -226,14 +264,14 @@ impl Kernels {
         check_buf(
             "depthwise input band",
             input.len(),
-            (hi - in_row0) * w,
+            (hi.max(in_row0) - in_row0) * w,
             c,
             ld_in,
         )?;
-        // SAFETY: lengths, strides, rows and the input band checked above.
+        // SAFETY: lengths, strides, window, rows and the input band checked above.
         unsafe {
             (self.depthwise)(
-                input, in_row0, h, w, ld_in, weights, stride, act, out, ld_out, rows,
+                input, in_row0, h, w, ld_in, weights, win, act, out, ld_out, rows,
             )
         };
         Ok(())
@@ -261,9 +299,35 @@ impl Kernels {
         rows: Range<usize>,
         scratch: &mut [f32],
     ) -> Result<(), KernelError> {
-        check_stride(stride)?;
+        let win = Window::symmetric(3, stride);
+        self.conv3x3_padded_f32(
+            input, h, w, ld_in, weights, win, act, out, ld_out, rows, scratch,
+        )
+    }
+
+    /// [`conv3x3_f32`](Self::conv3x3_f32) with the padding before the first row and column
+    /// given by `win` (0 or 1 each; TensorFlow "SAME" at stride 2): taps at `(oy * s + ky -
+    /// pad_top, ox * s + kx - pad_left)`, zeros outside the image, the same output size.
+    pub fn conv3x3_padded_f32(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        ld_in: usize,
+        weights: &Conv3x3Weights,
+        win: Window,
+        act: Act,
+        out: &mut [f32],
+        ld_out: usize,
+        rows: Range<usize>,
+        scratch: &mut [f32],
+    ) -> Result<(), KernelError> {
+        check_window(win, 3)?;
         check_buf("conv3x3 input", input.len(), h * w, weights.cin, ld_in)?;
-        let (h_out, w_out) = (conv_out_size(h, 3, stride), conv_out_size(w, 3, stride));
+        let (h_out, w_out) = (
+            conv_out_size(h, 3, win.stride),
+            conv_out_size(w, 3, win.stride),
+        );
         check_rows(&rows, h_out)?;
         check_buf(
             "conv3x3 out",
@@ -282,10 +346,10 @@ impl Kernels {
         if rows.is_empty() || w_out == 0 {
             return Ok(());
         }
-        // SAFETY: lengths, strides, rows and scratch size checked above.
+        // SAFETY: lengths, strides, window, rows and scratch size checked above.
         unsafe {
             (self.conv3x3)(
-                input, h, w, ld_in, weights, stride, act, out, ld_out, rows, scratch,
+                input, h, w, ld_in, weights, win, act, out, ld_out, rows, scratch,
             )
         };
         Ok(())

@@ -16,7 +16,7 @@ use std::ops::Range;
 
 use super::depthwise::tap_range;
 use super::simd::{act_v, load_n, store_n, Simd};
-use super::{conv_out_size, Act, Conv3x3Weights};
+use super::{conv_out_size, Act, Conv3x3Weights, Window};
 
 /// Largest input channel count sent to the direct kernel.
 pub(super) const MAX_CIN: usize = 4;
@@ -27,6 +27,8 @@ struct Geo {
     ld_in: usize,
     cin: usize,
     stride: usize,
+    /// Zero columns before column 0 (0 or 1).
+    pad_l: usize,
     ldb: usize,
     ld_out: usize,
 }
@@ -107,10 +109,12 @@ unsafe fn row_block<S: Simd, const U: usize, const P: usize>(
         let ip = input;
         let mut ox = 0;
         while ox < w_out {
-            let kx = tap_range(ox, g.stride, 1, 3, g.w);
-            let ix0 = ox * g.stride + kx.0 - 1;
+            let kx = tap_range(ox, g.stride, g.pad_l, 3, g.w);
+            let ix0 = ox * g.stride + kx.0 - g.pad_l;
             let o = orow.add(ox * g.ld_out + col);
-            let tile_inside = kx == (0, 3) && ox + P <= w_out && (ox + P - 1) * g.stride + 2 <= g.w;
+            // The tile's last pixel reads columns up to (ox + P - 1) * s - pad_l + 2.
+            let tile_inside =
+                kx == (0, 3) && ox + P <= w_out && (ox + P - 1) * g.stride + 3 <= g.w + g.pad_l;
             if tile_inside {
                 tile::<S, U, P>(g, ip, wp, &bias, (iy0, ix0), ky, kx, o, n_last, act);
                 ox += P;
@@ -122,7 +126,7 @@ unsafe fn row_block<S: Simd, const U: usize, const P: usize>(
     }
 }
 
-/// Direct 3x3 convolution, pad 1, for `wt.cin <= MAX_CIN`; same contract as the table entry.
+/// Direct 3x3 convolution for `wt.cin <= MAX_CIN`; same contract as the table entry.
 #[inline(always)]
 pub(super) unsafe fn conv3x3_direct<S: Simd>(
     input: &[f32],
@@ -130,25 +134,27 @@ pub(super) unsafe fn conv3x3_direct<S: Simd>(
     w: usize,
     ld_in: usize,
     wt: &Conv3x3Weights,
-    stride: usize,
+    win: Window,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
     rows: Range<usize>,
 ) {
+    let stride = win.stride;
     let w_out = conv_out_size(w, 3, stride);
     let g = Geo {
         w,
         ld_in,
         cin: wt.cin,
         stride,
+        pad_l: win.pad_left,
         ldb: wt.packed.ldb,
         ld_out,
     };
     let block = 4 * S::LANES;
     for oy in rows.clone() {
-        let ky = tap_range(oy, stride, 1, 3, h);
-        let iy0 = oy * stride + ky.0 - 1;
+        let ky = tap_range(oy, stride, win.pad_top, 3, h);
+        let iy0 = oy * stride + ky.0 - win.pad_top;
         // SAFETY: out holds rows.len() * w_out pixels of stride ld_out >= cout (validated);
         // column blocks cover 0..cout.
         unsafe {

@@ -14,7 +14,7 @@
 use std::ops::Range;
 
 use super::simd::{map_rows, ActMap, Simd};
-use super::{conv_out_size, Act, DepthwiseWeights};
+use super::{conv_out_size, Act, DepthwiseWeights, Window};
 
 /// Taps `t` in `0..ks` with `0 <= o * stride + t - pad < size`, as `(lo, hi)`.
 #[inline(always)]
@@ -40,7 +40,7 @@ pub(super) unsafe fn depthwise<S: Simd>(
     w: usize,
     ld_in: usize,
     wt: &DepthwiseWeights,
-    stride: usize,
+    win: Window,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
@@ -50,11 +50,11 @@ pub(super) unsafe fn depthwise<S: Simd>(
     unsafe {
         macro_rules! go {
             ($ks:literal, $st:literal) => {
-                dw::<S, $ks, $st>(input, in_row0, h, w, ld_in, wt, act, out, ld_out, rows)
+                dw::<S, $ks, $st>(input, in_row0, h, w, ld_in, wt, win, act, out, ld_out, rows)
             };
         }
         // api.rs admits stride 1 or 2 only.
-        match (wt.ksize, stride) {
+        match (wt.ksize, win.stride) {
             (3, 1) => go!(3, 1),
             (3, _) => go!(3, 2),
             (5, 1) => go!(5, 1),
@@ -71,6 +71,8 @@ struct Geo {
     ld_in: usize,
     c: usize,
     ks: usize,
+    /// Zero columns before column 0.
+    pad_l: usize,
 }
 
 /// `n <= LANES` floats; `FULL` (a constant, so the inner loops carry no branch) says `n == LANES`.
@@ -161,7 +163,7 @@ unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
     ch: usize,
     n: usize,
 ) {
-    let pad = g.ks / 2;
+    let pad = g.pad_l;
     // SAFETY: see `pixel` and `block`; orow holds w_out pixels of stride ld_out, ch + n <= c.
     unsafe {
         let (ipc, tpc) = (ip.add(ch), wt.taps.as_ptr().add(ch));
@@ -212,6 +214,7 @@ unsafe fn dw<S: Simd, const KS: usize, const ST: usize>(
     w: usize,
     ld_in: usize,
     wt: &DepthwiseWeights,
+    win: Window,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
@@ -219,9 +222,15 @@ unsafe fn dw<S: Simd, const KS: usize, const ST: usize>(
 ) {
     let (c, ks) = (wt.c, wt.ksize);
     debug_assert!(KS == 0 || KS == ks);
-    let pad = ks / 2;
+    let (pad_t, pad) = (win.pad_top, win.pad_left);
     let w_out = conv_out_size(w, ks, ST);
-    let g = Geo { w, ld_in, c, ks };
+    let g = Geo {
+        w,
+        ld_in,
+        c,
+        ks,
+        pad_l: pad,
+    };
     // Interior columns: ox * ST >= pad and ox * ST - pad + ks <= w.
     let ox_lo = pad.div_ceil(ST).min(w_out);
     let ox_hi = if w + pad >= ks {
@@ -233,9 +242,9 @@ unsafe fn dw<S: Simd, const KS: usize, const ST: usize>(
     debug_assert!((ox_lo..ox_hi).all(|ox| tap_range(ox, ST, pad, ks, w) == (0, ks)));
     let (ip, op) = (input.as_ptr(), out.as_mut_ptr());
     for oy in rows.clone() {
-        let ky = tap_range(oy, ST, pad, ks, h);
+        let ky = tap_range(oy, ST, pad_t, ks, h);
         // Rows are addressed relative to the first row `input` holds.
-        let iy0 = oy * ST + ky.0 - pad - in_row0;
+        let iy0 = oy * ST + ky.0 - pad_t - in_row0;
         // SAFETY: out holds rows.len() * w_out pixels (validated); vectors cover 0..c.
         unsafe {
             let orow = op.add((oy - rows.start) * w_out * ld_out);

@@ -59,9 +59,9 @@
 //! | op | method |
 //! |---|---|
 //! | GEMM / 1x1 conv / FC, bias + activation fused | [`Kernels::gemm_f32`], [`Kernels::fc_f32`], weights [`PackedWeights`] |
-//! | dense 3x3 conv, pad 1, stride 1/2 | [`Kernels::conv3x3_f32`], weights [`Conv3x3Weights`] |
+//! | dense 3x3 conv, pad 1 (or a [`Window`]'s padding before: TF "SAME"), stride 1/2 | [`Kernels::conv3x3_f32`], [`Kernels::conv3x3_padded_f32`], weights [`Conv3x3Weights`] |
 //! | accumulating GEMM `c = act(c + a W + b)` | [`Kernels::gemm_acc_f32`] |
-//! | depthwise kxk conv (3, 5), pad k/2, stride 1/2 | [`Kernels::depthwise_f32`], on an input band [`Kernels::depthwise_rows_f32`], weights [`DepthwiseWeights`] |
+//! | depthwise kxk conv (3, 5), pad k/2 (or a [`Window`]'s), stride 1/2 | [`Kernels::depthwise_f32`], on an input band [`Kernels::depthwise_rows_f32`], any padding before [`Kernels::depthwise_rows_padded_f32`], weights [`DepthwiseWeights`] |
 //! | activations, out of place / in place | [`Kernels::act_f32`], [`Kernels::act_inplace_f32`] |
 //! | global average / max pool | [`Kernels::global_avg_pool_f32`], [`Kernels::global_max_pool_f32`], [`Kernels::global_avg_max_pool_f32`] |
 //! | per-channel scale (SE), scale-accumulate | [`Kernels::scale_channels_f32`], [`Kernels::scale_channels_add_f32`] |
@@ -286,12 +286,55 @@ pub fn conv_out_size(size: usize, ksize: usize, stride: usize) -> usize {
     (size + 2 * pad - ksize) / stride + 1
 }
 
+/// Stride and zero padding before the first row and column of a spatial convolution
+/// ([`Kernels::depthwise_rows_padded_f32`], [`Kernels::conv3x3_padded_f32`]). The output size
+/// stays [`conv_out_size`]`(n, k, stride)`; input rows and columns past the image read as zeros,
+/// however many the last outputs need. PyTorch's symmetric padding is `k / 2` before
+/// ([`Window::symmetric`]); TensorFlow's "SAME" for an odd `k` has the same output size and a
+/// padding before of `((out - 1) * stride + k - n) / 2`, which can be smaller (EfficientNet-Lite's
+/// stride-2 layers: 0 for `k = 3` on an even side).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Window {
+    /// 1 or 2.
+    pub stride: usize,
+    /// Zero rows before row 0 (at most `k / 2`).
+    pub pad_top: usize,
+    /// Zero columns before column 0 (at most `k / 2`).
+    pub pad_left: usize,
+}
+
+impl Window {
+    /// PyTorch's symmetric zero padding `k / 2` for an odd kernel size `k`.
+    pub fn symmetric(k: usize, stride: usize) -> Self {
+        Self {
+            stride,
+            pad_top: k / 2,
+            pad_left: k / 2,
+        }
+    }
+
+    /// The input rows `lo..hi` (clipped to `0..h`) that output rows `rows` of a `k x k` window
+    /// read; `lo == hi` when `rows` is empty or reads only padding.
+    pub fn input_rows(&self, rows: &Range<usize>, k: usize, h: usize) -> (usize, usize) {
+        if rows.is_empty() {
+            return (0, 0);
+        }
+        let lo = (rows.start * self.stride)
+            .saturating_sub(self.pad_top)
+            .min(h);
+        let hi = ((rows.end - 1) * self.stride + k)
+            .saturating_sub(self.pad_top)
+            .min(h);
+        (lo, hi.max(lo))
+    }
+}
+
 // Internal entry-point signatures, identical in scalar.rs, avx2.rs, avx512.rs. Arguments are
 // validated by the `Kernels` methods (api.rs) before the call; the SIMD bodies rely on it.
 type GemmFn = unsafe fn(usize, &[f32], usize, &PackedWeights, Act, &mut [f32], usize);
 /// (m, a, lda, weights, act, c, ldc, accumulate)
 type GemmQ8Fn = unsafe fn(usize, &[f32], usize, &QuantWeights, Act, &mut [f32], usize, bool);
-/// (input, in_row0, h, w, ld_in, weights, stride, act, out, ld_out, rows)
+/// (input, in_row0, h, w, ld_in, weights, window, act, out, ld_out, rows)
 type DepthwiseFn = unsafe fn(
     &[f32],
     usize,
@@ -299,19 +342,20 @@ type DepthwiseFn = unsafe fn(
     usize,
     usize,
     &DepthwiseWeights,
-    usize,
+    Window,
     Act,
     &mut [f32],
     usize,
     Range<usize>,
 );
+/// (input, h, w, ld_in, weights, window, act, out, ld_out, rows, scratch)
 type Conv3x3Fn = unsafe fn(
     &[f32],
     usize,
     usize,
     usize,
     &Conv3x3Weights,
-    usize,
+    Window,
     Act,
     &mut [f32],
     usize,

@@ -8,7 +8,7 @@
 pub(super) use super::quant::gemm_q8;
 use std::ops::Range;
 
-use super::{conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, PackedWeights};
+use super::{conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, PackedWeights, Window};
 
 const P: usize = PackedWeights::PANEL;
 
@@ -80,14 +80,13 @@ pub(super) unsafe fn depthwise(
     w: usize,
     ld_in: usize,
     wt: &DepthwiseWeights,
-    stride: usize,
+    win: Window,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
     rows: Range<usize>,
 ) {
-    let (c, ks) = (wt.c, wt.ksize);
-    let pad = ks / 2;
+    let (c, ks, stride) = (wt.c, wt.ksize, win.stride);
     let w_out = conv_out_size(w, ks, stride);
     for oy in rows.clone() {
         for ox in 0..w_out {
@@ -95,12 +94,12 @@ pub(super) unsafe fn depthwise(
             for ch in 0..c {
                 let mut s = 0.0f32;
                 for ky in 0..ks {
-                    let iy = (oy * stride + ky) as isize - pad as isize;
+                    let iy = (oy * stride + ky) as isize - win.pad_top as isize;
                     if iy < 0 || iy >= h as isize {
                         continue;
                     }
                     for kx in 0..ks {
-                        let ix = (ox * stride + kx) as isize - pad as isize;
+                        let ix = (ox * stride + kx) as isize - win.pad_left as isize;
                         if ix < 0 || ix >= w as isize {
                             continue;
                         }
@@ -123,14 +122,14 @@ pub(super) fn im2col_row(
     w: usize,
     cin: usize,
     ld_in: usize,
-    stride: usize,
+    win: Window,
     oy: usize,
     ox: usize,
     dst: &mut [f32],
 ) {
-    let ix0 = (ox * stride) as isize - 1;
+    let ix0 = (ox * win.stride) as isize - win.pad_left as isize;
     for ky in 0..3 {
-        let iy = (oy * stride + ky) as isize - 1;
+        let iy = (oy * win.stride + ky) as isize - win.pad_top as isize;
         let drow = &mut dst[ky * 3 * cin..(ky + 1) * 3 * cin];
         if iy < 0 || iy >= h as isize {
             drow.fill(0.0);
@@ -170,14 +169,14 @@ pub(super) unsafe fn conv3x3_with(
     w: usize,
     ld_in: usize,
     wt: &Conv3x3Weights,
-    stride: usize,
+    win: Window,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
     rows: Range<usize>,
     scratch: &mut [f32],
 ) {
-    let w_out = conv_out_size(w, 3, stride);
+    let w_out = conv_out_size(w, 3, win.stride);
     let k = 9 * wt.cin;
     let total = rows.len() * w_out;
     let mut q0 = 0;
@@ -191,7 +190,7 @@ pub(super) unsafe fn conv3x3_with(
                 w,
                 wt.cin,
                 ld_in,
-                stride,
+                win,
                 oy,
                 ox,
                 &mut scratch[q * k..(q + 1) * k],
@@ -221,7 +220,7 @@ pub(super) unsafe fn conv3x3(
     w: usize,
     ld_in: usize,
     wt: &Conv3x3Weights,
-    stride: usize,
+    win: Window,
     act: Act,
     out: &mut [f32],
     ld_out: usize,
@@ -231,7 +230,7 @@ pub(super) unsafe fn conv3x3(
     // SAFETY: same contract as this function.
     unsafe {
         conv3x3_with(
-            gemm, input, h, w, ld_in, wt, stride, act, out, ld_out, rows, scratch,
+            gemm, input, h, w, ld_in, wt, win, act, out, ld_out, rows, scratch,
         )
     }
 }

@@ -488,7 +488,7 @@ macro_rules! simd_entry_points {
         use std::ops::Range;
 
         use super::simd;
-        use super::{Act, Conv3x3Weights, DepthwiseWeights, PackedWeights};
+        use super::{Act, Conv3x3Weights, DepthwiseWeights, PackedWeights, Window};
 
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn depthwise(
@@ -498,7 +498,7 @@ macro_rules! simd_entry_points {
             w: usize,
             ld_in: usize,
             wt: &DepthwiseWeights,
-            stride: usize,
+            win: Window,
             act: Act,
             out: &mut [f32],
             ld_out: usize,
@@ -507,7 +507,7 @@ macro_rules! simd_entry_points {
             // SAFETY: arguments validated by api.rs; features enabled on this function.
             unsafe {
                 super::depthwise::depthwise::<$s>(
-                    input, in_row0, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+                    input, in_row0, h, w, ld_in, wt, win, act, out, ld_out, rows,
                 )
             }
         }
@@ -519,7 +519,7 @@ macro_rules! simd_entry_points {
             w: usize,
             ld_in: usize,
             wt: &Conv3x3Weights,
-            stride: usize,
+            win: Window,
             act: Act,
             out: &mut [f32],
             ld_out: usize,
@@ -530,14 +530,14 @@ macro_rules! simd_entry_points {
                 // SAFETY: arguments validated by api.rs.
                 return unsafe {
                     super::conv3x3::conv3x3_direct::<$s>(
-                        input, h, w, ld_in, wt, stride, act, out, ld_out, rows,
+                        input, h, w, ld_in, wt, win, act, out, ld_out, rows,
                     )
                 };
             }
             // SAFETY: arguments validated by api.rs; this ISA's gemm has the same contract.
             unsafe {
                 super::scalar::conv3x3_with(
-                    gemm, input, h, w, ld_in, wt, stride, act, out, ld_out, rows, scratch,
+                    gemm, input, h, w, ld_in, wt, win, act, out, ld_out, rows, scratch,
                 )
             }
         }

@@ -135,6 +135,51 @@ fn errors_not_panics() {
         k.depthwise_f32(&[0.0; 4], 2, 2, 1, &dw, 1, Act::None, &mut out, 1, 0..3),
         Err(KernelError::BadRows { .. })
     ));
+    // Padding before beyond k / 2 would read taps the output size does not allow for.
+    let win = Window {
+        stride: 1,
+        pad_top: 2,
+        pad_left: 1,
+    };
+    assert!(matches!(
+        k.depthwise_rows_padded_f32(
+            &[0.0; 4],
+            0,
+            2,
+            2,
+            1,
+            &dw,
+            win,
+            Act::None,
+            &mut out,
+            1,
+            0..2
+        ),
+        Err(KernelError::ShapeMismatch { .. })
+    ));
+    let cw = Conv3x3Weights::from_pytorch(&[0.0; 9], 1, 1, None).unwrap();
+    let mut scratch = vec![0.0; cw.scratch_len()];
+    let win = Window {
+        stride: 2,
+        pad_top: 0,
+        pad_left: 2,
+    };
+    assert!(matches!(
+        k.conv3x3_padded_f32(
+            &[0.0; 4],
+            2,
+            2,
+            1,
+            &cw,
+            win,
+            Act::None,
+            &mut out,
+            1,
+            0..1,
+            &mut scratch
+        ),
+        Err(KernelError::ShapeMismatch { .. })
+    ));
 }
 
 #[test]
@@ -201,7 +246,9 @@ proptest! {
     }
 
     #[test]
-    fn conv3x3_matches_naive(h in 1usize..9, w in 1usize..9, cin in 1usize..6, cout in 1usize..20, stride in 1usize..3, pad in 0usize..2, seed: u64) {
+    fn conv3x3_matches_naive(h in 1usize..9, w in 1usize..9, cin in 1usize..6, cout in 1usize..20, stride in 1usize..3, pad in 0usize..2, pt in 0usize..2, pl in 0usize..2, seed: u64) {
+        // pt, pl: the padding before the first row and column (1: PyTorch's; 0: TF "SAME").
+        let win = Window { stride, pad_top: pt, pad_left: pl };
         // pad > 0: the input is a channel slice of a wider buffer (pixel stride cin + pad).
         let ld = cin + pad;
         let x = data(seed, h * w * ld);
@@ -213,7 +260,7 @@ proptest! {
         for oy in 0..ho { for ox in 0..wo { for co in 0..cout {
             let mut s = 0.0f64;
             for ci in 0..cin { for ky in 0..3 { for kx in 0..3 {
-                let (iy, ix) = ((oy * stride + ky) as isize - 1, (ox * stride + kx) as isize - 1);
+                let (iy, ix) = ((oy * stride + ky) as isize - pt as isize, (ox * stride + kx) as isize - pl as isize);
                 if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
                     s += x[((iy as usize) * w + ix as usize) * ld + ci] as f64
                         * wt[((co * cin + ci) * 3 + ky) * 3 + kx] as f64;
@@ -223,13 +270,16 @@ proptest! {
         }}}
         let mut out = vec![0.0; ho * wo * cout];
         let mut scratch = vec![0.0; cw.scratch_len()];
-        scalar().conv3x3_f32(&x, h, w, ld, &cw, stride, Act::None, &mut out, cout, 0..ho, &mut scratch).unwrap();
+        scalar().conv3x3_padded_f32(&x, h, w, ld, &cw, win, Act::None, &mut out, cout, 0..ho, &mut scratch).unwrap();
         prop_assert!(max_rel_err(&out, &expect) <= TOL);
     }
 
     #[test]
-    fn depthwise_matches_naive(h in 1usize..10, w in 1usize..10, c in 1usize..5, k5: bool, stride in 1usize..3, seed: u64) {
+    fn depthwise_matches_naive(h in 1usize..10, w in 1usize..10, c in 1usize..5, k5: bool, stride in 1usize..3, pt in 0usize..3, pl in 0usize..3, seed: u64) {
         let ks = if k5 { 5 } else { 3 };
+        // The padding before the first row and column, 0..=ks/2 (ks/2: PyTorch's).
+        let (pt, pl) = (pt.min(ks / 2), pl.min(ks / 2));
+        let win = Window { stride, pad_top: pt, pad_left: pl };
         let x = data(seed, h * w * c);
         let wt = data(seed ^ 1, c * ks * ks);
         let dw = DepthwiseWeights::from_pytorch(&wt, c, ks, None).unwrap();
@@ -238,7 +288,7 @@ proptest! {
         for oy in 0..ho { for ox in 0..wo { for ch in 0..c {
             let mut s = 0.0f64;
             for ky in 0..ks { for kx in 0..ks {
-                let (iy, ix) = ((oy * stride + ky) as isize - (ks / 2) as isize, (ox * stride + kx) as isize - (ks / 2) as isize);
+                let (iy, ix) = ((oy * stride + ky) as isize - pt as isize, (ox * stride + kx) as isize - pl as isize);
                 if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
                     s += x[((iy as usize) * w + ix as usize) * c + ch] as f64 * wt[(ch * ks + ky) * ks + kx] as f64;
                 }
@@ -246,7 +296,7 @@ proptest! {
             expect[(oy * wo + ox) * c + ch] = s as f32;
         }}}
         let mut out = vec![0.0; ho * wo * c];
-        scalar().depthwise_f32(&x, h, w, c, &dw, stride, Act::None, &mut out, c, 0..ho).unwrap();
+        scalar().depthwise_rows_padded_f32(&x, 0, h, w, c, &dw, win, Act::None, &mut out, c, 0..ho).unwrap();
         prop_assert!(max_rel_err(&out, &expect) <= TOL);
     }
 }
@@ -285,8 +335,9 @@ proptest! {
     }
 
     #[test]
-    fn simd_depthwise(h in 1usize..13, w in 1usize..21, c in 1usize..70, k5: bool, stride in 1usize..3, pad in 0usize..5, split in 0usize..13, seed: u64, ai in 0usize..6) {
+    fn simd_depthwise(h in 1usize..13, w in 1usize..21, c in 1usize..70, k5: bool, stride in 1usize..3, pad in 0usize..5, split in 0usize..13, pt in 0usize..3, pl in 0usize..3, seed: u64, ai in 0usize..6) {
         let ks = if k5 { 5 } else { 3 };
+        let win = Window { stride, pad_top: pt.min(ks / 2), pad_left: pl.min(ks / 2) };
         let (ld_in, ld_out) = (c + pad, c + 2 * pad);
         let x = data(seed, h * w * ld_in);
         let dw = DepthwiseWeights::from_pytorch(&data(seed ^ 1, c * ks * ks), c, ks, Some(&data(seed ^ 2, c))).unwrap();
@@ -296,8 +347,8 @@ proptest! {
         against_scalar!(|kern: &Kernels| {
             let mut out = vec![7.5f32; ho * wo * ld_out];
             let (top, bottom) = out.split_at_mut(split * wo * ld_out);
-            kern.depthwise_f32(&x, h, w, ld_in, &dw, stride, act, top, ld_out, 0..split).unwrap();
-            kern.depthwise_f32(&x, h, w, ld_in, &dw, stride, act, bottom, ld_out, split..ho).unwrap();
+            kern.depthwise_rows_padded_f32(&x, 0, h, w, ld_in, &dw, win, act, top, ld_out, 0..split).unwrap();
+            kern.depthwise_rows_padded_f32(&x, 0, h, w, ld_in, &dw, win, act, bottom, ld_out, split..ho).unwrap();
             out
         });
     }
@@ -305,8 +356,9 @@ proptest! {
     /// An input band (only the rows an output row range reads) gives the same bits as the
     /// whole image, in every set.
     #[test]
-    fn depthwise_band_equals_whole(h in 1usize..14, w in 1usize..9, c in 1usize..40, k5: bool, stride in 1usize..3, a in 0usize..14, b in 0usize..14, seed: u64, ai in 0usize..6) {
+    fn depthwise_band_equals_whole(h in 1usize..14, w in 1usize..9, c in 1usize..40, k5: bool, stride in 1usize..3, a in 0usize..14, b in 0usize..14, pt in 0usize..3, seed: u64, ai in 0usize..6) {
         let ks = if k5 { 5 } else { 3 };
+        let win = Window { stride, pad_top: pt.min(ks / 2), pad_left: ks / 2 };
         let x = data(seed, h * w * c);
         let dw = DepthwiseWeights::from_pytorch(&data(seed ^ 1, c * ks * ks), c, ks, Some(&data(seed ^ 2, c))).unwrap();
         let (ho, wo) = (conv_out_size(h, ks, stride), conv_out_size(w, ks, stride));
@@ -314,23 +366,26 @@ proptest! {
         let act = ACTS[ai];
         for kern in std::iter::once(scalar()).chain(simd_sets()) {
             let mut whole = vec![0.0f32; (r1 - r0) * wo * c];
-            kern.depthwise_f32(&x, h, w, c, &dw, stride, act, &mut whole, c, r0..r1).unwrap();
-            let pad = ks / 2;
-            let lo = (r0 * stride).saturating_sub(pad).min(h);
-            let hi = if r1 > r0 { ((r1 - 1) * stride + pad + 1).min(h) } else { lo };
+            kern.depthwise_rows_padded_f32(&x, 0, h, w, c, &dw, win, act, &mut whole, c, r0..r1).unwrap();
+            // The rows the outputs read, from the window's definition.
+            let pt = win.pad_top;
+            let lo = (r0 * stride).saturating_sub(pt).min(h);
+            let hi = if r1 > r0 { ((r1 - 1) * stride + ks - 1).saturating_sub(pt).saturating_add(1).min(h).max(lo) } else { lo };
+            prop_assert_eq!(win.input_rows(&(r0..r1), ks, h), if r1 > r0 { (lo, hi) } else { (0, 0) });
             let band = &x[lo * w * c..hi * w * c];
             let mut got = vec![0.0f32; (r1 - r0) * wo * c];
-            kern.depthwise_rows_f32(band, lo, h, w, c, &dw, stride, act, &mut got, c, r0..r1).unwrap();
+            kern.depthwise_rows_padded_f32(band, lo, h, w, c, &dw, win, act, &mut got, c, r0..r1).unwrap();
             prop_assert_eq!(&got, &whole, "{}", kern.isa());
             if r1 > r0 && lo < h {
                 // A band that starts too late is an error, not a wrong answer.
-                prop_assert!(kern.depthwise_rows_f32(&x[(lo + 1) * w * c..], lo + 1, h, w, c, &dw, stride, act, &mut got, c, r0..r1).is_err());
+                prop_assert!(kern.depthwise_rows_padded_f32(&x[(lo + 1) * w * c..], lo + 1, h, w, c, &dw, win, act, &mut got, c, r0..r1).is_err());
             }
         }
     }
 
     #[test]
-    fn simd_conv3x3(h in 1usize..12, w in 1usize..12, cin in 1usize..20, cout in 1usize..40, stride in 1usize..3, seed: u64, ai in 0usize..6) {
+    fn simd_conv3x3(h in 1usize..12, w in 1usize..12, cin in 1usize..20, cout in 1usize..40, stride in 1usize..3, pt in 0usize..2, pl in 0usize..2, seed: u64, ai in 0usize..6) {
+        let win = Window { stride, pad_top: pt, pad_left: pl };
         let x = data(seed, h * w * cin);
         let cw = Conv3x3Weights::from_pytorch(&data(seed ^ 1, cout * cin * 9), cout, cin, Some(&data(seed ^ 2, cout))).unwrap();
         let (ho, wo) = (conv_out_size(h, 3, stride), conv_out_size(w, 3, stride));
@@ -338,7 +393,7 @@ proptest! {
         against_scalar!(|kern: &Kernels| {
             let mut out = vec![0.0f32; ho * wo * cout];
             let mut scratch = vec![0.0; cw.scratch_len()];
-            kern.conv3x3_f32(&x, h, w, cin, &cw, stride, act, &mut out, cout, 0..ho, &mut scratch).unwrap();
+            kern.conv3x3_padded_f32(&x, h, w, cin, &cw, win, act, &mut out, cout, 0..ho, &mut scratch).unwrap();
             out
         });
     }
@@ -346,7 +401,8 @@ proptest! {
     /// The direct kernel of few input channels (the stems): wide rows (pixel tiles and
     /// borders), channel slices of wider buffers, and row ranges.
     #[test]
-    fn simd_conv3x3_small_cin(h in 1usize..10, w in 1usize..40, cin in 1usize..5, cout in 1usize..70, stride in 1usize..3, pad in 0usize..3, split in 0usize..6, seed: u64, ai in 0usize..6) {
+    fn simd_conv3x3_small_cin(h in 1usize..10, w in 1usize..40, cin in 1usize..5, cout in 1usize..70, stride in 1usize..3, pad in 0usize..3, split in 0usize..6, pt in 0usize..2, pl in 0usize..2, seed: u64, ai in 0usize..6) {
+        let win = Window { stride, pad_top: pt, pad_left: pl };
         let (ld_in, ld_out) = (cin + pad, cout + 2 * pad);
         let x = data(seed, h * w * ld_in);
         let cw = Conv3x3Weights::from_pytorch(&data(seed ^ 1, cout * cin * 9), cout, cin, Some(&data(seed ^ 2, cout))).unwrap();
@@ -357,8 +413,8 @@ proptest! {
             let mut out = vec![7.5f32; ho * wo * ld_out];
             let mut scratch = vec![0.0; cw.scratch_len()];
             let (top, bottom) = out.split_at_mut(split * wo * ld_out);
-            kern.conv3x3_f32(&x, h, w, ld_in, &cw, stride, act, top, ld_out, 0..split, &mut scratch).unwrap();
-            kern.conv3x3_f32(&x, h, w, ld_in, &cw, stride, act, bottom, ld_out, split..ho, &mut scratch).unwrap();
+            kern.conv3x3_padded_f32(&x, h, w, ld_in, &cw, win, act, top, ld_out, 0..split, &mut scratch).unwrap();
+            kern.conv3x3_padded_f32(&x, h, w, ld_in, &cw, win, act, bottom, ld_out, split..ho, &mut scratch).unwrap();
             out
         });
     }

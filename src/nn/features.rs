@@ -163,7 +163,7 @@ fn expand_depthwise_in_strips(
 ) -> Result<(usize, usize), NnError> {
     let hidden = b.dw.cout;
     let g = b.dw.geom(xs.h, xs.w);
-    let (ks, s, pad) = (b.dw.k, b.dw.stride, b.dw.k / 2);
+    let (ks, s, win) = (b.dw.k, b.dw.stride, g.window());
     let row = xs.w * hidden;
     let band_rows = (BAND_BYTES / (4 * row)).max(ks);
     let strip = ((band_rows - ks) / s + 1).max(1);
@@ -171,8 +171,7 @@ fn expand_depthwise_in_strips(
     let mut o0 = 0;
     while o0 < g.oh {
         let o1 = (o0 + strip).min(g.oh);
-        let lo = (o0 * s).saturating_sub(pad).min(xs.h);
-        let hi = ((o1 - 1) * s + pad + 1).min(xs.h);
+        let (lo, hi) = win.input_rows(&(o0..o1), ks, xs.h);
         if lo >= b1 {
             (b0, b1) = (lo, lo);
         } else if lo > b0 {
@@ -342,7 +341,11 @@ mod tests {
     /// features of the whole-tensor passes.
     #[test]
     fn strips_equal_whole_tensor_passes() {
-        for kind in [BackboneKind::MobileNetV2, BackboneKind::MobileNetV3Large] {
+        for kind in [
+            BackboneKind::MobileNetV2,
+            BackboneKind::MobileNetV3Large,
+            BackboneKind::EfficientNetLite0,
+        ] {
             let mut rng = Rng::new(11);
             let mut tensors = BTreeMap::new();
             for (name, shape) in expected_backbone_tensors(kind, "") {

@@ -83,10 +83,10 @@ pub struct Conv2d {
     pub bias: Vec<f32>,
     /// The kernels' GEMM weights (pointwise and dense).
     packed: Option<PackedWeights>,
-    /// The kernels' depthwise weights (symmetric padding, or "SAME" at stride 1, which is the same;
-    /// "SAME" at stride 2 pads asymmetrically and runs the loop of `ops`).
+    /// The kernels' depthwise weights (k = 3 or 5, either padding: the kernels take the padding
+    /// before; other sizes run the loop of `ops`).
     dw: Option<DepthwiseWeights>,
-    /// The kernels' dense 3x3 weights (symmetric padding; others use im2col + GEMM).
+    /// The kernels' dense 3x3 weights (either padding; other sizes use im2col + GEMM).
     conv3: Option<Conv3x3Weights>,
     /// The weight tensor's name in the model file (empty for layers built from parts): the key
     /// of its calibrated input range (`mosts.int8`).
@@ -262,20 +262,16 @@ impl Conv2d {
                 PackedWeights::from_kn(&weight, kk * cin, cout, Some(&bias)).ok(),
                 None,
             ),
-            // TF "SAME" at stride 1 with an odd kernel pads (k - 1) / 2 on every side: exactly
-            // the kernels' symmetric padding (EfficientNet-Lite0's stride-1 depthwise layers).
-            ConvKind::Depthwise
-                if (padding == Padding::Symmetric || (padding == Padding::Same && stride == 1))
-                    && (k == 3 || k == 5) =>
-            {
-                (
-                    None,
-                    DepthwiseWeights::from_pytorch(w, cout, k, Some(&bias)).ok(),
-                )
-            }
+            // Both paddings: the kernels take the padding before the first row and column
+            // (TF "SAME" at stride 2 pads less before than after: EfficientNet-Lite0's
+            // stride-2 depthwise layers), and their output size equals `geom`'s for odd k.
+            ConvKind::Depthwise if k == 3 || k == 5 => (
+                None,
+                DepthwiseWeights::from_pytorch(w, cout, k, Some(&bias)).ok(),
+            ),
             ConvKind::Depthwise => (None, None),
         };
-        let conv3 = (kind == ConvKind::Dense && k == 3 && padding == Padding::Symmetric)
+        let conv3 = (kind == ConvKind::Dense && k == 3)
             .then(|| Conv3x3Weights::from_pytorch(w, cout, cin, Some(&bias)).ok())
             .flatten();
         Self {
@@ -413,7 +409,7 @@ impl Conv2d {
     }
 
     /// Whether [`forward_depthwise_band`](Self::forward_depthwise_band) can run this layer (a
-    /// depthwise conv with symmetric padding, on the kernels' weights).
+    /// depthwise conv on the kernels' weights).
     pub fn supports_depthwise_band(&self) -> bool {
         self.kind == ConvKind::Depthwise && self.dw.is_some()
     }
@@ -455,14 +451,14 @@ impl Conv2d {
         let act = kernel_act(self.act);
         ops::par_rows(ctx, rows.len(), g.ow * ld_out, macs, out, |r, out| {
             let r = rows.start + r.start..rows.start + r.end;
-            if let Err(e) = ctx.kernels.depthwise_rows_f32(
+            if let Err(e) = ctx.kernels.depthwise_rows_padded_f32(
                 band,
                 in_row0,
                 h,
                 w,
                 ld_in,
                 dw,
-                self.stride,
+                g.window(),
                 act,
                 out,
                 ld_out,
@@ -549,13 +545,14 @@ impl Conv2d {
                     let macs = npix * self.cout * self.k * self.k * 8;
                     ops::par_rows(ctx, g.oh, g.ow * ld_out, macs, out, |rows, out| {
                         let act = kernel_act(self.act);
-                        if let Err(e) = ctx.kernels.depthwise_f32(
+                        if let Err(e) = ctx.kernels.depthwise_rows_padded_f32(
                             input,
+                            0,
                             h,
                             w,
                             ld_in,
                             dw,
-                            self.stride,
+                            g.window(),
                             act,
                             out,
                             ld_out,
@@ -611,13 +608,13 @@ impl Conv2d {
                         |i, rows, out| {
                             let mut block = blocks[i].lock().unwrap_or_else(|p| p.into_inner());
                             let scratch = block.as_deref_mut().unwrap_or_default();
-                            if let Err(e) = ctx.kernels.conv3x3_f32(
+                            if let Err(e) = ctx.kernels.conv3x3_padded_f32(
                                 input,
                                 h,
                                 w,
                                 ld_in,
                                 c3,
-                                self.stride,
+                                g.window(),
                                 act,
                                 out,
                                 ld_out,
@@ -815,8 +812,16 @@ mod tests {
             (ConvKind::Depthwise, 7, 6, 35, 35, 3, 1, Padding::Symmetric),
             (ConvKind::Depthwise, 9, 8, 19, 19, 5, 2, Padding::Symmetric),
             (ConvKind::Depthwise, 8, 8, 40, 40, 3, 2, Padding::Same),
+            // TF "SAME" at stride 2, on the kernels with less padding before than after: odd
+            // and even sides, 3x3 and 5x5 (EfficientNet-Lite0's stride-2 depthwise layers).
+            (ConvKind::Depthwise, 9, 12, 24, 24, 3, 2, Padding::Same),
+            (ConvKind::Depthwise, 16, 11, 19, 19, 5, 2, Padding::Same),
+            (ConvKind::Depthwise, 13, 13, 8, 8, 5, 1, Padding::Same),
             (ConvKind::Dense, 11, 10, 3, 16, 3, 2, Padding::Symmetric),
             (ConvKind::Dense, 6, 6, 5, 7, 3, 1, Padding::Same),
+            // The Lite0 stem (RGB, 3x3, stride 2, "SAME") and a wider "SAME" 3x3.
+            (ConvKind::Dense, 16, 15, 3, 32, 3, 2, Padding::Same),
+            (ConvKind::Dense, 9, 10, 12, 20, 3, 2, Padding::Same),
         ]
         .map(|(kind, h, w, cin, cout, k, s, pad)| (kind, h, w, cin, cout, k, s, pad, Act::Relu6));
         let mut all = cases.to_vec();

@@ -250,6 +250,18 @@ pub struct Geom {
     pub pad_l: usize,
 }
 
+impl Geom {
+    /// The stride and padding before, as the kernels take them (their output size,
+    /// `conv_out_size`, equals `oh x ow` for the odd kernel sizes they run).
+    pub fn window(&self) -> crate::kernels::Window {
+        crate::kernels::Window {
+            stride: self.s,
+            pad_top: self.pad_t,
+            pad_left: self.pad_l,
+        }
+    }
+}
+
 /// Channels per register-resident accumulator block in [`depthwise`].
 const DW_BLOCK: usize = 16;
 
