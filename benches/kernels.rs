@@ -7,43 +7,17 @@
 //! (`kernels::thread_cpu_time`) instead of wall time, so time spent waiting for a core is not
 //! counted.
 
-use criterion::measurement::WallTime;
-use criterion::{
-    criterion_group, criterion_main, BenchmarkGroup, BenchmarkId, Criterion, Throughput,
-};
+mod common;
+
+use common::run;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use mosts::kernels::{
-    conv_out_size, for_isa, thread_cpu_time, Act, Conv3x3Weights, DepthwiseWeights, Isa, Kernels,
-    PackedWeights, QuantParams, QuantWeights,
+    conv_out_size, for_isa, Act, Conv3x3Weights, DepthwiseWeights, Isa, Kernels, PackedWeights,
+    QuantParams, QuantWeights,
 };
 use std::hint::black_box;
-use std::time::Instant;
-
-/// Time `f` as one bench: wall time, or thread CPU time with `MOSTS_BENCH_CPU_TIME=1`.
-fn run(g: &mut BenchmarkGroup<'_, WallTime>, id: BenchmarkId, mut f: impl FnMut()) {
-    let cpu = std::env::var("MOSTS_BENCH_CPU_TIME").is_ok_and(|v| v == "1")
-        && thread_cpu_time().is_some();
-    g.bench_function(id, |b| {
-        if cpu {
-            b.iter_custom(|iters| {
-                let t0 = thread_cpu_time().unwrap_or_default();
-                for _ in 0..iters {
-                    f();
-                }
-                thread_cpu_time().unwrap_or_default().saturating_sub(t0)
-            })
-        } else {
-            b.iter_custom(|iters| {
-                let t0 = Instant::now();
-                for _ in 0..iters {
-                    f();
-                }
-                t0.elapsed()
-            })
-        }
-    });
-}
 
 fn data(seed: u64, n: usize) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;

@@ -9,39 +9,15 @@
 //! On a shared machine set `MOSTS_BENCH_CPU_TIME=1`: each sample is then the thread's CPU time
 //! (`kernels::thread_cpu_time`) instead of wall time (one thread: the forward's whole work).
 
+mod common;
+
 use std::path::PathBuf;
 
-use std::time::Instant;
-
-use criterion::measurement::WallTime;
-use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion, Throughput};
-use mosts::kernels::thread_cpu_time;
+use common::run;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use mosts::nn::model::random_store;
 use mosts::nn::weights::{ModelMeta, WeightStore};
 use mosts::nn::{Engine, EngineOptions, Precision};
-
-/// Time `f` as one bench: wall time, or thread CPU time with `MOSTS_BENCH_CPU_TIME=1`.
-fn run(g: &mut BenchmarkGroup<'_, WallTime>, id: &str, mut f: impl FnMut()) {
-    let cpu = std::env::var("MOSTS_BENCH_CPU_TIME").is_ok_and(|v| v == "1")
-        && thread_cpu_time().is_some();
-    g.bench_function(id, |b| {
-        b.iter_custom(|iters| {
-            if cpu {
-                let t0 = thread_cpu_time().unwrap_or_default();
-                for _ in 0..iters {
-                    f();
-                }
-                thread_cpu_time().unwrap_or_default().saturating_sub(t0)
-            } else {
-                let t0 = Instant::now();
-                for _ in 0..iters {
-                    f();
-                }
-                t0.elapsed()
-            }
-        })
-    });
-}
 
 fn model_store() -> WeightStore {
     let candidates = [
@@ -66,14 +42,14 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("nn");
     g.throughput(Throughput::Elements(1));
     g.sample_size(20);
-    run(&mut g, "siamese", || {
+    run(&mut g, BenchmarkId::from_parameter("siamese"), || {
         let _ = engine.forward(&q, &r).map(|p| p[0]);
     });
     engine.set_reference(&r).expect("reference");
-    run(&mut g, "query_only", || {
+    run(&mut g, BenchmarkId::from_parameter("query_only"), || {
         let _ = engine.forward_query(&q).map(|p| p[0]);
     });
-    run(&mut g, "backbone", || {
+    run(&mut g, BenchmarkId::from_parameter("backbone"), || {
         let _ = engine.forward_backbone(&q);
     });
     g.finish();
@@ -97,10 +73,10 @@ fn bench(c: &mut Criterion) {
         let r: Vec<f32> = (0..n * n * 3).map(|i| (i % 241) as f32 / 241.0).collect();
         engine.set_reference(&r).expect("reference");
         let name = precision.name();
-        run(&mut g, &format!("{name}/query_only"), || {
+        run(&mut g, BenchmarkId::new(name, "query_only"), || {
             let _ = engine.forward_query(&q).map(|p| p[0]);
         });
-        run(&mut g, &format!("{name}/backbone"), || {
+        run(&mut g, BenchmarkId::new(name, "backbone"), || {
             let _ = engine.forward_backbone(&q);
         });
     }

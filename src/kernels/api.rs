@@ -264,7 +264,7 @@ impl Kernels {
         check_buf(
             "depthwise input band",
             input.len(),
-            (hi.max(in_row0) - in_row0) * w,
+            (hi - in_row0) * w,
             c,
             ld_in,
         )?;
