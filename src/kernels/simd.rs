@@ -424,7 +424,6 @@ pub(super) unsafe fn resize<S: Simd>(
     let (ip, op) = (input.as_ptr(), out.as_mut_ptr());
     // Column indices and weights for a block of output columns, computed once per call and
     // block (not per row), on the stack.
-    const XB: usize = 256;
     let mut xi = [(0usize, 0usize); XB];
     let mut xl = [(0.0f32, 0.0f32); XB];
     let mut ox0 = 0;
@@ -435,6 +434,28 @@ pub(super) unsafe fn resize<S: Simd>(
             xi[q] = (x0 * ld_in, x1 * ld_in);
             xl[q] = (l0, l1);
         }
+        if c < FEW {
+            // SAFETY: as below.
+            unsafe {
+                resize_few::<S>(
+                    ip,
+                    w_in,
+                    c,
+                    ld_in,
+                    op,
+                    (sy, h_in, h_out),
+                    ox0,
+                    nb,
+                    &xi,
+                    &xl,
+                    w_out,
+                    ld_out,
+                    rows.clone(),
+                )
+            };
+            ox0 += nb;
+            continue;
+        }
         for oy in rows.clone() {
             let (y0, y1, ly0, ly1) = scalar::bilinear_index(sy, oy, h_in, h_out);
             // SAFETY: y0, y1 < h_in, x0, x1 < w_in, channels < c: inside the validated buffers;
@@ -442,18 +463,6 @@ pub(super) unsafe fn resize<S: Simd>(
             unsafe {
                 let (r0, r1) = (ip.add(y0 * w_in * ld_in), ip.add(y1 * w_in * ld_in));
                 let orow = op.add(((oy - rows.start) * w_out + ox0) * ld_out);
-                if c < 4 {
-                    // Too few channels for vectors: the scalar formula, same operation order.
-                    for q in 0..nb {
-                        let ((a, b), (lx0, lx1)) = (xi[q], xl[q]);
-                        for ch in 0..c {
-                            let t0 = *r0.add(a + ch) * lx0 + *r0.add(b + ch) * lx1;
-                            let t1 = *r1.add(a + ch) * lx0 + *r1.add(b + ch) * lx1;
-                            *orow.add(q * ld_out + ch) = t0 * ly0 + t1 * ly1;
-                        }
-                    }
-                    continue;
-                }
                 let (vy0, vy1) = (S::splat(ly0), S::splat(ly1));
                 for q in 0..nb {
                     let ((a, b), (lx0, lx1)) = (xi[q], xl[q]);
@@ -478,6 +487,101 @@ pub(super) unsafe fn resize<S: Simd>(
             }
         }
         ox0 += nb;
+    }
+}
+
+/// Output columns [`resize`] handles per block (indices and weights on the stack).
+const XB: usize = 256;
+
+/// Channels below which [`resize`] does not vectorise over channels but caches rows.
+const FEW: usize = 4;
+
+/// [`resize`] of one block of `nb` output columns (from `ox0`; `xi`, `xl` its column indices
+/// and weights) with fewer than [`FEW`] channels (the 1-channel logits upsampled x4 at the end of
+/// the network): each input row's horizontal blend is computed once into one of two cached
+/// rows (a x4 upsampling reuses it for four output rows, and the next output row's `y0` is
+/// usually the previous row's `y1`), then each output row is the vertical blend of its two
+/// cached rows, vectorised over the row. The scalar body's operation order for every value
+/// (`t0 = r0[a] * lx0 + r0[b] * lx1`, `t1` the same on row `y1`, `out = t0 * ly0 + t1 * ly1`), so
+/// the same bits.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn resize_few<S: Simd>(
+    ip: *const f32,
+    w_in: usize,
+    c: usize,
+    ld_in: usize,
+    op: *mut f32,
+    (sy, h_in, h_out): (f32, usize, usize),
+    ox0: usize,
+    nb: usize,
+    xi: &[(usize, usize)],
+    xl: &[(f32, f32)],
+    w_out: usize,
+    ld_out: usize,
+    rows: Range<usize>,
+) {
+    const CAP: usize = XB * (FEW - 1);
+    let n = nb * c;
+    debug_assert!(n <= CAP);
+    let mut cache = [[0.0f32; CAP]; 2];
+    let mut held = [usize::MAX; 2];
+    // SAFETY: as in `resize`: rows y < h_in, columns from xi inside the input, output pixels
+    // (oy - rows.start, ox0 + q) inside `out`.
+    unsafe {
+        let fill = |row: &mut [f32; CAP], y: usize| {
+            let r = ip.add(y * w_in * ld_in);
+            for q in 0..nb {
+                let ((a, b), (lx0, lx1)) = (xi[q], xl[q]);
+                for ch in 0..c {
+                    row[q * c + ch] = *r.add(a + ch) * lx0 + *r.add(b + ch) * lx1;
+                }
+            }
+        };
+        for oy in rows.clone() {
+            let (y0, y1, ly0, ly1) = scalar::bilinear_index(sy, oy, h_in, h_out);
+            // Slot of y0, then of y1 (never evicting y0's).
+            let s0 = match held.iter().position(|&h| h == y0) {
+                Some(s) => s,
+                None => {
+                    let s = usize::from(held[0] == y1);
+                    fill(&mut cache[s], y0);
+                    held[s] = y0;
+                    s
+                }
+            };
+            let s1 = match held.iter().position(|&h| h == y1) {
+                Some(s) => s,
+                None => {
+                    let s = 1 - s0;
+                    fill(&mut cache[s], y1);
+                    held[s] = y1;
+                    s
+                }
+            };
+            let (t0, t1) = (cache[s0].as_ptr(), cache[s1].as_ptr());
+            let orow = op.add(((oy - rows.start) * w_out + ox0) * ld_out);
+            if ld_out == c {
+                let (vy0, vy1) = (S::splat(ly0), S::splat(ly1));
+                let mut e = 0;
+                while e < n {
+                    let m = (n - e).min(S::LANES);
+                    let v = S::add(
+                        S::mul(load_n::<S>(t0.add(e), m), vy0),
+                        S::mul(load_n::<S>(t1.add(e), m), vy1),
+                    );
+                    store_n::<S>(orow.add(e), v, m);
+                    e += m;
+                }
+            } else {
+                for q in 0..nb {
+                    for ch in 0..c {
+                        let e = q * c + ch;
+                        *orow.add(q * ld_out + ch) = *t0.add(e) * ly0 + *t1.add(e) * ly1;
+                    }
+                }
+            }
+        }
     }
 }
 

@@ -456,12 +456,14 @@ proptest! {
     }
 
     #[test]
-    fn simd_resize(h_in in 1usize..10, w_in in 1usize..10, h_out in 1usize..24, w_out in 1usize..24, c in 1usize..40, pad in 0usize..3, seed: u64) {
+    fn simd_resize(h_in in 1usize..10, w_in in 1usize..10, h_out in 1usize..24, w_out in 1usize..300, c in 1usize..40, pad in 0usize..3, first in 0usize..24, seed: u64) {
+        // Wide outputs cross the column blocks; a band of rows starts anywhere.
         let (ld_in, ld_out) = (c + pad, c + 2 * pad);
         let x = data(seed, h_in * w_in * ld_in);
+        let first = first % h_out;
         against_scalar!(|kern: &Kernels| {
-            let mut out = vec![7.5f32; h_out * w_out * ld_out];
-            kern.resize_bilinear_f32(&x, h_in, w_in, c, ld_in, &mut out, h_out, w_out, ld_out, 0..h_out).unwrap();
+            let mut out = vec![7.5f32; (h_out - first) * w_out * ld_out];
+            kern.resize_bilinear_f32(&x, h_in, w_in, c, ld_in, &mut out, h_out, w_out, ld_out, first..h_out).unwrap();
             out
         });
     }
