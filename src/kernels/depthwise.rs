@@ -7,8 +7,10 @@
 //! weight vector is loaded once per block, and with kernel size and stride as constants the
 //! input vectors shared by neighbouring pixels are loaded once (the old loop of one pixel
 //! by up to four channel vectors loaded a weight and an input vector per FMA, and was load
-//! bound: ~3-5x slower on L2-resident tensors). Border columns clip the tap ranges, one pixel at
-//! a time; border rows clip the vertical taps in both paths. The activation runs as a second
+//! bound: ~3-5x slower on L2-resident tensors). With stride 1 (and kernel size 3 or 5) blocks
+//! that touch a border column are clipped blocks of the same widths ([`block_clip`]); with
+//! stride 2 or another kernel size border columns clip the tap ranges one pixel at a time.
+//! Border rows clip the vertical taps in every path. The activation runs as a second
 //! pass over each finished, cache-hot output row.
 
 use std::ops::Range;
@@ -150,6 +152,56 @@ unsafe fn block<S: Simd, const P: usize, const KS: usize, const ST: usize, const
     acc
 }
 
+/// `P` adjacent output pixels from column `ox` whose horizontal windows may leave the image
+/// (the border columns, and rows too narrow for an interior block), with `P` independent
+/// accumulators (one dependent chain of FMAs per border pixel was latency bound: 8x8 maps are
+/// 75 % border with a 5x5 kernel). Per kernel row the `KS` weight vectors stay in registers and
+/// the block's input columns are visited once each, left to right: a column inside the image is
+/// loaded once and feeds every (pixel, tap) pair that reads it; a column outside is skipped. Per
+/// pixel the taps are still summed in `ky`, `kx` order, and only taps inside the image, so the
+/// same sums as [`pixel`]. Stride 1 only; `KS` is 3 or 5 (not the generic size).
+#[inline(always)]
+unsafe fn block_clip<S: Simd, const P: usize, const KS: usize, const FULL: bool>(
+    g: &Geo,
+    ip: *const f32,
+    tp: *const f32,
+    iy0: usize,
+    ox: usize,
+    (ky0, ky1): (usize, usize),
+    n: usize,
+) -> [S::V; P] {
+    debug_assert!(KS != 0);
+    // First input column of the block (negative inside the left padding).
+    let c0 = ox as isize - g.pad_l as isize;
+    let mut acc = [S::zero(); P];
+    // SAFETY: rows ky0..ky1 are inside the image (tap_range); only columns inside the image are
+    // loaded; channels below c; the weight block holds ks * ks rows of c floats.
+    unsafe {
+        for ky in ky0..ky1 {
+            let irow = ip.add((iy0 + ky - ky0) * g.w * g.ld_in);
+            let trow = tp.add(ky * KS * g.c);
+            let mut wv = [S::zero(); KS];
+            for (kx, v) in wv.iter_mut().enumerate() {
+                *v = ld::<S, FULL>(trow.add(kx * g.c), n);
+            }
+            for j in 0..P - 1 + KS {
+                let ix = c0 + j as isize;
+                if ix < 0 || ix as usize >= g.w {
+                    continue;
+                }
+                let x = ld::<S, FULL>(irow.add(ix as usize * g.ld_in), n);
+                // Pixel p reads column j with tap kx = j - p.
+                for (kx, v) in wv.iter().enumerate() {
+                    if j >= kx && j - kx < P {
+                        acc[j - kx] = S::fma(x, *v, acc[j - kx]);
+                    }
+                }
+            }
+        }
+    }
+    acc
+}
+
 /// One output row for the channel vector at `ch` (`n` lanes).
 #[inline(always)]
 unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
@@ -179,12 +231,7 @@ unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
                 }
             }};
         }
-        for ox in (0..ox_lo).chain(ox_hi..w_out) {
-            let kx = tap_range(ox, ST, pad, g.ks, g.w);
-            let ix0 = ox * ST + kx.0 - pad;
-            put!(ox, pixel::<S, FULL>(g, ipc, tpc, iy0, ix0, ky, kx, n));
-        }
-        let mut ox = ox_lo;
+        let mut ox = 0;
         macro_rules! blocks {
             ($p:literal) => {
                 let acc = block::<S, $p, KS, ST, FULL>(g, ipc, tpc, iy0, ox * ST - pad, ky, n);
@@ -194,6 +241,40 @@ unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
                 ox += $p;
             };
         }
+        if KS != 0 && ST == 1 {
+            // The whole row in blocks of 8 / 4 / 2 / 1 pixels, interior or clipped (stride 2 has
+            // at most one or two border pixels a side, and its clipped blocks measured slower
+            // than the per-pixel loop below).
+            macro_rules! any_block {
+                ($p:literal) => {{
+                    let np: usize = $p;
+                    if ox >= ox_lo && ox + np <= ox_hi {
+                        blocks!($p);
+                    } else {
+                        let acc = block_clip::<S, $p, KS, FULL>(g, ipc, tpc, iy0, ox, ky, n);
+                        for (p, a) in acc.into_iter().enumerate() {
+                            put!(ox + p, a);
+                        }
+                        ox += $p;
+                    }
+                }};
+            }
+            while ox < w_out {
+                match w_out - ox {
+                    8.. => any_block!(8),
+                    4..=7 => any_block!(4),
+                    2 | 3 => any_block!(2),
+                    _ => any_block!(1),
+                }
+            }
+            return;
+        }
+        for ox in (0..ox_lo).chain(ox_hi..w_out) {
+            let kx = tap_range(ox, ST, pad, g.ks, g.w);
+            let ix0 = ox * ST + kx.0 - pad;
+            put!(ox, pixel::<S, FULL>(g, ipc, tpc, iy0, ix0, ky, kx, n));
+        }
+        ox = ox_lo;
         while ox + 8 <= ox_hi {
             blocks!(8);
         }

@@ -588,9 +588,9 @@ fn cosine_matches_pytorch() {
     }
 }
 
-/// Depthwise shapes wider than the proptest's (one case each): runs of 8-, 4- and 1-pixel
+/// Depthwise shapes beside the proptest's (one case each): runs of 8-, 4- and 1-pixel
 /// interior blocks, both strides and kernel sizes, full and partial channel vectors, padded
-/// leading dimensions, and a row band.
+/// leading dimensions, a row band, and narrow maps of clipped blocks only.
 #[test]
 fn simd_depthwise_blocks() {
     for &(h, w, c, ks, stride) in &[
@@ -601,6 +601,11 @@ fn simd_depthwise_blocks() {
         (4, 14, 8, 3, 1),
         (3, 13, 72, 5, 1),
         (9, 128, 16, 3, 1),
+        // Narrow maps: clipped blocks at both borders, or the whole row one clipped block.
+        (8, 8, 40, 5, 1),
+        (10, 16, 24, 5, 1),
+        (5, 6, 9, 3, 1),
+        (4, 3, 16, 5, 1),
     ] {
         let (ld_in, ld_out) = (c + 3, c + 1);
         let x = data(c as u64 ^ w as u64, h * w * ld_in);
