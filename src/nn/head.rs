@@ -613,8 +613,7 @@ impl Head {
                 layer: "baseline residual resize",
                 source,
             })?;
-        let mean = self.raw_up.iter().map(|&v| v as f64).sum::<f64>() / (n * n) as f64;
-        let mean = mean as f32;
+        let mean = ops::mean_f64(&self.raw_up);
         logits
             .iter_mut()
             .zip(&self.raw_up)

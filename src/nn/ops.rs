@@ -455,6 +455,26 @@ pub fn fc(x: &[f32], w: &[f32], bias: Option<&[f32]>, n: usize, act: Act, y: &mu
     y[..n].iter_mut().for_each(|v| *v = act.apply(*v));
 }
 
+/// Mean of `v` summed in f64, rounded to f32 (0 for an empty slice): four interleaved
+/// partial sums (`v[4i + j]` into sum `j`, added `(s0 + s1) + (s2 + s3)`, then the tail), so the
+/// 65,536 values of the upsampled baseline map are not one dependent chain of adds. The engine
+/// and the trainer centre the baseline residual with this one function.
+pub fn mean_f64(v: &[f32]) -> f32 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = [0.0f64; 4];
+    let chunks = v.chunks_exact(4);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for (s, &x) in s.iter_mut().zip(c) {
+            *s += x as f64;
+        }
+    }
+    let total = (s[0] + s[1]) + (s[2] + s[3]) + tail.iter().map(|&x| x as f64).sum::<f64>();
+    (total / v.len() as f64) as f32
+}
+
 /// Cosine similarity (PyTorch's `CosineSimilarity(dim=1, eps)`: dot / (max(|x|, eps) * max(|r|,
 /// eps))) of every pixel's `c` channels with `r`.
 pub fn cosine_map(input: &[f32], npix: usize, ld: usize, r: &[f32], eps: f32, out: &mut [f32]) {
@@ -475,6 +495,24 @@ pub fn cosine_map(input: &[f32], npix: usize, ld: usize, r: &[f32], eps: f32, ou
 mod tests {
     use super::*;
     use crate::util::rng::Rng;
+
+    /// The interleaved mean equals the sequential f64 mean (to f32 rounding) for every tail
+    /// length, and is 0 for an empty slice.
+    #[test]
+    fn mean_f64_follows_the_sequential_sum() {
+        let mut rng = Rng::new(3);
+        assert_eq!(mean_f64(&[]), 0.0);
+        for n in [1usize, 2, 3, 4, 5, 7, 64, 1001, 65536] {
+            let v: Vec<f32> = (0..n).map(|_| rng.range_f32(-1.0, 3.0)).collect();
+            let seq = (v.iter().map(|&x| x as f64).sum::<f64>() / n as f64) as f32;
+            let got = mean_f64(&v);
+            assert!(
+                (got - seq).abs() <= 1e-6 * seq.abs().max(1.0),
+                "{n}: {got} vs {seq}"
+            );
+        }
+        assert_eq!(mean_f64(&[0.25; 9]), 0.25);
+    }
 
     fn naive_gemm(m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32]) -> Vec<f32> {
         let mut c = vec![0.0; m * n];

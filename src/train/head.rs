@@ -738,7 +738,7 @@ fn add_baseline_residual(scale: f32, f: &BatchFeatures, s4: Shape, n: usize, a: 
         a.up.chunks_exact_mut(n * n)
             .zip(a.res_up.chunks_exact(n * n))
     {
-        let mean = (c.iter().map(|&v| v as f64).sum::<f64>() / (n * n) as f64) as f32;
+        let mean = crate::nn::ops::mean_f64(c);
         z.iter_mut()
             .zip(c)
             .for_each(|(z, c)| *z += scale * (c - mean));
