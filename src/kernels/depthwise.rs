@@ -3,7 +3,7 @@
 //!
 //! Loop order: output row, then one channel vector, then the output pixels of the row. Pixels
 //! whose horizontal window is inside the image (the interior columns) go in register blocks of
-//! 8, 4 and 1 adjacent pixels: the block's accumulators stay in registers across all taps, each
+//! 8, 4, 2 and 1 adjacent pixels: the block's accumulators stay in registers across all taps, each
 //! weight vector is loaded once per block, and with kernel size and stride as constants the
 //! input vectors shared by neighbouring pixels are loaded once (the old loop of one pixel
 //! by up to four channel vectors loaded a weight and an input vector per FMA, and was load
@@ -280,6 +280,9 @@ unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
         }
         if ox + 4 <= ox_hi {
             blocks!(4);
+        }
+        if ox + 2 <= ox_hi {
+            blocks!(2);
         }
         while ox < ox_hi {
             blocks!(1);
