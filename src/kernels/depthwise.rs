@@ -247,6 +247,7 @@ unsafe fn row_vec<S: Simd, const KS: usize, const ST: usize, const FULL: bool>(
             // than the per-pixel loop below).
             macro_rules! any_block {
                 ($p:literal) => {{
+                    // A variable: with `$p` = 1 clippy reads `ox + 1 <= ox_hi` as `ox < ox_hi`.
                     let np: usize = $p;
                     if ox >= ox_lo && ox + np <= ox_hi {
                         blocks!($p);

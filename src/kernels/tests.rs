@@ -588,7 +588,7 @@ fn cosine_matches_pytorch() {
     }
 }
 
-/// Depthwise shapes beside the proptest's (one case each): runs of 8-, 4- and 1-pixel
+/// Depthwise shapes beside the proptest's (one case each): runs of 8-, 4-, 2- and 1-pixel
 /// interior blocks, both strides and kernel sizes, full and partial channel vectors, padded
 /// leading dimensions, a row band, and narrow maps of clipped blocks only.
 #[test]
