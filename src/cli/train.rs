@@ -148,6 +148,11 @@ pub struct Args {
     /// on colour alone [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
     pub colour: Option<f32>,
+    /// Crop scale range MIN,MAX (source pixels per output pixel, each view drawn on its own, so
+    /// a target and its reference differ in scale by up to MAX / MIN) [default: 0.8,1.25]; with
+    /// --resume: from there on.
+    #[arg(long, value_name = "MIN,MAX", value_delimiter = ',')]
+    pub scale: Option<Vec<f32>>,
     /// Keep the model of every validation point in OUT/points/step-NNNNNN.safetensors (for a
     /// weight average over part of the run, `mosts soup`); with --resume: from there on.
     #[arg(long)]
@@ -189,6 +194,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         real_fabric_classes: a.real_fabric_classes.then_some(true),
         perspective: a.perspective,
         colour: a.colour,
+        scale_range: scale_range(&a.scale)?,
         keep_points: a.keep_points.then_some(true),
         baseline_residual: a.baseline_residual,
     };
@@ -298,6 +304,15 @@ fn write_real_baseline(a: &Args, start: &Start, out: &Path) -> anyhow::Result<()
     Ok(())
 }
 
+/// `--scale MIN,MAX` as a range (checked again with the whole augmentation when the run starts).
+fn scale_range(s: &Option<Vec<f32>>) -> anyhow::Result<Option<[f32; 2]>> {
+    match s.as_deref() {
+        None => Ok(None),
+        Some(&[lo, hi]) if lo > 0.0 && lo <= hi => Ok(Some([lo, hi])),
+        Some(v) => anyhow::bail!("--scale {v:?}: expected MIN,MAX with 0 < MIN <= MAX"),
+    }
+}
+
 /// The settings of a new run.
 fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
     let holdout = match &a.fold {
@@ -343,6 +358,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         real_fabric_classes: a.real_fabric_classes,
         perspective: a.perspective.unwrap_or(0.0),
         colour: a.colour.unwrap_or(0.0),
+        scale_range: scale_range(&a.scale)?.unwrap_or(TrainConfig::default().scale_range),
         keep_points: a.keep_points,
         baseline_residual: a.baseline_residual.unwrap_or(0.0),
         ..TrainConfig::default()

@@ -74,6 +74,8 @@ pub struct Overrides {
     pub perspective: Option<f32>,
     /// Colour-change probability (changes the data stream from here on).
     pub colour: Option<f32>,
+    /// Crop scale range (changes the data stream from here on).
+    pub scale_range: Option<[f32; 2]>,
     /// Keep every validation point's model from here on (does not change the weights).
     pub keep_points: Option<bool>,
     /// Baseline residual scale from here on (changes the output; the weights are kept).
@@ -114,6 +116,9 @@ impl Overrides {
         }
         if let Some(c) = self.colour {
             cfg.colour = c;
+        }
+        if let Some(r) = self.scale_range {
+            cfg.scale_range = r;
         }
         if let Some(k) = self.keep_points {
             cfg.keep_points = k;
@@ -522,5 +527,21 @@ mod tests {
         assert_eq!(cfg.threads, 1);
         assert_eq!(cfg.optim.warmup, before.optim.warmup);
         assert_eq!(cfg.textures, before.textures);
+        assert_eq!(cfg.scale_range, [0.8, 1.25]);
+        Overrides {
+            scale_range: Some([0.5, 2.0]),
+            ..Overrides::default()
+        }
+        .apply(&mut cfg);
+        assert_eq!(cfg.scale_range, [0.5, 2.0]);
+        assert_eq!(cfg.threads, 1);
+    }
+
+    #[test]
+    fn settings_stored_before_the_scale_range_read_as_the_old_range() {
+        let mut v = serde_json::to_value(TrainConfig::default()).expect("to json");
+        v.as_object_mut().expect("object").remove("scale_range");
+        let cfg: TrainConfig = serde_json::from_value(v).expect("from json");
+        assert_eq!(cfg.scale_range, [0.8, 1.25]);
     }
 }

@@ -164,6 +164,11 @@ pub struct TrainConfig {
     /// scaled channels: [`super::augment::AugmentConfig::colour`]); 0 = never.
     #[serde(default)]
     pub colour: f32,
+    /// Range of the crops' scale (source pixels per output pixel,
+    /// [`super::augment::AugmentConfig::scale_min`] / `scale_max`); each view draws its own, so a
+    /// target and its reference differ in scale by up to `max / min`.
+    #[serde(default = "default_scale_range")]
+    pub scale_range: [f32; 2],
     /// Keep the model of every validation point as `points/step-NNNNNN.safetensors` in the run
     /// directory (for a weight average over a stretch of the run: `mosts soup`).
     #[serde(default)]
@@ -175,6 +180,12 @@ pub struct TrainConfig {
     /// that is at the baseline's own map.
     #[serde(default)]
     pub baseline_residual: f32,
+}
+
+/// The light augmentation's scale range, 0.8-1.25 ([`AugmentConfig::default`]).
+fn default_scale_range() -> [f32; 2] {
+    let a = super::augment::AugmentConfig::default();
+    [a.scale_min, a.scale_max]
 }
 
 impl Default for TrainConfig {
@@ -207,6 +218,7 @@ impl Default for TrainConfig {
             real_fabric_classes: false,
             perspective: 0.0,
             colour: 0.0,
+            scale_range: default_scale_range(),
             keep_points: false,
             baseline_residual: 0.0,
         }
@@ -447,6 +459,8 @@ impl Trainer {
         };
         collage.augment.perspective = cfg.perspective;
         collage.augment.colour = cfg.colour;
+        collage.augment.scale_min = cfg.scale_range[0];
+        collage.augment.scale_max = cfg.scale_range[1];
         let generator = CollageGenerator::new(collage)?;
         let features = backbone.features(cfg.size)?;
         let shapes = features.feature_shapes();
