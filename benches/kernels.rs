@@ -113,7 +113,8 @@ fn gemm(c: &mut Criterion) {
 
 /// The quantised GEMM beside the fp32 one on EfficientNet-Lite0's 1x1 convs at 256x256 (the
 /// default model's backbone: expand and project of blocks 1, 2, 4, 6 and 12, and the head conv;
-/// the MOSTS head's texture embedding and grouping 1x1s), input quantisation included: `int8-<set>` against `fp32-<set>` in one group.
+/// the MOSTS head's texture embedding and grouping 1x1s), input quantisation included: `int8-<set>` against `fp32-<set>` in one group,
+/// with the `-vnni` sets' int8 bodies beside them where the CPU has them.
 fn gemm_q8(c: &mut Criterion) {
     let shapes: &[(usize, usize, usize)] = &[
         (16384, 16, 96),
@@ -139,16 +140,22 @@ fn gemm_q8(c: &mut Criterion) {
         let mut out = vec![0.0f32; m * n];
         g.throughput(Throughput::Elements((2 * m * k * n) as u64));
         let shape = format!("{m}x{k}x{n}");
-        for kern in sets(false) {
-            let isa = kern.isa().name();
-            run(
-                &mut g,
-                BenchmarkId::new(format!("fp32-{isa}"), &shape),
-                || {
-                    kern.gemm_f32(m, black_box(&a), k, &pw, Act::Relu6, &mut out, n)
-                        .unwrap()
-                },
-            );
+        // Every set with its own int8 body (the -vnni ones too); fp32 once per ISA.
+        for kern in mosts::kernels::all_available()
+            .into_iter()
+            .filter(|k| k.isa() != Isa::Scalar)
+        {
+            let isa = kern.name();
+            if kern.int8_dot() == mosts::kernels::Int8Dot::Madd {
+                run(
+                    &mut g,
+                    BenchmarkId::new(format!("fp32-{isa}"), &shape),
+                    || {
+                        kern.gemm_f32(m, black_box(&a), k, &pw, Act::Relu6, &mut out, n)
+                            .unwrap()
+                    },
+                );
+            }
             run(
                 &mut g,
                 BenchmarkId::new(format!("int8-{isa}"), &shape),
@@ -171,6 +178,8 @@ fn peak(c: &mut Criterion) {
     for (name, which) in [
         ("fma_f32", PeakLoop::FmaF32),
         ("madd_u8i8", PeakLoop::MaddU8I8),
+        ("dpbusd_avx_vnni", PeakLoop::DpbusdAvx),
+        ("dpbusd_avx512_vnni", PeakLoop::Dpbusd512),
     ] {
         if peak_run(which, 1).is_none() {
             continue;

@@ -10,10 +10,11 @@
 use std::path::Path;
 use std::process::Command;
 
+use mosts::kernels::Int8Dot;
 use mosts::nn::calibrate::{Int8Calibration, Recording, INT8_KEY};
 use mosts::nn::model::random_store;
 use mosts::nn::weights::{BackboneKind, ModelMeta};
-use mosts::nn::{Engine, EngineOptions, NnError, Precision};
+use mosts::nn::{Engine, EngineOptions, KernelChoice, NnError, Precision};
 
 const N: usize = 128;
 
@@ -29,10 +30,20 @@ fn meta(int8: Option<Int8Calibration>) -> ModelMeta {
 }
 
 fn engine(int8: Option<Int8Calibration>, precision: Precision, threads: usize) -> Engine {
+    engine_on(int8, precision, threads, KernelChoice::Auto)
+}
+
+fn engine_on(
+    int8: Option<Int8Calibration>,
+    precision: Precision,
+    threads: usize,
+    kernels: KernelChoice,
+) -> Engine {
     let options = EngineOptions {
         threads,
         precision,
         max_references: 2,
+        kernels,
         ..EngineOptions::default()
     };
     Engine::from_store(random_store(&meta(int8), 5), &options).expect("random model")
@@ -117,10 +128,31 @@ fn int8_engine_follows_fp32_and_its_paths_agree() {
     // Cached reference = Siamese, and 2 threads = 1 thread, bit for bit.
     int8.set_reference(&r).expect("reference");
     assert_eq!(int8.forward_query(&q).expect("cached"), &p8[..]);
-    let mut two = engine(Some(cal), Precision::Int8, 2);
+    let mut two = engine(Some(cal.clone()), Precision::Int8, 2);
     assert_eq!(two.forward(&q, &r).expect("2 threads"), &p8[..]);
     two.set_reference(&r).expect("reference");
     assert_eq!(two.forward_query(&q).expect("2 threads cached"), &p8[..]);
+
+    // The VNNI bodies of the int8 GEMM give the bits of the set without VNNI (same fp32
+    // kernels, same exact integer sums), on every set this CPU has.
+    for (plain, vnni, dot) in [
+        (KernelChoice::Avx2, KernelChoice::Avx2Vnni, Int8Dot::AvxVnni),
+        (
+            KernelChoice::Avx512,
+            KernelChoice::Avx512Vnni,
+            Int8Dot::Avx512Vnni,
+        ),
+    ] {
+        if !dot.is_available() {
+            eprintln!("{dot:?}: not on this CPU, {} not compared", vnni.name());
+            continue;
+        }
+        let mut a = engine_on(Some(cal.clone()), Precision::Int8, 1, plain);
+        let mut b = engine_on(Some(cal.clone()), Precision::Int8, 1, vnni);
+        assert_eq!(b.kernels_name(), vnni.name());
+        let pa = a.forward(&q, &r).expect("plain").to_vec();
+        assert_eq!(b.forward(&q, &r).expect("vnni"), &pa[..], "{}", vnni.name());
+    }
 }
 
 #[test]

@@ -28,7 +28,7 @@ pub struct Args {
     /// Intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// Kernel set: auto, avx512, avx2 or scalar.
+    /// Kernel set: auto, avx512-vnni, avx512, avx2-vnni, avx2 or scalar.
     #[arg(long, default_value = "auto")]
     pub kernels: KernelChoice,
     /// GEMM backend of the 1x1 and dense convolutions: faer or kernels.

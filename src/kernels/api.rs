@@ -7,8 +7,8 @@
 use std::ops::Range;
 
 use super::{
-    conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, Isa, KernelError, Kernels, PackedWeights,
-    QuantWeights, Window,
+    conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, Int8Dot, Isa, KernelError, Kernels,
+    PackedWeights, QuantWeights, Window,
 };
 
 /// Floats needed by `rows` rows of `width` values with stride `ld`.
@@ -81,6 +81,16 @@ impl Kernels {
     /// The instruction set of this table.
     pub fn isa(&self) -> Isa {
         self.isa
+    }
+
+    /// The int8 dot-product instructions of this table's quantised GEMM.
+    pub fn int8_dot(&self) -> Int8Dot {
+        self.dot
+    }
+
+    /// The set's name as [`super::select`] takes it (`avx2`, `avx2-vnni`, ...).
+    pub fn name(&self) -> &'static str {
+        self.name
     }
 
     /// GEMM / 1x1 convolution with fused bias and activation:

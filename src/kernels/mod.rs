@@ -3,14 +3,19 @@
 //! Imports nothing else of the crate.
 //!
 //! # Choosing a kernel set
-//! * [`best()`] probes the CPU once (cached), honours `MOSTS_KERNELS=scalar|avx2|avx512|auto`
-//!   and logs the chosen set once with `log::info!`. An unknown or unavailable value in the
-//!   variable is logged as an error and `auto` is used; call [`from_env()`] to get it as an error.
-//! * [`select(name)`](select) maps `scalar|avx2|avx512|auto` to a table, or returns
+//! * [`best()`] probes the CPU once (cached), honours
+//!   `MOSTS_KERNELS=scalar|avx2|avx2-vnni|avx512|avx512-vnni|auto` and logs the chosen set once
+//!   with `log::info!`. An unknown or unavailable value in the variable is logged as an error and
+//!   `auto` is used; call [`from_env()`] to get it as an error.
+//! * [`select(name)`](select) maps those names to a table, or returns
 //!   [`KernelError::UnknownIsa`] / [`KernelError::Unavailable`] (for `--kernels` / config).
-//! * [`for_isa(isa)`](for_isa) returns `None` when the CPU lacks the ISA (tests, benches).
+//! * [`for_isa(isa)`](for_isa) returns `None` when the CPU lacks the ISA (tests, benches); it
+//!   gives the set without VNNI, [`fastest(isa)`](fastest) the one with it where the CPU has it.
 //!
-//! AVX2 requires `avx2` + `fma`; AVX-512 requires `avx512f` (plus `avx2` + `fma`).
+//! AVX2 requires `avx2` + `fma`; AVX-512 requires `avx512f` (plus `avx2` + `fma`). The `-vnni`
+//! sets are the same fp32 kernels with another body of the quantised GEMM ([`Int8Dot`]):
+//! `avx2-vnni` needs `avxvnni` (Alder Lake and later Intel cores, AMD Zen 5), `avx512-vnni`
+//! needs `avx512vnni` (Ice Lake / Tiger Lake and later, Zen 4 and later). All give the same bits.
 //!
 //! # Tensor layout
 //! All tensors are `f32`, batch 1, NHWC (pixel-major): element `(y, x, ch)` of an image `h x w`
@@ -97,6 +102,8 @@ mod gemm;
 #[cfg(target_arch = "x86_64")]
 mod quant_avx2;
 #[cfg(target_arch = "x86_64")]
+mod quant_avx512;
+#[cfg(target_arch = "x86_64")]
 mod simd;
 
 #[cfg(test)]
@@ -129,7 +136,7 @@ impl Isa {
     pub const ALL: [Isa; 3] = [Isa::Scalar, Isa::Avx2, Isa::Avx512];
 
     /// Lower-case name as accepted by [`select`]: `scalar`, `avx2`, `avx512`.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Isa::Scalar => "scalar",
             Isa::Avx2 => "avx2",
@@ -171,6 +178,42 @@ impl fmt::Display for Isa {
     }
 }
 
+/// The instructions that add u8 x i8 products in the quantised GEMM ([`Kernels::gemm_q8_f32`]).
+/// Every choice computes the same exact i32 sums (7-bit weights, [`QW_MAX`]), so the same bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Int8Dot {
+    /// Portable Rust (the scalar set).
+    Scalar,
+    /// `vpmaddubsw` + `vpmaddwd` + `vpaddd` on 256 bits (AVX2; the AVX-512 set without VNNI
+    /// runs it too).
+    Madd,
+    /// `vpdpbusd` on 256 bits, VEX-encoded (AVX-VNNI).
+    AvxVnni,
+    /// `vpdpbusd` on 512 bits (AVX-512 VNNI).
+    Avx512Vnni,
+}
+
+impl Int8Dot {
+    /// Whether this CPU has the instructions.
+    pub fn is_available(self) -> bool {
+        match self {
+            Int8Dot::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Int8Dot::Madd => Isa::Avx2.is_available(),
+            #[cfg(target_arch = "x86_64")]
+            Int8Dot::AvxVnni => {
+                Isa::Avx2.is_available() && std::arch::is_x86_feature_detected!("avxvnni")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Int8Dot::Avx512Vnni => {
+                Isa::Avx512.is_available() && std::arch::is_x86_feature_detected!("avx512vnni")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+}
+
 /// Activation fused into a kernel's epilogue (applied after the bias).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Act {
@@ -207,8 +250,10 @@ impl Act {
 /// Errors of the kernel layer: bad selection, or arguments that do not fit together.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum KernelError {
-    /// The name is not one of `scalar`, `avx2`, `avx512`, `auto`.
-    #[error("unknown kernel set {name:?}: expected scalar, avx2, avx512 or auto")]
+    /// The name is not one of `scalar`, `avx2`, `avx2-vnni`, `avx512`, `avx512-vnni`, `auto`.
+    #[error(
+        "unknown kernel set {name:?}: expected scalar, avx2, avx2-vnni, avx512, avx512-vnni or auto"
+    )]
     UnknownIsa {
         /// The name given.
         name: String,
@@ -218,6 +263,14 @@ pub enum KernelError {
     Unavailable {
         /// The set asked for.
         isa: Isa,
+    },
+    /// The CPU lacks the int8 dot-product instructions of the requested set.
+    #[error("kernel set {name} is not supported by this CPU (no {dot:?})")]
+    UnavailableDot {
+        /// The set asked for.
+        name: &'static str,
+        /// Its dot product.
+        dot: Int8Dot,
     },
     /// A buffer is shorter than the shape and stride require.
     #[error("{what}: buffer holds {len} floats, needs at least {needed}")]
@@ -384,6 +437,8 @@ type CosineFn = unsafe fn(&[f32], usize, usize, usize, &[f32], &mut [f32]);
 /// [`for_isa`]; the methods (see the module docs) check their arguments and dispatch.
 pub struct Kernels {
     isa: Isa,
+    dot: Int8Dot,
+    name: &'static str,
     gemm: GemmFn,
     gemm_acc: GemmFn,
     gemm_q8: GemmQ8Fn,
@@ -401,17 +456,25 @@ pub struct Kernels {
 
 impl fmt::Debug for Kernels {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Kernels").field("isa", &self.isa).finish()
+        f.debug_struct("Kernels")
+            .field("isa", &self.isa)
+            .field("dot", &self.dot)
+            .finish()
     }
 }
 
 macro_rules! kernel_table {
     ($isa:expr, $m:ident) => {
+        kernel_table!($isa, $m, Int8Dot::Madd, $isa.name(), $m::gemm_q8)
+    };
+    ($isa:expr, $m:ident, $dot:expr, $name:expr, $q8:path) => {
         Kernels {
             isa: $isa,
+            dot: $dot,
+            name: $name,
             gemm: $m::gemm,
             gemm_acc: $m::gemm_acc,
-            gemm_q8: $m::gemm_q8,
+            gemm_q8: $q8,
             depthwise: $m::depthwise,
             conv3x3: $m::conv3x3,
             act: $m::act,
@@ -426,11 +489,52 @@ macro_rules! kernel_table {
     };
 }
 
-static SCALAR: Kernels = kernel_table!(Isa::Scalar, scalar);
+static SCALAR: Kernels = kernel_table!(
+    Isa::Scalar,
+    scalar,
+    Int8Dot::Scalar,
+    "scalar",
+    scalar::gemm_q8
+);
 #[cfg(target_arch = "x86_64")]
 static AVX2: Kernels = kernel_table!(Isa::Avx2, avx2);
 #[cfg(target_arch = "x86_64")]
+static AVX2_VNNI: Kernels = kernel_table!(
+    Isa::Avx2,
+    avx2,
+    Int8Dot::AvxVnni,
+    "avx2-vnni",
+    quant_avx2::gemm_q8_vnni
+);
+#[cfg(target_arch = "x86_64")]
 static AVX512: Kernels = kernel_table!(Isa::Avx512, avx512);
+#[cfg(target_arch = "x86_64")]
+static AVX512_VNNI: Kernels = kernel_table!(
+    Isa::Avx512,
+    avx512,
+    Int8Dot::Avx512Vnni,
+    "avx512-vnni",
+    quant_avx512::gemm_q8
+);
+
+/// Every kernel table this CPU can run, slowest first: the scalar set, then per ISA the set
+/// without and with VNNI (tests and benches that compare the quantised GEMM's bodies).
+pub fn all_available() -> Vec<&'static Kernels> {
+    let mut v = vec![&SCALAR];
+    #[cfg(target_arch = "x86_64")]
+    v.extend(
+        [&AVX2, &AVX2_VNNI, &AVX512, &AVX512_VNNI]
+            .into_iter()
+            .filter(|k| k.isa.is_available() && k.dot.is_available()),
+    );
+    v
+}
+
+/// The table of `isa` with the fastest int8 dot product this CPU has for it (VNNI where
+/// present), or `None` if the CPU cannot run `isa`.
+pub fn fastest(isa: Isa) -> Option<&'static Kernels> {
+    all_available().into_iter().rev().find(|k| k.isa == isa)
+}
 
 /// The kernel table of `isa`, or `None` if this CPU cannot run it.
 pub fn for_isa(isa: Isa) -> Option<&'static Kernels> {
@@ -451,8 +555,28 @@ pub fn for_isa(isa: Isa) -> Option<&'static Kernels> {
 /// Kernel table by name: `scalar`, `avx2`, `avx512`, or `auto` (the fastest available);
 /// case-insensitive, surrounding blanks ignored.
 pub fn select(name: &str) -> Result<&'static Kernels, KernelError> {
-    let isa = match name.trim().to_ascii_lowercase().as_str() {
-        "auto" | "" => Isa::detect(),
+    let name = name.trim().to_ascii_lowercase();
+    #[cfg(target_arch = "x86_64")]
+    if let Some(k) = [&AVX2_VNNI, &AVX512_VNNI]
+        .into_iter()
+        .find(|k| k.name == name)
+    {
+        if !k.isa.is_available() {
+            return Err(KernelError::Unavailable { isa: k.isa });
+        }
+        if !k.dot.is_available() {
+            return Err(KernelError::UnavailableDot {
+                name: k.name,
+                dot: k.dot,
+            });
+        }
+        return Ok(k);
+    }
+    let isa = match name.as_str() {
+        "auto" | "" => {
+            let isa = Isa::detect();
+            return fastest(isa).ok_or(KernelError::Unavailable { isa });
+        }
         "scalar" => Isa::Scalar,
         "avx2" => Isa::Avx2,
         "avx512" => Isa::Avx512,
@@ -485,16 +609,15 @@ pub fn best() -> &'static Kernels {
             Ok(k) => k,
             Err(e) => {
                 log::error!("{ENV_VAR}: {e}; using auto");
-                for_isa(Isa::detect()).unwrap_or(&SCALAR)
+                fastest(Isa::detect()).unwrap_or(&SCALAR)
             }
         };
         log::info!(
             "kernels: using {} (cpu supports: {})",
-            k.isa,
-            Isa::ALL
+            k.name,
+            all_available()
                 .iter()
-                .filter(|i| i.is_available())
-                .map(|i| i.name())
+                .map(|k| k.name)
                 .collect::<Vec<_>>()
                 .join(", ")
         );

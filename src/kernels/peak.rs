@@ -12,6 +12,10 @@ pub enum PeakLoop {
     FmaF32,
     /// u8 x i8 `vpmaddubsw`, `vpmaddwd` with ones, `vpaddd`: 32 MACs per step.
     MaddU8I8,
+    /// u8 x i8 `vpdpbusd` on 256 bits (AVX-VNNI): 32 MACs per instruction.
+    DpbusdAvx,
+    /// u8 x i8 `vpdpbusd` on 512 bits (AVX-512 VNNI): 64 MACs per instruction.
+    Dpbusd512,
 }
 
 impl PeakLoop {
@@ -19,7 +23,8 @@ impl PeakLoop {
     pub fn macs(self, iters: usize) -> u64 {
         match self {
             PeakLoop::FmaF32 => (iters * UNROLL * 8) as u64,
-            PeakLoop::MaddU8I8 => (iters * UNROLL * 32) as u64,
+            PeakLoop::MaddU8I8 | PeakLoop::DpbusdAvx => (iters * UNROLL * 32) as u64,
+            PeakLoop::Dpbusd512 => (iters * UNROLL * 64) as u64,
         }
     }
 }
@@ -29,16 +34,29 @@ impl PeakLoop {
 const UNROLL: usize = 12;
 
 /// Run `iters` x 12 steps (12 independent chains) of the loop; returns a value derived from the
-/// accumulators (so the work is not optimised away), or `None` without AVX2 + FMA.
+/// accumulators (so the work is not optimised away), or `None` where the CPU lacks the loop's
+/// instructions (AVX2 + FMA; `avxvnni`, `avx512vnni` for the VNNI loops).
 pub fn run(which: PeakLoop, iters: usize) -> Option<u32> {
     #[cfg(target_arch = "x86_64")]
     {
+        use super::Int8Dot;
+        match which {
+            // SAFETY: the CPU has the instructions (checked first).
+            PeakLoop::DpbusdAvx if Int8Dot::AvxVnni.is_available() => {
+                return Some(unsafe { dpbusd_avx_loop(iters) })
+            }
+            PeakLoop::Dpbusd512 if Int8Dot::Avx512Vnni.is_available() => {
+                return Some(unsafe { dpbusd_512_loop(iters) })
+            }
+            PeakLoop::DpbusdAvx | PeakLoop::Dpbusd512 => return None,
+            _ => {}
+        }
         if super::Isa::Avx2.is_available() {
             // SAFETY: the CPU has avx2 and fma (checked above).
             return Some(unsafe {
                 match which {
                     PeakLoop::FmaF32 => fma_loop(iters),
-                    PeakLoop::MaddU8I8 => madd_loop(iters),
+                    _ => madd_loop(iters),
                 }
             });
         }
@@ -92,4 +110,67 @@ unsafe fn madd_loop(iters: usize) -> u32 {
         .iter()
         .fold(_mm256_setzero_si256(), |s, v| _mm256_add_epi32(s, *v));
     _mm256_extract_epi32(s, 0) as u32
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avxvnni")]
+unsafe fn dpbusd_avx_loop(iters: usize) -> u32 {
+    use std::arch::x86_64::*;
+    // Register-only arithmetic, as in `madd_loop`: each chain's i32 sums are the next step's
+    // bytes (`x = dpbusd(x, x, w)`), twelve chains.
+    let mut x: [__m256i; UNROLL] = std::array::from_fn(|j| _mm256_set1_epi8(j as i8 + 1));
+    let w = _mm256_set1_epi8(-7);
+    for _ in 0..iters {
+        for x in x.iter_mut() {
+            *x = _mm256_dpbusd_avx_epi32(*x, *x, w);
+        }
+    }
+    let s = x
+        .iter()
+        .fold(_mm256_setzero_si256(), |s, v| _mm256_add_epi32(s, *v));
+    _mm256_extract_epi32(s, 0) as u32
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vnni")]
+unsafe fn dpbusd_512_loop(iters: usize) -> u32 {
+    use std::arch::x86_64::*;
+    // As `dpbusd_avx_loop`, on 512 bits.
+    let mut x: [__m512i; UNROLL] = std::array::from_fn(|j| _mm512_set1_epi8(j as i8 + 1));
+    let w = _mm512_set1_epi8(-7);
+    for _ in 0..iters {
+        for x in x.iter_mut() {
+            *x = _mm512_dpbusd_epi32(*x, *x, w);
+        }
+    }
+    let s = x
+        .iter()
+        .fold(_mm512_setzero_si512(), |s, v| _mm512_add_epi32(s, *v));
+    _mm512_reduce_add_epi32(s) as u32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loops_run_where_the_cpu_has_them() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use crate::kernels::{Int8Dot, Isa};
+            let has = [
+                (PeakLoop::FmaF32, Isa::Avx2.is_available()),
+                (PeakLoop::MaddU8I8, Isa::Avx2.is_available()),
+                (PeakLoop::DpbusdAvx, Int8Dot::AvxVnni.is_available()),
+                (PeakLoop::Dpbusd512, Int8Dot::Avx512Vnni.is_available()),
+            ];
+            for (which, available) in has {
+                assert_eq!(run(which, 3).is_some(), available, "{which:?}");
+            }
+        }
+        assert_eq!(
+            PeakLoop::Dpbusd512.macs(10),
+            2 * PeakLoop::DpbusdAvx.macs(10)
+        );
+    }
 }

@@ -1,8 +1,15 @@
-//! AVX2 body of the quantised GEMM ([`super::quant`]): input rows quantised 8 floats at a time
-//! into a stack block, then `R x 16` register tiles (`R <= 4` rows, two 8-column panels) of
-//! `vpmaddubsw` (u8 x i8 pairs into i16, never saturating with 7-bit weights) and `vpmaddwd` with
-//! ones (i16 pairs into i32), the fp32 epilogue fused. Every column tile streams its panels once
-//! per row block, so a weight panel stays in L1 while the block's row tiles use it.
+//! 256-bit bodies of the quantised GEMM ([`super::quant`]): input rows quantised 8 floats at a
+//! time into a stack block, then `R x 16` register tiles (`R <= 4` rows, two 8-column panels) of
+//! 4-byte dot products into i32 lanes, the fp32 epilogue fused. Every column tile streams its
+//! panels once per row block, so a weight panel stays in L1 while the block's row tiles use it.
+//!
+//! Two dot products, the same integer sums:
+//! * [`gemm_q8`] (AVX2): `vpmaddubsw` (u8 x i8 pairs into i16, never saturating with 7-bit
+//!   weights) then `vpmaddwd` with ones (i16 pairs into i32) and `vpaddd`: three instructions per
+//!   32 products.
+//! * [`gemm_q8_vnni`] (AVX-VNNI, the VEX-encoded `vpdpbusd` of Alder Lake and later cores and of
+//!   AMD Zen 5): the four u8 x i8 products of a lane added into its i32 accumulator in one
+//!   instruction, without an i16 step.
 
 use std::arch::x86_64::*;
 
@@ -14,7 +21,13 @@ use super::Act;
 /// Quantise `rows` rows of `w.k` floats (stride `lda`) into `buf` (stride `w.kp`, padding 0):
 /// the same bits as `quant::quantize_rows`.
 #[target_feature(enable = "avx2,fma")]
-unsafe fn quantize_rows(a: *const f32, lda: usize, rows: usize, w: &QuantWeights, buf: *mut u8) {
+pub(super) unsafe fn quantize_rows(
+    a: *const f32,
+    lda: usize,
+    rows: usize,
+    w: &QuantWeights,
+    buf: *mut u8,
+) {
     // SAFETY: the caller guarantees `rows` rows of `w.k` floats at stride `lda` behind `a` and
     // `rows * w.kp` bytes behind `buf`.
     unsafe {
@@ -47,10 +60,41 @@ unsafe fn quantize_rows(a: *const f32, lda: usize, rows: usize, w: &QuantWeights
     }
 }
 
+/// How four u8 x i8 products per i32 lane are added into an accumulator.
+pub(super) trait Dot4 {
+    /// `acc + sum_t a[4l + t] * w[4l + t]` in every i32 lane `l` (exact for 7-bit weights).
+    unsafe fn dot(acc: __m256i, a: __m256i, w: __m256i) -> __m256i;
+}
+
+/// `vpmaddubsw` + `vpmaddwd` with ones + `vpaddd` (AVX2).
+pub(super) struct Madd;
+
+impl Dot4 for Madd {
+    #[inline(always)]
+    unsafe fn dot(acc: __m256i, a: __m256i, w: __m256i) -> __m256i {
+        // SAFETY: only reached from `avx2` target-feature bodies.
+        unsafe {
+            let t = _mm256_madd_epi16(_mm256_maddubs_epi16(a, w), _mm256_set1_epi16(1));
+            _mm256_add_epi32(acc, t)
+        }
+    }
+}
+
+/// `vpdpbusd` (AVX-VNNI).
+pub(super) struct AvxVnni;
+
+impl Dot4 for AvxVnni {
+    #[inline(always)]
+    unsafe fn dot(acc: __m256i, a: __m256i, w: __m256i) -> __m256i {
+        // SAFETY: only reached from `avxvnni` target-feature bodies.
+        unsafe { _mm256_dpbusd_avx_epi32(acc, a, w) }
+    }
+}
+
 /// One `R x (8 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `kp`, `wp`
 /// the tile's first panel (the second is `pstride` bytes on). Writes columns `j0 .. j0 + cols`.
 #[inline(always)]
-unsafe fn tile<const R: usize, const NV: usize>(
+unsafe fn tile<D: Dot4, const R: usize, const NV: usize>(
     ab: *const u8,
     kp: usize,
     wp: *const i8,
@@ -66,7 +110,6 @@ unsafe fn tile<const R: usize, const NV: usize>(
     // SAFETY: the caller guarantees the tile's rows and panels are in bounds and `c` holds `R`
     // rows of `j0 + cols` floats at stride `ldc`.
     unsafe {
-        let ones = _mm256_set1_epi16(1);
         let mut acc = [[_mm256_setzero_si256(); NV]; R];
         for g in 0..kp / 4 {
             let mut wv = [_mm256_setzero_si256(); NV];
@@ -77,8 +120,7 @@ unsafe fn tile<const R: usize, const NV: usize>(
                 let q = (ab.add(r * kp + g * 4) as *const i32).read_unaligned();
                 let av = _mm256_set1_epi32(q);
                 for v in 0..NV {
-                    let t = _mm256_madd_epi16(_mm256_maddubs_epi16(av, wv[v]), ones);
-                    acc[v] = _mm256_add_epi32(acc[v], t);
+                    acc[v] = D::dot(acc[v], av, wv[v]);
                 }
             }
         }
@@ -120,6 +162,38 @@ pub(super) unsafe fn gemm_q8(
     ldc: usize,
     accumulate: bool,
 ) {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { gemm_q8_with::<Madd>(m, a, lda, w, act, c, ldc, accumulate) }
+}
+
+/// AVX-VNNI quantised GEMM (contract of `quant::gemm_q8`; the kernel table only hands it out
+/// when the CPU has `avxvnni`).
+#[target_feature(enable = "avx2,fma,avxvnni")]
+pub(super) unsafe fn gemm_q8_vnni(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &QuantWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { gemm_q8_with::<AvxVnni>(m, a, lda, w, act, c, ldc, accumulate) }
+}
+
+#[inline(always)]
+unsafe fn gemm_q8_with<D: Dot4>(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    w: &QuantWeights,
+    act: Act,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
     let mut buf = [0u8; ROW_BUF];
     let mb = w.block_rows();
     let kp = w.kp;
@@ -143,7 +217,7 @@ pub(super) unsafe fn gemm_q8(
                     let cr = cp.add((i0 + r0) * ldc);
                     macro_rules! t {
                         ($r:literal, $nv:literal) => {
-                            tile::<$r, $nv>(
+                            tile::<D, $r, $nv>(
                                 ab, kp, wp, pstride, w, j0, cols, act, cr, ldc, accumulate,
                             )
                         };

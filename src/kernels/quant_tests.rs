@@ -5,7 +5,7 @@
 
 use proptest::prelude::*;
 
-use super::tests::{config, data, simd_sets};
+use super::tests::{config, data};
 use super::*;
 
 const QACTS: [Act; 5] = [
@@ -15,6 +15,29 @@ const QACTS: [Act; 5] = [
     Act::HardSwish,
     Act::HardSigmoid,
 ];
+
+/// Every non-scalar table this CPU can run, the VNNI bodies included.
+fn int8_sets() -> Vec<&'static Kernels> {
+    all_available()
+        .into_iter()
+        .filter(|k| k.int8_dot() != Int8Dot::Scalar)
+        .collect()
+}
+
+#[test]
+fn vnni_sets_are_tested_where_the_cpu_has_them() {
+    let dots: Vec<Int8Dot> = int8_sets().iter().map(|k| k.int8_dot()).collect();
+    for d in [Int8Dot::Madd, Int8Dot::AvxVnni, Int8Dot::Avx512Vnni] {
+        assert_eq!(dots.contains(&d), d.is_available(), "{d:?}");
+    }
+    match (
+        Int8Dot::AvxVnni.is_available(),
+        Int8Dot::Avx512Vnni.is_available(),
+    ) {
+        (false, false) => eprintln!("this CPU has no VNNI: only the vpmaddubsw body is tested"),
+        (a, b) => eprintln!("VNNI bodies tested: avx2-vnni {a}, avx512-vnni {b}"),
+    }
+}
 
 fn scalar() -> &'static Kernels {
     for_isa(Isa::Scalar).expect("scalar set")
@@ -186,9 +209,9 @@ fn full_scale_does_not_saturate() {
         "{} {want}",
         reference[0]
     );
-    for set in simd_sets() {
+    for set in int8_sets() {
         let got = run(set, m, &a, k, &q, Act::None, n, false);
-        assert_eq!(got, reference, "{}", set.isa());
+        assert_eq!(got, reference, "{}", set.name());
     }
 }
 
@@ -211,7 +234,7 @@ fn non_finite_inputs_match_the_reference() {
     .unwrap();
     let reference = run(scalar(), m, &a, k, &q, Act::Relu6, n, false);
     assert!(reference.iter().all(|v| v.is_finite()));
-    for set in simd_sets() {
+    for set in int8_sets() {
         assert_eq!(run(set, m, &a, k, &q, Act::Relu6, n, false), reference);
     }
 }
@@ -221,13 +244,14 @@ proptest! {
 
     /// Every SIMD set gives the scalar reference's bits: rows 1..40 (row tiles of 4 and the
     /// 16-row blocks), k 1..300 (vector body and tail of the input quantisation, k % 4 != 0),
-    /// n 1..70 (16-column tiles, an 8-column tail, partial stores), strides past the widths,
+    /// n 1..150 (the 16-column tiles of the 256-bit bodies, the 64-column tiles of AVX-512 VNNI
+    /// with 1-4 vectors, 8-column tails, partial stores), strides past the widths,
     /// accumulation and every fused activation, signed and unsigned input ranges.
     #[test]
     fn simd_sets_equal_the_reference(
         m in 1usize..40,
         k in 1usize..300,
-        n in 1usize..70,
+        n in 1usize..150,
         pad_a in 0usize..5,
         pad_c in 0usize..5,
         acc in any::<bool>(),
@@ -243,9 +267,9 @@ proptest! {
             .unwrap();
         let act = QACTS[act_i];
         let reference = run(scalar(), m, &a, lda, &q, act, ldc, acc);
-        for set in simd_sets() {
+        for set in int8_sets() {
             let got = run(set, m, &a, lda, &q, act, ldc, acc);
-            prop_assert!(got == reference, "{}: m {m} k {k} n {n}", set.isa());
+            prop_assert!(got == reference, "{}: m {m} k {k} n {n}", set.name());
         }
     }
 }

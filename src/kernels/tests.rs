@@ -97,6 +97,29 @@ fn selection() {
         }
     }
     assert!(for_isa(Isa::Scalar).is_some());
+    for (name, isa, dot) in [
+        ("avx2-vnni", Isa::Avx2, Int8Dot::AvxVnni),
+        ("AVX512-VNNI", Isa::Avx512, Int8Dot::Avx512Vnni),
+    ] {
+        match select(name) {
+            Ok(k) => {
+                assert!(dot.is_available());
+                assert_eq!((k.isa(), k.int8_dot()), (isa, dot));
+                assert_eq!(k.name(), name.to_ascii_lowercase());
+                assert_eq!(fastest(isa).map(|f| f.int8_dot()), Some(dot));
+            }
+            Err(KernelError::Unavailable { isa: i }) => assert!(i == isa && !isa.is_available()),
+            Err(e) => assert!(
+                matches!(e, KernelError::UnavailableDot { dot: d, .. } if d == dot)
+                    && !dot.is_available(),
+                "{e}"
+            ),
+        }
+    }
+    // The plain names keep the body without VNNI.
+    if let Some(k) = for_isa(Isa::Avx2) {
+        assert_eq!(k.int8_dot(), Int8Dot::Madd);
+    }
     let _ = best();
 }
 

@@ -34,8 +34,12 @@ pub enum KernelChoice {
     /// The fastest set this CPU supports (`MOSTS_KERNELS` may force one).
     #[default]
     Auto,
-    /// AVX-512F.
+    /// AVX-512F with the AVX-512 VNNI int8 GEMM.
+    Avx512Vnni,
+    /// AVX-512F (its int8 GEMM without VNNI).
     Avx512,
+    /// AVX2 + FMA with the AVX-VNNI int8 GEMM (Alder Lake-class boards).
+    Avx2Vnni,
     /// AVX2 + FMA (the target board).
     Avx2,
     /// Portable scalar reference.
@@ -47,7 +51,9 @@ impl KernelChoice {
     pub fn name(self) -> &'static str {
         match self {
             Self::Auto => "auto",
+            Self::Avx512Vnni => "avx512-vnni",
             Self::Avx512 => "avx512",
+            Self::Avx2Vnni => "avx2-vnni",
             Self::Avx2 => "avx2",
             Self::Scalar => "scalar",
         }

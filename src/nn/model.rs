@@ -151,9 +151,9 @@ impl Engine {
         &self.meta
     }
 
-    /// The kernel set in use (`scalar`, `avx2`, `avx512`).
+    /// The kernel set in use (`scalar`, `avx2`, `avx2-vnni`, `avx512`, `avx512-vnni`).
     pub fn kernels_name(&self) -> &'static str {
-        self.ctx.kernels.isa().name()
+        self.ctx.kernels.name()
     }
 
     /// The GEMM backend in use.
