@@ -93,6 +93,9 @@ def main() -> int:
                     help="mosts_random.safetensors calibrated by mosts quantize")
     ap.add_argument("--work", default="target/int8-peers", help="folder for the quantised ONNX")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--kernels", default="auto",
+                    help="mosts kernel set (auto, avx512-vnni, avx512, avx2-vnni, avx2); the peers "
+                         "always use what the CPU has")
     ap.add_argument("--iters", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--calibration-images", type=int, default=64)
@@ -144,7 +147,8 @@ def main() -> int:
     def run_ours(model, precision):
         out = subprocess.run(
             [args.mosts, "bench", "--model", str(model), "--threads", str(args.threads),
-             "--iters", str(args.iters), "--precision", precision, "--json"],
+             "--iters", str(args.iters), "--precision", precision, "--kernels", args.kernels,
+             "--json"],
             check=True, capture_output=True, text=True).stdout
         return json.loads(out.strip().splitlines()[-1])
 

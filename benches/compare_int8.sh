@@ -4,6 +4,7 @@
 # Installs openvino, nncf, onnx, onnxruntime, numpy and pillow from PyPI into a venv under target/ on
 # first use, and calibrates the parity model with `mosts quantize` on the same photos.
 # Usage: benches/compare_int8.sh [--threads N] [--iters N] [--rounds N] [--calibration-images N]
+#                               [--kernels auto|avx512-vnni|avx512|avx2-vnni|avx2]
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 venv="$root/target/int8-venv"

@@ -78,4 +78,19 @@ fn segment_writes_probabilities_and_overlay() {
         );
     }
     assert!(j["kernels"].is_string() && j["threads"] == 1, "{j}");
+
+    // `--kernels auto` (the default) follows MOSTS_KERNELS, as the README says.
+    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
+        .env("MOSTS_KERNELS", "scalar")
+        .args(["bench", "--iters", "1", "--json", "--model"])
+        .arg(dir.join("mosts_random.safetensors"))
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(j["kernels"], "scalar", "{j}");
 }

@@ -58,12 +58,14 @@ impl Engine {
 
     /// Build from tensors already read.
     pub fn from_store(mut ws: WeightStore, options: &EngineOptions) -> Result<Self, NnError> {
-        let kernels = crate::kernels::select(options.kernels.name()).map_err(|e| {
-            NnError::KernelsUnavailable {
-                requested: options.kernels.name().to_string(),
+        // `auto` is the process-wide choice, which honours `MOSTS_KERNELS`.
+        let kernels = match options.kernels {
+            super::KernelChoice::Auto => crate::kernels::best(),
+            k => crate::kernels::select(k.name()).map_err(|e| NnError::KernelsUnavailable {
+                requested: k.name().to_string(),
                 available: e.to_string(),
-            }
-        })?;
+            })?,
+        };
         let max_references = options.max_references;
         let meta = ws.meta.clone();
         if meta.kind != FileKind::Model {
