@@ -60,17 +60,8 @@ fn segment_writes_probabilities_and_overlay() {
     let img = image::open(&png).expect("overlay png");
     assert_eq!((img.width(), img.height()), (256, 256));
 
-    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
-        .args(["bench", "--iters", "2", "--json", "--model"])
-        .arg(dir.join("mosts_random.safetensors"))
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let model = dir.join("mosts_random.safetensors");
+    let j = bench_json(&model, "2", None);
     for k in ["siamese", "query_only", "backbone"] {
         assert!(
             j[k]["median_ms"].as_f64().is_some() && j[k]["p90_ms"].as_f64().is_some(),
@@ -80,10 +71,23 @@ fn segment_writes_probabilities_and_overlay() {
     assert!(j["kernels"].is_string() && j["threads"] == 1, "{j}");
 
     // `--kernels auto` (the default) follows MOSTS_KERNELS, as the README says.
-    let out = Command::new(env!("CARGO_BIN_EXE_mosts"))
-        .env("MOSTS_KERNELS", "scalar")
-        .args(["bench", "--iters", "1", "--json", "--model"])
-        .arg(dir.join("mosts_random.safetensors"))
+    let j = bench_json(&model, "1", Some("scalar"));
+    assert_eq!(j["kernels"], "scalar", "{j}");
+}
+
+/// `mosts bench --iters N --json --model M` (with MOSTS_KERNELS set when given), parsed.
+fn bench_json(
+    model: &std::path::Path,
+    iters: &str,
+    kernels_env: Option<&str>,
+) -> serde_json::Value {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mosts"));
+    if let Some(k) = kernels_env {
+        cmd.env("MOSTS_KERNELS", k);
+    }
+    let out = cmd
+        .args(["bench", "--iters", iters, "--json", "--model"])
+        .arg(model)
         .output()
         .expect("runs");
     assert!(
@@ -91,6 +95,5 @@ fn segment_writes_probabilities_and_overlay() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-    assert_eq!(j["kernels"], "scalar", "{j}");
+    serde_json::from_slice(&out.stdout).expect("json")
 }

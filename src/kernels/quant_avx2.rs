@@ -130,22 +130,44 @@ unsafe fn tile<D: Dot4, const R: usize, const NV: usize>(
                 if col0 >= cols {
                     break;
                 }
-                let nc = (cols - col0).min(8);
                 let j = j0 + col0;
-                let s = _mm256_loadu_ps(w.scale.as_ptr().add(j));
-                let b = _mm256_loadu_ps(w.bias.as_ptr().add(j));
-                let mut y = _mm256_fmadd_ps(_mm256_cvtepi32_ps(*acc), s, b);
-                let dst = c.add(r * ldc + j);
-                if accumulate {
-                    y = _mm256_add_ps(y, Avx2::load_part(dst, nc));
-                }
-                let y = act_v::<Avx2>(y, act);
-                if nc == 8 {
-                    _mm256_storeu_ps(dst, y);
-                } else {
-                    Avx2::store_part(dst, y, nc);
-                }
+                let y = _mm256_cvtepi32_ps(*acc);
+                let nc = (cols - col0).min(8);
+                epilogue::<Avx2>(y, w, j, nc, act, c.add(r * ldc + j), accumulate);
             }
+        }
+    }
+}
+
+/// The fused epilogue of one vector of sums (as floats) for columns `j .. j + nc` (`nc <=
+/// S::LANES`): `act(fma(sum, scale, bias) [+ dst])` stored to `dst`. Shared by the 256- and
+/// 512-bit bodies; the order of operations is the scalar reference's.
+#[inline(always)]
+pub(super) unsafe fn epilogue<S: Simd>(
+    sums: S::V,
+    w: &QuantWeights,
+    j: usize,
+    nc: usize,
+    act: Act,
+    dst: *mut f32,
+    accumulate: bool,
+) {
+    // SAFETY: the caller guarantees `j + nc <= w.n` and `nc` floats behind `dst`; `scale` and
+    // `bias` hold `np >= w.n` floats (full loads only when `nc == S::LANES`).
+    unsafe {
+        let (sp, bp) = (w.scale.as_ptr().add(j), w.bias.as_ptr().add(j));
+        if nc == S::LANES {
+            let mut y = S::fma(sums, S::load(sp), S::load(bp));
+            if accumulate {
+                y = S::add(y, S::load(dst));
+            }
+            S::store(dst, act_v::<S>(y, act));
+        } else {
+            let mut y = S::fma(sums, S::load_part(sp, nc), S::load_part(bp, nc));
+            if accumulate {
+                y = S::add(y, S::load_part(dst, nc));
+            }
+            S::store_part(dst, act_v::<S>(y, act), nc);
         }
     }
 }

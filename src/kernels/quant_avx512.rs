@@ -12,8 +12,7 @@ use std::arch::x86_64::*;
 
 use super::avx512::Avx512;
 use super::quant::{QuantWeights, ROW_BUF};
-use super::quant_avx2::quantize_rows;
-use super::simd::{act_v, Simd};
+use super::quant_avx2::{epilogue, quantize_rows};
 use super::Act;
 
 /// One `R x (16 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `kp`, `wp`
@@ -66,22 +65,10 @@ unsafe fn tile<const R: usize, const NV: usize>(
                 if col0 >= cols {
                     break;
                 }
-                let nc = (cols - col0).min(16);
                 let j = j0 + col0;
-                // `scale` and `bias` hold `np` floats, a multiple of 8: masked loads past it.
-                let s = Avx512::load_part(w.scale.as_ptr().add(j), nc);
-                let b = Avx512::load_part(w.bias.as_ptr().add(j), nc);
-                let mut y = _mm512_fmadd_ps(_mm512_cvtepi32_ps(*acc), s, b);
-                let dst = c.add(r * ldc + j);
-                if accumulate {
-                    y = _mm512_add_ps(y, Avx512::load_part(dst, nc));
-                }
-                let y = act_v::<Avx512>(y, act);
-                if nc == 16 {
-                    _mm512_storeu_ps(dst, y);
-                } else {
-                    Avx512::store_part(dst, y, nc);
-                }
+                let y = _mm512_cvtepi32_ps(*acc);
+                let nc = (cols - col0).min(16);
+                epilogue::<Avx512>(y, w, j, nc, act, c.add(r * ldc + j), accumulate);
             }
         }
     }
