@@ -129,7 +129,7 @@ pub const MAX_REFERENCES: usize = 64;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {
-    /// Kernel set: auto, avx512, avx2 or scalar.
+    /// Kernel set: auto, avx512-vnni, avx512, avx2-vnni, avx2 or scalar.
     pub kernels: KernelChoice,
     /// GEMM backend: faer or kernels.
     pub gemm: GemmChoice,
