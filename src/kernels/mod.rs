@@ -517,17 +517,22 @@ static AVX512_VNNI: Kernels = kernel_table!(
     quant_avx512::gemm_q8
 );
 
-/// Every kernel table this CPU can run, slowest first: the scalar set, then per ISA the set
-/// without and with VNNI (tests and benches that compare the quantised GEMM's bodies).
-pub fn all_available() -> Vec<&'static Kernels> {
+/// Every kernel table of this build, slowest first: the scalar set, then per ISA the set without
+/// and with VNNI.
+fn all_tables() -> Vec<&'static Kernels> {
     let mut v = vec![&SCALAR];
     #[cfg(target_arch = "x86_64")]
-    v.extend(
-        [&AVX2, &AVX2_VNNI, &AVX512, &AVX512_VNNI]
-            .into_iter()
-            .filter(|k| k.isa.is_available() && k.dot.is_available()),
-    );
+    v.extend([&AVX2, &AVX2_VNNI, &AVX512, &AVX512_VNNI]);
     v
+}
+
+/// Every kernel table this CPU can run, slowest first (tests and benches that compare the
+/// quantised GEMM's bodies).
+pub fn all_available() -> Vec<&'static Kernels> {
+    all_tables()
+        .into_iter()
+        .filter(|k| k.isa.is_available() && k.dot.is_available())
+        .collect()
 }
 
 /// The table of `isa` with the fastest int8 dot product this CPU has for it (VNNI where
@@ -552,41 +557,31 @@ pub fn for_isa(isa: Isa) -> Option<&'static Kernels> {
     }
 }
 
-/// Kernel table by name: `scalar`, `avx2`, `avx512`, or `auto` (the fastest available);
-/// case-insensitive, surrounding blanks ignored.
+/// Kernel table by name: `scalar`, `avx2`, `avx2-vnni`, `avx512`, `avx512-vnni`, or `auto` (the
+/// fastest available); case-insensitive, surrounding blanks ignored.
 pub fn select(name: &str) -> Result<&'static Kernels, KernelError> {
     let name = name.trim().to_ascii_lowercase();
-    #[cfg(target_arch = "x86_64")]
-    if let Some(k) = [&AVX2_VNNI, &AVX512_VNNI]
-        .into_iter()
-        .find(|k| k.name == name)
-    {
-        if !k.isa.is_available() {
-            return Err(KernelError::Unavailable { isa: k.isa });
-        }
-        if !k.dot.is_available() {
-            return Err(KernelError::UnavailableDot {
-                name: k.name,
-                dot: k.dot,
-            });
-        }
-        return Ok(k);
+    if name.is_empty() || name == "auto" {
+        let isa = Isa::detect();
+        return fastest(isa).ok_or(KernelError::Unavailable { isa });
     }
-    let isa = match name.as_str() {
-        "auto" | "" => {
-            let isa = Isa::detect();
-            return fastest(isa).ok_or(KernelError::Unavailable { isa });
-        }
-        "scalar" => Isa::Scalar,
-        "avx2" => Isa::Avx2,
-        "avx512" => Isa::Avx512,
-        _ => {
-            return Err(KernelError::UnknownIsa {
-                name: name.to_string(),
-            })
-        }
+    let Some(k) = all_tables().into_iter().find(|k| k.name == name) else {
+        // A set this build has no table for (off x86) is unavailable, not unknown.
+        return Err(match Isa::ALL.into_iter().find(|i| i.name() == name) {
+            Some(isa) => KernelError::Unavailable { isa },
+            None => KernelError::UnknownIsa { name },
+        });
     };
-    for_isa(isa).ok_or(KernelError::Unavailable { isa })
+    if !k.isa.is_available() {
+        Err(KernelError::Unavailable { isa: k.isa })
+    } else if !k.dot.is_available() {
+        Err(KernelError::UnavailableDot {
+            name: k.name,
+            dot: k.dot,
+        })
+    } else {
+        Ok(k)
+    }
 }
 
 /// Name of the environment variable that forces a kernel set.

@@ -39,30 +39,30 @@ const UNROLL: usize = 12;
 pub fn run(which: PeakLoop, iters: usize) -> Option<u32> {
     #[cfg(target_arch = "x86_64")]
     {
-        use super::Int8Dot;
-        match which {
-            // SAFETY: the CPU has the instructions (checked first).
-            PeakLoop::DpbusdAvx if Int8Dot::AvxVnni.is_available() => {
-                return Some(unsafe { dpbusd_avx_loop(iters) })
-            }
-            PeakLoop::Dpbusd512 if Int8Dot::Avx512Vnni.is_available() => {
-                return Some(unsafe { dpbusd_512_loop(iters) })
-            }
-            PeakLoop::DpbusdAvx | PeakLoop::Dpbusd512 => return None,
-            _ => {}
+        use super::{Int8Dot, Isa};
+        let available = match which {
+            PeakLoop::FmaF32 | PeakLoop::MaddU8I8 => Isa::Avx2.is_available(),
+            PeakLoop::DpbusdAvx => Int8Dot::AvxVnni.is_available(),
+            PeakLoop::Dpbusd512 => Int8Dot::Avx512Vnni.is_available(),
+        };
+        if !available {
+            return None;
         }
-        if super::Isa::Avx2.is_available() {
-            // SAFETY: the CPU has avx2 and fma (checked above).
-            return Some(unsafe {
-                match which {
-                    PeakLoop::FmaF32 => fma_loop(iters),
-                    _ => madd_loop(iters),
-                }
-            });
-        }
+        // SAFETY: the CPU has the loop's instructions (checked above).
+        Some(unsafe {
+            match which {
+                PeakLoop::FmaF32 => fma_loop(iters),
+                PeakLoop::MaddU8I8 => madd_loop(iters),
+                PeakLoop::DpbusdAvx => dpbusd_avx_loop(iters),
+                PeakLoop::Dpbusd512 => dpbusd_512_loop(iters),
+            }
+        })
     }
-    let _ = (which, iters);
-    None
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (which, iters);
+        None
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
