@@ -7,8 +7,8 @@
 use std::ops::Range;
 
 use super::{
-    conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, Int8Dot, Isa, KernelError, Kernels,
-    PackedWeights, QuantWeights, Window,
+    conv_out_size, quant::Q8Rows, Act, Conv3x3Weights, DepthwiseWeights, Int8Dot, Isa, KernelError,
+    Kernels, PackedWeights, QuantParams, QuantWeights, Window,
 };
 
 /// Floats needed by `rows` rows of `width` values with stride `ld`.
@@ -167,7 +167,82 @@ impl Kernels {
             return Ok(());
         }
         // SAFETY: lengths and strides checked above.
-        unsafe { (self.gemm_q8)(m, a, lda, w, act, c, ldc, accumulate) };
+        unsafe { (self.gemm_q8)(m, Q8Rows::F32(a, lda), w, act, c, ldc, accumulate) };
+        Ok(())
+    }
+
+    /// [`gemm_q8_f32`](Self::gemm_q8_f32) on rows already quantised with `w.input()` (by
+    /// [`quantize_act_u8`](Self::quantize_act_u8)): `m` rows of `w.k()` codes at stride `lda`,
+    /// each read for [`QuantWeights::row_bytes`] bytes (the bytes past `k` meet zero weights),
+    /// so `a` holds at least `(m - 1) * lda + w.row_bytes()` bytes. The same bits as
+    /// `gemm_q8_f32` on the floats the codes came from.
+    #[allow(clippy::too_many_arguments)]
+    pub fn gemm_q8_u8(
+        &self,
+        m: usize,
+        a: &[u8],
+        lda: usize,
+        w: &QuantWeights,
+        act: Act,
+        c: &mut [f32],
+        ldc: usize,
+        accumulate: bool,
+    ) -> Result<(), KernelError> {
+        if lda < w.k() {
+            return Err(KernelError::StrideTooSmall {
+                what: "gemm_q8 u8 a",
+                ld: lda,
+                width: w.k(),
+            });
+        }
+        // The last row is read for `row_bytes`, the others up to the next row.
+        let needed = need(m, w.row_bytes(), lda);
+        if a.len() < needed {
+            return Err(KernelError::BufferTooSmall {
+                what: "gemm_q8 u8 a",
+                len: a.len(),
+                needed,
+            });
+        }
+        check_buf("gemm_q8 c", c.len(), m, w.n, ldc)?;
+        if m == 0 {
+            return Ok(());
+        }
+        // SAFETY: lengths and strides checked above.
+        unsafe { (self.gemm_q8)(m, Q8Rows::U8(a, lda), w, act, c, ldc, accumulate) };
+        Ok(())
+    }
+
+    /// Activation and input quantisation in one pass: `dst[p * ld_dst + ch] =
+    /// q.quantize(act(src[p * ld_src + ch]))` for `pixels x c` values, the activation as
+    /// [`act_f32`](Self::act_f32) of this set computes it, so the codes equal that activation
+    /// followed by the quantisation inside [`gemm_q8_f32`](Self::gemm_q8_f32). Bytes of `dst`
+    /// past `c` in a row are not written.
+    #[allow(clippy::too_many_arguments)]
+    pub fn quantize_act_u8(
+        &self,
+        src: &[f32],
+        pixels: usize,
+        c: usize,
+        ld_src: usize,
+        act: Act,
+        q: QuantParams,
+        dst: &mut [u8],
+        ld_dst: usize,
+    ) -> Result<(), KernelError> {
+        check_buf("quantize_act src", src.len(), pixels, c, ld_src)?;
+        check_buf("quantize_act dst", dst.len(), pixels, c, ld_dst)?;
+        if !(q.scale.is_finite() && q.scale > 0.0) {
+            return Err(KernelError::BadQuantRange {
+                min: q.scale,
+                max: q.scale,
+            });
+        }
+        if pixels == 0 || c == 0 {
+            return Ok(());
+        }
+        // SAFETY: checked above.
+        unsafe { (self.quantize_act)(src, ld_src, pixels, c, act, q, dst, ld_dst) };
         Ok(())
     }
 

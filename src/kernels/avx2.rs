@@ -1,7 +1,7 @@
 //! AVX2 + FMA kernel set (the target board): 256-bit registers, `maskload`/`maskstore` for
 //! channel tails, GEMM micro-tile 6 rows x 16 columns (12 accumulators).
 
-pub(super) use super::quant_avx2::gemm_q8;
+pub(super) use super::quant_avx2::{gemm_q8, quantize_act_rows};
 use std::arch::x86_64::*;
 
 use super::gemm::{gemm_blocked, gemm_loops, gemm_tile, gemv_n1, tile_rows, use_blocked};

@@ -2,7 +2,7 @@
 //! micro-tile 6 rows x 64 columns (24 accumulators, four weight panels).
 
 /// The quantised GEMM runs the AVX2 body (no VNNI body yet).
-pub(super) use super::quant_avx2::gemm_q8;
+pub(super) use super::quant_avx2::{gemm_q8, quantize_act_rows};
 use std::arch::x86_64::*;
 
 use super::gemm::{

@@ -385,8 +385,10 @@ impl Window {
 // Internal entry-point signatures, identical in scalar.rs, avx2.rs, avx512.rs. Arguments are
 // validated by the `Kernels` methods (api.rs) before the call; the SIMD bodies rely on it.
 type GemmFn = unsafe fn(usize, &[f32], usize, &PackedWeights, Act, &mut [f32], usize);
-/// (m, a, lda, weights, act, c, ldc, accumulate)
-type GemmQ8Fn = unsafe fn(usize, &[f32], usize, &QuantWeights, Act, &mut [f32], usize, bool);
+/// (m, a with its stride, weights, act, c, ldc, accumulate)
+type GemmQ8Fn = unsafe fn(usize, quant::Q8Rows<'_>, &QuantWeights, Act, &mut [f32], usize, bool);
+/// (src, ld_src, pixels, c, act, params, dst, ld_dst): dst = q(act(src))
+type QuantActFn = unsafe fn(&[f32], usize, usize, usize, Act, QuantParams, &mut [u8], usize);
 /// (input, in_row0, h, w, ld_in, weights, window, act, out, ld_out, rows)
 type DepthwiseFn = unsafe fn(
     &[f32],
@@ -442,6 +444,7 @@ pub struct Kernels {
     gemm: GemmFn,
     gemm_acc: GemmFn,
     gemm_q8: GemmQ8Fn,
+    quantize_act: QuantActFn,
     depthwise: DepthwiseFn,
     conv3x3: Conv3x3Fn,
     act: ActFn,
@@ -475,6 +478,7 @@ macro_rules! kernel_table {
             gemm: $m::gemm,
             gemm_acc: $m::gemm_acc,
             gemm_q8: $q8,
+            quantize_act: $m::quantize_act_rows,
             depthwise: $m::depthwise,
             conv3x3: $m::conv3x3,
             act: $m::act,

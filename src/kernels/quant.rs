@@ -18,7 +18,9 @@
 //!   reference gives the same bits.
 //!
 //! The input is quantised inside the GEMM, a block of rows at a time into a buffer on the stack,
-//! so a quantised layer takes and returns the same f32 tensors as the fp32 one.
+//! so a quantised layer takes and returns the same f32 tensors as the fp32 one. Rows quantised
+//! beforehand ([`quantize_act_rows`], fused with an activation) can be passed instead
+//! ([`Q8Rows::U8`], `Kernels::gemm_q8_u8`): the same codes, so the same bits.
 //!
 //! # Layout
 //! `k` is padded to a multiple of 4 and `n` to a multiple of 8 (zero weights). Panel `p` holds
@@ -236,6 +238,14 @@ impl QuantWeights {
         self.wscale[j]
     }
 
+    /// The bytes a quantised GEMM reads from each u8 input row: `k` rounded up to 4 (a
+    /// stride for buffers of quantised rows, [`Kernels::gemm_q8_u8`]).
+    ///
+    /// [`Kernels::gemm_q8_u8`]: super::Kernels::gemm_q8_u8
+    pub fn row_bytes(&self) -> usize {
+        self.kp
+    }
+
     /// Rows of quantised input one block of the GEMM holds (a multiple of 4, 4 to 16).
     pub(super) fn block_rows(&self) -> usize {
         ((ROW_BUF / self.kp) / 4 * 4).clamp(4, 16)
@@ -276,12 +286,45 @@ pub fn supports_act(act: Act) -> bool {
     !matches!(act, Act::Sigmoid)
 }
 
+/// The rows a quantised GEMM multiplies: floats it quantises itself with the weights' input
+/// parameters, or codes already quantised with them ([`quantize_act_rows`]), `m` rows at stride
+/// `lda`. A u8 row is read for `kp` bytes (`k` rounded up to 4): the bytes past `k` meet zero
+/// weights, so whatever they hold adds nothing.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Q8Rows<'a> {
+    /// Float rows (`lda >= k`).
+    F32(&'a [f32], usize),
+    /// Quantised rows (`lda >= k`, `kp` bytes readable from every row's start).
+    U8(&'a [u8], usize),
+}
+
+/// Reference of the fused activation and input quantisation: `dst[p, ch] = q(act(src[p,
+/// ch]))` with `q` as [`QuantParams::quantize`] and the scalar set's activation, so the codes
+/// equal the scalar activation kernel followed by the GEMM's own quantisation.
+pub(super) unsafe fn quantize_act_rows(
+    src: &[f32],
+    ld_src: usize,
+    pixels: usize,
+    c: usize,
+    act: Act,
+    q: QuantParams,
+    dst: &mut [u8],
+    ld_dst: usize,
+) {
+    let (inv, zp) = (1.0 / q.scale, q.zero_point as f32);
+    for p in 0..pixels {
+        let (s, d) = (&src[p * ld_src..p * ld_src + c], &mut dst[p * ld_dst..]);
+        for (d, &x) in d.iter_mut().zip(s) {
+            *d = quantize_one(act.apply(x), inv, zp);
+        }
+    }
+}
+
 /// Reference quantised GEMM: `c[p, j] = act(fma(acc as f32, scale[j], bias[j]) [+ c[p, j]])`
 /// with `acc = sum_kk q(a[p, kk]) * qw[kk, j]` in i32 (see the module docs).
 pub(super) unsafe fn gemm_q8(
     m: usize,
-    a: &[f32],
-    lda: usize,
+    a: Q8Rows<'_>,
     w: &QuantWeights,
     act: Act,
     c: &mut [f32],
@@ -290,10 +333,16 @@ pub(super) unsafe fn gemm_q8(
 ) {
     let mut buf = [0u8; K_MAX];
     for p in 0..m {
-        quantize_rows(&a[p * lda..], lda, 1, w, &mut buf);
+        let row: &[u8] = match a {
+            Q8Rows::F32(a, lda) => {
+                quantize_rows(&a[p * lda..], lda, 1, w, &mut buf);
+                &buf
+            }
+            Q8Rows::U8(a, lda) => &a[p * lda..],
+        };
         for j in 0..w.n {
             let acc: i32 = (0..w.k)
-                .map(|kk| buf[kk] as i32 * w.get(kk, j) as i32)
+                .map(|kk| row[kk] as i32 * w.get(kk, j) as i32)
                 .sum();
             let mut y = (acc as f32).mul_add(w.scale[j], w.bias[j]);
             if accumulate {

@@ -14,7 +14,7 @@
 use std::arch::x86_64::*;
 
 use super::avx2::Avx2;
-use super::quant::{QuantWeights, ROW_BUF};
+use super::quant::{Q8Rows, QuantParams, QuantWeights, ROW_BUF};
 use super::simd::{act_v, Simd};
 use super::Act;
 
@@ -39,14 +39,7 @@ pub(super) unsafe fn quantize_rows(
             let dst = buf.add(r * w.kp);
             let mut kk = 0;
             while kk + 8 <= w.k {
-                let v = _mm256_add_ps(_mm256_mul_ps(_mm256_loadu_ps(src.add(kk)), inv), zp);
-                // max(v, 0) returns 0 for a NaN v (its second operand), as the reference does.
-                let v = _mm256_min_ps(_mm256_max_ps(v, lo), hi);
-                let q = _mm256_cvtps_epi32(v);
-                // 8 i32 in 0..=255 -> 8 bytes.
-                let q16 =
-                    _mm_packs_epi32(_mm256_castsi256_si128(q), _mm256_extracti128_si256(q, 1));
-                let q8 = _mm_packus_epi16(q16, q16);
+                let q8 = quantize8(_mm256_loadu_ps(src.add(kk)), inv, zp, lo, hi);
                 _mm_storel_epi64(dst.add(kk) as *mut __m128i, q8);
                 kk += 8;
             }
@@ -55,6 +48,61 @@ pub(super) unsafe fn quantize_rows(
             }
             for t in w.k..w.kp {
                 *dst.add(t) = 0;
+            }
+        }
+    }
+}
+
+/// The codes of 8 floats in the low 8 bytes (the reference's operation order: multiply, add,
+/// clamp to `[lo, hi] = [0, 255]`, round half to even).
+#[inline(always)]
+unsafe fn quantize8(x: __m256, inv: __m256, zp: __m256, lo: __m256, hi: __m256) -> __m128i {
+    // SAFETY: register-only arithmetic (avx2 callers).
+    unsafe {
+        let v = _mm256_add_ps(_mm256_mul_ps(x, inv), zp);
+        // max(v, 0) returns 0 for a NaN v (its second operand), as the reference does.
+        let v = _mm256_min_ps(_mm256_max_ps(v, lo), hi);
+        let q = _mm256_cvtps_epi32(v);
+        // 8 i32 in 0..=255 -> 8 bytes.
+        let q16 = _mm_packs_epi32(_mm256_castsi256_si128(q), _mm256_extracti128_si256(q, 1));
+        _mm_packus_epi16(q16, q16)
+    }
+}
+
+/// Fused activation and input quantisation (contract of `quant::quantize_act_rows`): per
+/// pixel, 8 channels at a time through the AVX2 activation (`simd::act_v`, the activation
+/// kernel's) and [`quantize8`]; the channels past the last multiple of 8 through a vector
+/// loaded in part, so every channel takes the same operations.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn quantize_act_rows(
+    src: &[f32],
+    ld_src: usize,
+    pixels: usize,
+    c: usize,
+    act: Act,
+    q: QuantParams,
+    dst: &mut [u8],
+    ld_dst: usize,
+) {
+    // SAFETY: api.rs checked `pixels` rows of `c` values at the two strides.
+    unsafe {
+        let inv = _mm256_set1_ps(1.0 / q.scale);
+        let zp = _mm256_set1_ps(q.zero_point as f32);
+        let (lo, hi) = (_mm256_setzero_ps(), _mm256_set1_ps(255.0));
+        let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+        for p in 0..pixels {
+            let (s, d) = (sp.add(p * ld_src), dp.add(p * ld_dst));
+            let mut ch = 0;
+            while ch + 8 <= c {
+                let x = act_v::<Avx2>(_mm256_loadu_ps(s.add(ch)), act);
+                _mm_storel_epi64(d.add(ch) as *mut __m128i, quantize8(x, inv, zp, lo, hi));
+                ch += 8;
+            }
+            if ch < c {
+                let n = c - ch;
+                let x = act_v::<Avx2>(Avx2::load_part(s.add(ch), n), act);
+                let bytes = _mm_cvtsi128_si64(quantize8(x, inv, zp, lo, hi)).to_le_bytes();
+                std::ptr::copy_nonoverlapping(bytes.as_ptr(), d.add(ch), n);
             }
         }
     }
@@ -91,11 +139,12 @@ impl Dot4 for AvxVnni {
     }
 }
 
-/// One `R x (8 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `kp`, `wp`
+/// One `R x (8 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `lda`, `wp`
 /// the tile's first panel (the second is `pstride` bytes on). Writes columns `j0 .. j0 + cols`.
 #[inline(always)]
 unsafe fn tile<D: Dot4, const R: usize, const NV: usize>(
     ab: *const u8,
+    lda: usize,
     kp: usize,
     wp: *const i8,
     pstride: usize,
@@ -117,7 +166,7 @@ unsafe fn tile<D: Dot4, const R: usize, const NV: usize>(
                 *wv = _mm256_loadu_si256(wp.add(v * pstride + g * 32) as *const __m256i);
             }
             for (r, acc) in acc.iter_mut().enumerate() {
-                let q = (ab.add(r * kp + g * 4) as *const i32).read_unaligned();
+                let q = (ab.add(r * lda + g * 4) as *const i32).read_unaligned();
                 let av = _mm256_set1_epi32(q);
                 for v in 0..NV {
                     acc[v] = D::dot(acc[v], av, wv[v]);
@@ -176,8 +225,7 @@ pub(super) unsafe fn epilogue<S: Simd>(
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn gemm_q8(
     m: usize,
-    a: &[f32],
-    lda: usize,
+    a: Q8Rows<'_>,
     w: &QuantWeights,
     act: Act,
     c: &mut [f32],
@@ -185,7 +233,7 @@ pub(super) unsafe fn gemm_q8(
     accumulate: bool,
 ) {
     // SAFETY: the caller's contract, passed on.
-    unsafe { gemm_q8_with::<Madd>(m, a, lda, w, act, c, ldc, accumulate) }
+    unsafe { gemm_q8_with::<Madd>(m, a, w, act, c, ldc, accumulate) }
 }
 
 /// AVX-VNNI quantised GEMM (contract of `quant::gemm_q8`; the kernel table only hands it out
@@ -193,8 +241,7 @@ pub(super) unsafe fn gemm_q8(
 #[target_feature(enable = "avx2,fma,avxvnni")]
 pub(super) unsafe fn gemm_q8_vnni(
     m: usize,
-    a: &[f32],
-    lda: usize,
+    a: Q8Rows<'_>,
     w: &QuantWeights,
     act: Act,
     c: &mut [f32],
@@ -202,14 +249,13 @@ pub(super) unsafe fn gemm_q8_vnni(
     accumulate: bool,
 ) {
     // SAFETY: the caller's contract, passed on.
-    unsafe { gemm_q8_with::<AvxVnni>(m, a, lda, w, act, c, ldc, accumulate) }
+    unsafe { gemm_q8_with::<AvxVnni>(m, a, w, act, c, ldc, accumulate) }
 }
 
 #[inline(always)]
 unsafe fn gemm_q8_with<D: Dot4>(
     m: usize,
-    a: &[f32],
-    lda: usize,
+    a: Q8Rows<'_>,
     w: &QuantWeights,
     act: Act,
     c: &mut [f32],
@@ -220,14 +266,15 @@ unsafe fn gemm_q8_with<D: Dot4>(
     let mb = w.block_rows();
     let kp = w.kp;
     let pstride = kp * QuantWeights::PANEL;
-    let (ap, cp) = (a.as_ptr(), c.as_mut_ptr());
-    // SAFETY: api.rs checked `a` (m rows of k at lda) and `c` (m rows of n at ldc); `mb * kp <=
-    // ROW_BUF`; panels are `np / 8` blocks of `pstride` bytes and tiles stay below `np`.
+    let cp = c.as_mut_ptr();
+    // SAFETY: api.rs checked `a` (m rows of k at lda; u8 rows: kp bytes readable from each)
+    // and `c` (m rows of n at ldc); `mb * kp <= ROW_BUF`; panels are `np / 8` blocks of
+    // `pstride` bytes and tiles stay below `np`.
     unsafe {
         let mut i0 = 0;
         while i0 < m {
             let rows = mb.min(m - i0);
-            quantize_rows(ap.add(i0 * lda), lda, rows, w, buf.as_mut_ptr());
+            let (qa, lda) = block_rows(a, i0, rows, w, &mut buf);
             let mut j0 = 0;
             while j0 < w.n {
                 let cols = (w.n - j0).min(16);
@@ -235,12 +282,12 @@ unsafe fn gemm_q8_with<D: Dot4>(
                 let mut r0 = 0;
                 while r0 < rows {
                     let rr = (rows - r0).min(4);
-                    let ab = buf.as_ptr().add(r0 * kp);
+                    let ab = qa.add(r0 * lda);
                     let cr = cp.add((i0 + r0) * ldc);
                     macro_rules! t {
                         ($r:literal, $nv:literal) => {
                             tile::<D, $r, $nv>(
-                                ab, kp, wp, pstride, w, j0, cols, act, cr, ldc, accumulate,
+                                ab, lda, kp, wp, pstride, w, j0, cols, act, cr, ldc, accumulate,
                             )
                         };
                     }
@@ -259,6 +306,31 @@ unsafe fn gemm_q8_with<D: Dot4>(
                 j0 += cols;
             }
             i0 += rows;
+        }
+    }
+}
+
+/// The quantised rows `i0 .. i0 + rows` of a GEMM's input and their stride: float rows quantised
+/// into `buf` (stride `kp`), u8 rows where they are. Shared by the 256- and 512-bit bodies.
+///
+/// # Safety
+/// `a` holds rows `i0 .. i0 + rows` (api.rs) and `rows * w.kp <= buf.len()`.
+#[inline(always)]
+pub(super) unsafe fn block_rows(
+    a: Q8Rows<'_>,
+    i0: usize,
+    rows: usize,
+    w: &QuantWeights,
+    buf: &mut [u8; ROW_BUF],
+) -> (*const u8, usize) {
+    // SAFETY: the caller's contract.
+    unsafe {
+        match a {
+            Q8Rows::F32(a, lda) => {
+                quantize_rows(a.as_ptr().add(i0 * lda), lda, rows, w, buf.as_mut_ptr());
+                (buf.as_ptr(), w.kp)
+            }
+            Q8Rows::U8(a, lda) => (a.as_ptr().add(i0 * lda), lda),
         }
     }
 }

@@ -11,17 +11,18 @@
 use std::arch::x86_64::*;
 
 use super::avx512::Avx512;
-use super::quant::{QuantWeights, ROW_BUF};
-use super::quant_avx2::{epilogue, quantize_rows};
+use super::quant::{Q8Rows, QuantWeights, ROW_BUF};
+use super::quant_avx2::{block_rows, epilogue};
 use super::Act;
 
-/// One `R x (16 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `kp`, `wp`
+/// One `R x (16 * NV)` tile over all of `kp`: `ab` holds `R` quantised rows at stride `lda`, `wp`
 /// the tile's first 8-column panel (the next ones `pstride` bytes apart, `panels` of them
 /// exist from `wp` on). Writes columns `j0 .. j0 + cols`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile<const R: usize, const NV: usize>(
     ab: *const u8,
+    lda: usize,
     kp: usize,
     wp: *const i8,
     pstride: usize,
@@ -52,7 +53,7 @@ unsafe fn tile<const R: usize, const NV: usize>(
                 };
             }
             for (r, acc) in acc.iter_mut().enumerate() {
-                let q = (ab.add(r * kp + g * 4) as *const i32).read_unaligned();
+                let q = (ab.add(r * lda + g * 4) as *const i32).read_unaligned();
                 let av = _mm512_set1_epi32(q);
                 for v in 0..NV {
                     acc[v] = _mm512_dpbusd_epi32(acc[v], av, wv[v]);
@@ -80,8 +81,7 @@ unsafe fn tile<const R: usize, const NV: usize>(
 #[allow(clippy::too_many_arguments)]
 pub(super) unsafe fn gemm_q8(
     m: usize,
-    a: &[f32],
-    lda: usize,
+    a: Q8Rows<'_>,
     w: &QuantWeights,
     act: Act,
     c: &mut [f32],
@@ -93,14 +93,14 @@ pub(super) unsafe fn gemm_q8(
     let kp = w.kp;
     let pstride = kp * QuantWeights::PANEL;
     let npanels = w.np / QuantWeights::PANEL;
-    let (ap, cp) = (a.as_ptr(), c.as_mut_ptr());
+    let cp = c.as_mut_ptr();
     // SAFETY: api.rs checked `a` (m rows of k at lda) and `c` (m rows of n at ldc); `mb * kp <=
     // ROW_BUF`; a tile at column `j0` reads panels `j0 / 8 ..` up to `npanels`, no further.
     unsafe {
         let mut i0 = 0;
         while i0 < m {
             let rows = mb.min(m - i0);
-            quantize_rows(ap.add(i0 * lda), lda, rows, w, buf.as_mut_ptr());
+            let (qa, lda) = block_rows(a, i0, rows, w, &mut buf);
             let mut j0 = 0;
             while j0 < w.n {
                 let cols = (w.n - j0).min(64);
@@ -110,12 +110,13 @@ pub(super) unsafe fn gemm_q8(
                 let mut r0 = 0;
                 while r0 < rows {
                     let rr = (rows - r0).min(4);
-                    let ab = buf.as_ptr().add(r0 * kp);
+                    let ab = qa.add(r0 * lda);
                     let cr = cp.add((i0 + r0) * ldc);
                     macro_rules! t {
                         ($r:literal, $nv:literal) => {
                             tile::<$r, $nv>(
-                                ab, kp, wp, pstride, panels, w, j0, cols, act, cr, ldc, accumulate,
+                                ab, lda, kp, wp, pstride, panels, w, j0, cols, act, cr, ldc,
+                                accumulate,
                             )
                         };
                     }

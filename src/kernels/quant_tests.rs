@@ -273,3 +273,114 @@ proptest! {
         }
     }
 }
+
+/// Short or narrow u8 inputs are errors, and a last row needs its `row_bytes`.
+#[test]
+fn u8_input_bounds_are_checked() {
+    let q = QuantParams::from_range(0.0, 1.0).unwrap();
+    let w = QuantWeights::from_kn(&[1.0; 18], 6, 3, None, q).unwrap();
+    assert_eq!(w.row_bytes(), 8);
+    let mut c = [0.0; 6];
+    for set in all_available() {
+        // Two rows at stride 6: the last one is read for 8 bytes.
+        assert!(set
+            .gemm_q8_u8(2, &[0; 13], 6, &w, Act::None, &mut c, 3, false)
+            .is_err());
+        assert!(set
+            .gemm_q8_u8(2, &[0; 14], 6, &w, Act::None, &mut c, 3, false)
+            .is_ok());
+        assert!(set
+            .gemm_q8_u8(2, &[0; 14], 5, &w, Act::None, &mut c, 3, false)
+            .is_err());
+        let mut d = [0u8; 4];
+        assert!(set
+            .quantize_act_u8(&[0.0; 5], 1, 5, 5, Act::None, q, &mut d, 5)
+            .is_err());
+        let bad = QuantParams {
+            scale: f32::NAN,
+            zero_point: 0,
+        };
+        assert!(set
+            .quantize_act_u8(&[0.0; 4], 1, 4, 4, Act::None, bad, &mut d, 4)
+            .is_err());
+    }
+}
+
+proptest! {
+    #![proptest_config(config(120))]
+
+    /// The fused activation + quantisation of every set gives the codes of that set's own
+    /// activation kernel followed by the quantisation (the scalar reference's `quantize`), NaN
+    /// and infinities included, at strides past the widths; `dst` bytes past `c` untouched.
+    #[test]
+    fn quantize_act_equals_act_then_quantize(
+        pixels in 1usize..20,
+        c in 1usize..70,
+        pad_s in 0usize..4,
+        pad_d in 0usize..6,
+        act_i in 0usize..5,
+        signed in any::<bool>(),
+        seed in 0u64..1000,
+    ) {
+        let (ld_s, ld_d) = (c + pad_s, c + pad_d);
+        let mut src: Vec<f32> = data(seed, pixels * ld_s).iter().map(|v| v * 4.0).collect();
+        src[0] = f32::NAN;
+        if src.len() > 3 {
+            src[3] = f32::INFINITY;
+        }
+        let p = QuantParams::from_range(if signed { -2.0 } else { 0.0 }, 3.0).unwrap();
+        let act = QACTS[act_i];
+        for set in all_available() {
+            let mut acted = vec![0.0; pixels * ld_s];
+            set.act_f32(&src, ld_s, &mut acted, ld_s, pixels, c, act).unwrap();
+            let mut got = vec![7u8; pixels * ld_d];
+            set.quantize_act_u8(&src, pixels, c, ld_s, act, p, &mut got, ld_d).unwrap();
+            for px in 0..pixels {
+                for ch in 0..ld_d {
+                    let g = got[px * ld_d + ch];
+                    let want = if ch < c { p.quantize(acted[px * ld_s + ch]) } else { 7 };
+                    prop_assert_eq!(g, want, "{} pixel {} ch {}", set.name(), px, ch);
+                }
+            }
+        }
+    }
+
+    /// The GEMM on quantised rows (`gemm_q8_u8`, at strides below, at and past `row_bytes`)
+    /// gives the bits of the GEMM that quantises the same floats itself, in every set.
+    #[test]
+    fn u8_rows_equal_float_rows(
+        m in 1usize..30,
+        k in 1usize..200,
+        n in 1usize..90,
+        pad in 0usize..9,
+        acc in any::<bool>(),
+        act_i in 0usize..5,
+        seed in 0u64..1000,
+    ) {
+        let (w, b, a) = case(seed, m, k, n, k);
+        let p = QuantParams::from_range(-2.5, 2.5).unwrap();
+        let q = QuantWeights::from_kn(&w, k, n, Some(&b), p).unwrap();
+        let act = QACTS[act_i];
+        // Stride k + pad (below row_bytes when pad < kp - k); the buffer ends at row_bytes.
+        let lda = k + pad;
+        let mut codes = vec![0u8; (m - 1) * lda + q.row_bytes()];
+        for r in 0..m {
+            for kk in 0..k {
+                codes[r * lda + kk] = p.quantize(a[r * k + kk]);
+            }
+        }
+        // Bytes past k are read but meet zero weights: fill the gaps with junk.
+        for r in 0..m {
+            let end = if r + 1 == m { q.row_bytes() } else { lda };
+            for t in k..end {
+                codes[r * lda + t] = 201;
+            }
+        }
+        for set in all_available() {
+            let want = run(set, m, &a, k, &q, act, n, acc);
+            let mut got: Vec<f32> = data(99, m * n);
+            set.gemm_q8_u8(m, &codes, lda, &q, act, &mut got, n, acc).unwrap();
+            prop_assert!(got == want, "{}: m {} k {} n {} lda {}", set.name(), m, k, n, lda);
+        }
+    }
+}

@@ -5,7 +5,7 @@
 //! these functions are safe (declared `unsafe fn` only to share the table's pointer types).
 //! `#[inline]` pieces (`bilinear_index`, the im2col row builder) are reused by the SIMD bodies.
 
-pub(super) use super::quant::gemm_q8;
+pub(super) use super::quant::{gemm_q8, quantize_act_rows};
 use std::ops::Range;
 
 use super::{conv_out_size, Act, Conv3x3Weights, DepthwiseWeights, PackedWeights, Window};

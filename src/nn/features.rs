@@ -44,9 +44,15 @@ pub struct Features {
     shapes: Vec<Shape>,
     expanded: Vec<f32>,
     depthwise: Vec<f32>,
+    /// The depthwise output as the codes of a quantised project 1x1's input (rows of the
+    /// project's `row_bytes`), when that layer runs in int8.
+    codes: Vec<u8>,
     scratch: Vec<f32>,
     /// Tensor size from which blocks run in row strips ([`FUSE_MIN_BYTES`]; tests vary it).
     fuse_min_bytes: usize,
+    /// Whether a quantised project 1x1 takes the depthwise output as codes (true; tests turn it
+    /// off to compare with the float hand-over).
+    u8_handoff: bool,
 }
 
 impl Features {
@@ -54,7 +60,7 @@ impl Features {
     pub fn new(desc: BackboneDesc, input_size: usize) -> Self {
         let (mut h, mut w) = (input_size, input_size);
         let mut shapes = Vec::with_capacity(desc.units.len());
-        let (mut exp_len, mut dw_len, mut scratch_len) = (0, 0, 0);
+        let (mut exp_len, mut dw_len, mut codes_len, mut scratch_len) = (0, 0, 0, 0);
         for u in &desc.units {
             match u {
                 Unit::Conv(conv) => {
@@ -67,6 +73,8 @@ impl Features {
                     exp_len = exp_len.max(h * w * hidden);
                     let g = b.dw.geom(h, w);
                     dw_len = dw_len.max(g.oh * g.ow * hidden);
+                    // Rows of `hidden` codes padded to the GEMM's 4-byte groups.
+                    codes_len = codes_len.max(g.oh * g.ow * hidden.div_ceil(4) * 4);
                     if let Some(se) = &b.se {
                         scratch_len = scratch_len.max(se.scratch_len());
                     }
@@ -83,8 +91,10 @@ impl Features {
             shapes,
             expanded: vec![0.0; exp_len],
             depthwise: vec![0.0; dw_len],
+            codes: vec![0; codes_len],
             scratch: vec![0.0; scratch_len],
             fuse_min_bytes: FUSE_MIN_BYTES,
+            u8_handoff: true,
         }
     }
 
@@ -106,15 +116,21 @@ impl Features {
                 }
                 Unit::Block(b) => run_block(
                     ctx,
-                    self.fuse_min_bytes,
+                    Plan {
+                        fuse_min_bytes: self.fuse_min_bytes,
+                        u8_handoff: self.u8_handoff,
+                    },
                     i * 5,
                     b,
                     x,
                     xs,
                     out,
-                    &mut self.expanded,
-                    &mut self.depthwise,
-                    &mut self.scratch,
+                    Bufs {
+                        expanded: &mut self.expanded,
+                        depthwise: &mut self.depthwise,
+                        codes: &mut self.codes,
+                        scratch: &mut self.scratch,
+                    },
                 )?,
             }
         }
@@ -143,6 +159,21 @@ const FUSE_MIN_BYTES: usize = 2 << 20;
 /// depthwise conv reads it).
 const BAND_BYTES: usize = 256 * 1024;
 
+/// How blocks run (see [`Features`]'s fields).
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    fuse_min_bytes: usize,
+    u8_handoff: bool,
+}
+
+/// The buffers a block works in.
+struct Bufs<'a> {
+    expanded: &'a mut [f32],
+    depthwise: &'a mut [f32],
+    codes: &'a mut [u8],
+    scratch: &'a mut [f32],
+}
+
 /// Expand 1x1 and depthwise of block `b` in strips of output rows: the expanded rows a strip
 /// reads are computed into a band at the start of `expanded` (rows shared with the next strip
 /// are moved to its front, not recomputed), then the depthwise conv reads the band while it is
@@ -156,11 +187,16 @@ fn expand_depthwise_in_strips(
     conv: &super::layers::Conv2d,
     x: &[f32],
     xs: Shape,
-    band: &mut [f32],
-    out: &mut [f32],
+    bufs: Bufs<'_>,
     mut project: Option<&mut [f32]>,
-    scratch: &mut [f32],
+    u8_handoff: bool,
 ) -> Result<(usize, usize), NnError> {
+    let Bufs {
+        expanded: band,
+        depthwise: out,
+        codes,
+        scratch,
+    } = bufs;
     let hidden = b.dw.cout;
     let g = b.dw.geom(xs.h, xs.w);
     let (ks, s, win) = (b.dw.k, b.dw.stride, g.window());
@@ -196,7 +232,8 @@ fn expand_depthwise_in_strips(
             o0..o1,
         )?;
         if let Some(pout) = project.as_deref_mut() {
-            project_rows(ctx, b, out, pout, o0..o1, g.ow, scratch)?;
+            let codes = u8_handoff.then_some(&mut *codes);
+            project_rows(ctx, b, out, pout, o0..o1, g.ow, scratch, codes)?;
         }
         o0 = o1;
     }
@@ -205,7 +242,10 @@ fn expand_depthwise_in_strips(
 
 /// Post-depthwise activation and project 1x1 of output rows `rows` (`ow` pixels each) of a
 /// block without SE: `dw` holds the whole depthwise output (only `rows` are touched), `out`
-/// the whole block output. Row by row the same arithmetic as the whole-tensor passes.
+/// the whole block output. Row by row the same arithmetic as the whole-tensor passes. With
+/// `codes` and a quantised project layer the activation is fused into the quantisation of its
+/// input ([`project_codes`]).
+#[allow(clippy::too_many_arguments)]
 fn project_rows(
     ctx: &Ctx,
     b: &InvertedResidual,
@@ -214,15 +254,70 @@ fn project_rows(
     rows: std::ops::Range<usize>,
     ow: usize,
     scratch: &mut [f32],
+    codes: Option<&mut [u8]>,
 ) -> Result<(), NnError> {
     let (hidden, cout) = (b.dw.cout, b.project.cout);
     let npix = rows.len() * ow;
     let d = &mut dw[rows.start * ow * hidden..rows.end * ow * hidden];
-    ops::act_inplace(d, npix, hidden, hidden, b.post_se_act);
     let o = &mut out[rows.start * ow * cout..];
+    if let Some(codes) = codes.filter(|_| b.project.u8_input().is_some()) {
+        return project_codes(ctx, b, d, npix, b.post_se_act, codes, o);
+    }
+    ops::act_inplace(d, npix, hidden, hidden, b.post_se_act);
     b.project
         .forward(ctx, d, rows.len(), ow, hidden, o, cout, scratch)?;
     Ok(())
+}
+
+/// The int8 hand-over from the depthwise conv to a quantised project 1x1: `act` and the
+/// project's input quantisation in one pass over `npix x hidden` floats (`Kernels::
+/// quantize_act_u8`, the same codes as the activation followed by the GEMM's own
+/// quantisation), into rows of the GEMM's `row_bytes` at the start of `codes`, then the GEMM
+/// on the codes. The project's input is read once as floats and once as bytes, instead of
+/// twice as floats and once more by the activation.
+fn project_codes(
+    ctx: &Ctx,
+    b: &InvertedResidual,
+    d: &[f32],
+    npix: usize,
+    act: super::layers::Act,
+    codes: &mut [u8],
+    out: &mut [f32],
+) -> Result<(), NnError> {
+    let (hidden, cout) = (b.dw.cout, b.project.cout);
+    let Some((q, ld)) = b.project.u8_input() else {
+        return Err(NnError::Kernel {
+            layer: "int8 hand-over",
+            source: crate::kernels::KernelError::ShapeMismatch {
+                what: "project layer without int8 input",
+                got: 0,
+                expected: 1,
+            },
+        });
+    };
+    let n = (npix * ld).min(codes.len());
+    let codes = &mut codes[..n];
+    let act = ops::kernel_act(act);
+    // Split over threads as the GEMM is (the pass is memory-bound: weigh it like the
+    // depthwise conv).
+    let macs = npix * hidden * 8;
+    let err = std::sync::Mutex::new(None);
+    ops::par_rows(ctx, npix, ld, macs, codes, |rows, c: &mut [u8]| {
+        let src = &d[rows.start * hidden..rows.end * hidden];
+        if let Err(e) = ctx
+            .kernels
+            .quantize_act_u8(src, rows.len(), hidden, hidden, act, q, c, ld)
+        {
+            *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+        }
+    });
+    if let Some(source) = err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(NnError::Kernel {
+            layer: "int8 hand-over",
+            source,
+        });
+    }
+    b.project.forward_u8(ctx, codes, npix, ld, out, cout)
 }
 
 /// Depthwise (no expand) and [`project_rows`] of a block without SE in strips of output rows
@@ -236,6 +331,7 @@ fn depthwise_project_in_strips(
     dw: &mut [f32],
     out: &mut [f32],
     scratch: &mut [f32],
+    mut codes: Option<&mut [u8]>,
 ) -> Result<(usize, usize), NnError> {
     let hidden = b.dw.cout;
     let g = b.dw.geom(xs.h, xs.w);
@@ -245,7 +341,7 @@ fn depthwise_project_in_strips(
         let o1 = (o0 + strip).min(g.oh);
         let d = &mut dw[o0 * g.ow * hidden..];
         b.dw.forward_depthwise_band(ctx, x, 0, xs.h, xs.w, xs.c, d, hidden, o0..o1)?;
-        project_rows(ctx, b, dw, out, o0..o1, g.ow, scratch)?;
+        project_rows(ctx, b, dw, out, o0..o1, g.ow, scratch, codes.as_deref_mut())?;
         o0 = o1;
     }
     Ok((g.oh, g.ow))
@@ -254,19 +350,18 @@ fn depthwise_project_in_strips(
 #[allow(clippy::too_many_arguments)]
 fn run_block(
     ctx: &Ctx,
-    fuse_min_bytes: usize,
+    plan: Plan,
     slot: usize,
     b: &InvertedResidual,
     x: &[f32],
     xs: Shape,
     out: &mut [f32],
-    expanded: &mut [f32],
-    depthwise: &mut [f32],
-    scratch: &mut [f32],
+    bufs: Bufs<'_>,
 ) -> Result<(), NnError> {
     let hidden = b.dw.cout;
     let g = b.dw.geom(xs.h, xs.w);
     let band = b.dw.supports_depthwise_band();
+    let fuse_min_bytes = plan.fuse_min_bytes;
     let strip_expand = matches!(&b.expand, Some(conv)
         if band && xs.npix() * hidden * 4 >= fuse_min_bytes && xs.c == conv.cin);
     // Blocks without SE whose depthwise output is over L2 project each strip while hot.
@@ -278,42 +373,109 @@ fn run_block(
             // Profiled as one step (slot + 1): the passes interleave.
             let project = if fuse_project { Some(&mut *out) } else { None };
             let r = expand_depthwise_in_strips(
-                ctx, b, conv, x, xs, expanded, depthwise, project, scratch,
+                ctx,
+                b,
+                conv,
+                x,
+                xs,
+                Bufs {
+                    expanded: &mut *bufs.expanded,
+                    depthwise: &mut *bufs.depthwise,
+                    codes: &mut *bufs.codes,
+                    scratch: &mut *bufs.scratch,
+                },
+                project,
+                plan.u8_handoff,
             );
             drop(t);
             r?
         }
         Some(conv) => {
-            conv.forward(ctx, x, xs.h, xs.w, xs.c, expanded, hidden, scratch)?;
+            conv.forward(
+                ctx,
+                x,
+                xs.h,
+                xs.w,
+                xs.c,
+                bufs.expanded,
+                hidden,
+                bufs.scratch,
+            )?;
             drop(t);
             let _t = profile::span(slot + 2);
             b.dw.forward(
-                ctx, expanded, xs.h, xs.w, hidden, depthwise, hidden, scratch,
+                ctx,
+                bufs.expanded,
+                xs.h,
+                xs.w,
+                hidden,
+                bufs.depthwise,
+                hidden,
+                bufs.scratch,
             )?
         }
         None if strip_dw => {
             drop(t);
             // Profiled as the depthwise step (slot + 2): it includes the projection.
             let _t = profile::span(slot + 2);
-            depthwise_project_in_strips(ctx, b, x, xs, depthwise, out, scratch)?
+            let codes = plan.u8_handoff.then_some(&mut *bufs.codes);
+            depthwise_project_in_strips(ctx, b, x, xs, bufs.depthwise, out, bufs.scratch, codes)?
         }
         None => {
             drop(t);
             let _t = profile::span(slot + 2);
-            b.dw.forward(ctx, x, xs.h, xs.w, hidden, depthwise, hidden, scratch)?
+            b.dw.forward(
+                ctx,
+                x,
+                xs.h,
+                xs.w,
+                hidden,
+                bufs.depthwise,
+                hidden,
+                bufs.scratch,
+            )?
         }
     };
     let npix = oh * ow;
     if !(fuse_project && strip_expand || strip_dw) {
+        let depthwise = &mut *bufs.depthwise;
+        // A quantised project takes the depthwise output as codes, the activation fused into
+        // their quantisation (after SE: SE applies it, the quantisation none).
+        let codes = plan.u8_handoff && b.project.u8_input().is_some();
         let t = profile::span(slot + 3);
         match &b.se {
-            Some(se) => se.forward(ctx, depthwise, npix, hidden, scratch, b.post_se_act)?,
+            Some(se) => se.forward(ctx, depthwise, npix, hidden, bufs.scratch, b.post_se_act)?,
+            None if codes => {}
             None => ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act),
         }
         drop(t);
         let _t = profile::span(slot + 4);
-        b.project
-            .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
+        if codes {
+            let act = match &b.se {
+                Some(_) => super::layers::Act::Identity,
+                None => b.post_se_act,
+            };
+            project_codes(
+                ctx,
+                b,
+                &depthwise[..npix * hidden],
+                npix,
+                act,
+                bufs.codes,
+                out,
+            )?;
+        } else {
+            b.project.forward(
+                ctx,
+                depthwise,
+                oh,
+                ow,
+                hidden,
+                out,
+                b.project.cout,
+                bufs.scratch,
+            )?;
+        }
     }
     if b.residual {
         let c = b.project.cout;
@@ -384,6 +546,71 @@ mod tests {
                     err <= 1e-5 * scale,
                     "{kind:?} feature {i}: {err} (scale {scale})"
                 );
+            }
+        }
+    }
+
+    /// Int8: a quantised project 1x1 that takes the depthwise output as codes (fused
+    /// activation + quantisation) gives the bits of the float hand-over (activation pass, then
+    /// the GEMM quantising its float input), in whole-tensor passes and in strips, for every
+    /// backbone and every kernel set.
+    #[test]
+    fn u8_handoff_equals_float_handoff() {
+        for kind in [
+            BackboneKind::MobileNetV2,
+            BackboneKind::MobileNetV3Large,
+            BackboneKind::EfficientNetLite0,
+        ] {
+            let mut rng = Rng::new(5);
+            let mut tensors = BTreeMap::new();
+            for (name, shape) in expected_backbone_tensors(kind, "") {
+                let n = shape.iter().product();
+                // Signed convolution weights (so activations clip on both sides), positive BN.
+                let lo = if shape.len() == 4 { -0.5 } else { 0.05 };
+                let data = (0..n).map(|_| rng.range_f32(lo, 0.6)).collect();
+                tensors.insert(name, RawTensor { shape, data });
+            }
+            let meta = ModelMeta {
+                kind: FileKind::Backbone,
+                backbone: kind,
+                input_size: 64,
+                ..ModelMeta::default()
+            };
+            let mut ws = WeightStore::from_tensors(tensors, meta, Path::new("<random>"));
+            let mut desc = BackboneDesc::load(&mut ws, kind, "");
+            let x: Vec<f32> = (0..64 * 64 * 3).map(|_| rng.f32()).collect();
+            // Quantise every layer int8 runs over one fixed range (no calibration: its table is
+            // process-wide and other tests record into it).
+            let mut n_project = 0;
+            for conv in desc.convs_mut() {
+                if conv.quantize(-4.0, 8.0).expect("quantize") {
+                    n_project += usize::from(conv.u8_input().is_some());
+                }
+            }
+            assert!(n_project > 10, "{kind:?}: {n_project} quantised 1x1s");
+            for kernels in crate::kernels::all_available() {
+                let ctx = Ctx {
+                    kernels,
+                    ..Ctx::scalar()
+                };
+                let run = |fuse_min_bytes, u8_handoff| {
+                    let mut f = Features::new(desc.clone(), 64);
+                    f.fuse_min_bytes = fuse_min_bytes;
+                    f.u8_handoff = u8_handoff;
+                    f.forward(&ctx, &x).expect("forward");
+                    (0..4).map(|i| f.feature(i).0.to_vec()).collect::<Vec<_>>()
+                };
+                for fuse in [usize::MAX, 0] {
+                    let (float, codes) = (run(fuse, false), run(fuse, true));
+                    for (i, (a, b)) in float.iter().zip(&codes).enumerate() {
+                        let same = a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits());
+                        assert!(
+                            same,
+                            "{kind:?} {} fuse {fuse}: feature {i} differs",
+                            kernels.name()
+                        );
+                    }
+                }
             }
         }
     }

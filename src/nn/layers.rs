@@ -215,6 +215,67 @@ impl Conv2d {
         self.quant.is_some()
     }
 
+    /// The quantisation of this layer's input and the bytes per input row its GEMM reads
+    /// ([`QuantWeights::row_bytes`]), for a quantised 1x1 convolution (whose input can then be
+    /// handed over as codes, [`forward_u8`](Self::forward_u8)); `None` otherwise.
+    pub fn u8_input(&self) -> Option<(QuantParams, usize)> {
+        match (&self.quant, self.kind) {
+            (Some(q), ConvKind::Pointwise) => Some((q.input(), q.row_bytes())),
+            _ => None,
+        }
+    }
+
+    /// A quantised 1x1 convolution on input rows already quantised with its input parameters
+    /// ([`u8_input`](Self::u8_input), e.g. by `Kernels::quantize_act_u8`): `npix` rows of
+    /// `cin` codes at stride `ld_in` (each read for `row_bytes`). The same bits as
+    /// [`forward`](Self::forward) on the floats the codes came from. Split over threads like
+    /// `forward`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_u8(
+        &self,
+        ctx: &Ctx,
+        input: &[u8],
+        npix: usize,
+        ld_in: usize,
+        out: &mut [f32],
+        ld_out: usize,
+    ) -> Result<(), NnError> {
+        let q = match (&self.quant, self.kind) {
+            (Some(q), ConvKind::Pointwise) => q,
+            _ => {
+                return Err(kerr("int8 gemm (u8 input)")(
+                    crate::kernels::KernelError::ShapeMismatch {
+                        what: "u8 input to a layer that is not a quantised 1x1 convolution",
+                        got: 0,
+                        expected: 1,
+                    },
+                ))
+            }
+        };
+        let err = std::sync::Mutex::new(None);
+        let act = kernel_act(self.act);
+        ops::par_rows(
+            ctx,
+            npix,
+            ld_out,
+            npix * self.cin * self.cout,
+            out,
+            |rows, out| {
+                let a = &input[(rows.start * ld_in).min(input.len())..];
+                if let Err(e) =
+                    ctx.kernels
+                        .gemm_q8_u8(rows.len(), a, ld_in, q, act, out, ld_out, false)
+                {
+                    *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                }
+            },
+        );
+        match err.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            Some(e) => Err(kerr("int8 gemm (u8 input)")(e)),
+            None => Ok(()),
+        }
+    }
+
     /// Build from a folded PyTorch-layout weight `[cout, cin/groups, k, k]` and bias.
     #[allow(clippy::too_many_arguments)]
     pub fn from_torch(

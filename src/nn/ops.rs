@@ -38,21 +38,21 @@ pub const PAR_MIN_MACS: usize = 4 << 20;
 pub const POOL_MIN_MACS: usize = 2 << 20;
 
 /// Run `f(rows, out_chunk)` over `rows` split into up to `threads` contiguous ranges, each with
-/// the slice of `out` that starts at row `r0` (`row_stride` floats per row); the calling thread
+/// the slice of `out` that starts at row `r0` (`row_stride` elements per row); the calling thread
 /// takes the first range. With one thread, or `work_macs` under `ctx.par_min_macs`, runs inline.
 ///
 /// Inside [`kernels::pool::ThreadPool::install`] (the engine's forwards) the ranges run on the
 /// installed pool, at most its size, and nothing is allocated; outside it (a `Ctx` built by
 /// hand with `threads > 1`) scoped threads are started, which allocates.
-pub fn par_rows<F>(
+pub fn par_rows<T: Send, F>(
     ctx: &Ctx,
     rows: usize,
     row_stride: usize,
     work_macs: usize,
-    out: &mut [f32],
+    out: &mut [T],
     f: F,
 ) where
-    F: Fn(std::ops::Range<usize>, &mut [f32]) + Sync,
+    F: Fn(std::ops::Range<usize>, &mut [T]) + Sync,
 {
     par_rows_indexed(
         ctx,
@@ -66,20 +66,20 @@ pub fn par_rows<F>(
 }
 
 /// One task's rows and output slice, taken by the task that runs it.
-type RowChunk<'a> = std::sync::Mutex<Option<(std::ops::Range<usize>, &'a mut [f32])>>;
+type RowChunk<'a, T> = std::sync::Mutex<Option<(std::ops::Range<usize>, &'a mut [T])>>;
 
 /// [`par_rows`] with the task index (`0..tasks`, `tasks <= max_tasks`) passed first, e.g. to
 /// pick a per-task scratch buffer.
-pub fn par_rows_indexed<F>(
+pub fn par_rows_indexed<T: Send, F>(
     ctx: &Ctx,
     rows: usize,
     row_stride: usize,
     work_macs: usize,
     max_tasks: usize,
-    out: &mut [f32],
+    out: &mut [T],
     f: F,
 ) where
-    F: Fn(usize, std::ops::Range<usize>, &mut [f32]) + Sync,
+    F: Fn(usize, std::ops::Range<usize>, &mut [T]) + Sync,
 {
     use crate::kernels::pool;
     use std::sync::Mutex;
@@ -95,7 +95,7 @@ pub fn par_rows_indexed<F>(
         return;
     }
     let per = rows.div_ceil(t);
-    let chunks: [RowChunk<'_>; pool::MAX_TASKS] = std::array::from_fn(|_| Mutex::new(None));
+    let chunks: [RowChunk<'_, T>; pool::MAX_TASKS] = std::array::from_fn(|_| Mutex::new(None));
     let mut rest = out;
     let (mut r0, mut n) = (0, 0);
     while r0 < rows {
