@@ -499,6 +499,27 @@ mod tests {
     use crate::nn::weights::{BackboneKind, FileKind, ModelMeta, RawTensor, WeightStore};
     use crate::util::rng::Rng;
 
+    /// A backbone of `kind` on random weights for a 64 px input: convolution weights in
+    /// `[conv_lo, 0.6)`, every other tensor (BatchNorm, biases) in `[0.05, 0.6)`.
+    fn random_backbone(kind: BackboneKind, seed: u64, conv_lo: f32) -> (BackboneDesc, Rng) {
+        let mut rng = Rng::new(seed);
+        let mut tensors = BTreeMap::new();
+        for (name, shape) in expected_backbone_tensors(kind, "") {
+            let n = shape.iter().product();
+            let lo = if shape.len() == 4 { conv_lo } else { 0.05 };
+            let data = (0..n).map(|_| rng.range_f32(lo, 0.6)).collect();
+            tensors.insert(name, RawTensor { shape, data });
+        }
+        let meta = ModelMeta {
+            kind: FileKind::Backbone,
+            backbone: kind,
+            input_size: 64,
+            ..ModelMeta::default()
+        };
+        let mut ws = WeightStore::from_tensors(tensors, meta, Path::new("<random>"));
+        (BackboneDesc::load(&mut ws, kind, ""), rng)
+    }
+
     /// Every block in row strips (expand + depthwise, depthwise + project, both) gives the
     /// features of the whole-tensor passes.
     #[test]
@@ -508,21 +529,7 @@ mod tests {
             BackboneKind::MobileNetV3Large,
             BackboneKind::EfficientNetLite0,
         ] {
-            let mut rng = Rng::new(11);
-            let mut tensors = BTreeMap::new();
-            for (name, shape) in expected_backbone_tensors(kind, "") {
-                let n = shape.iter().product();
-                let data = (0..n).map(|_| rng.range_f32(0.05, 0.6)).collect();
-                tensors.insert(name, RawTensor { shape, data });
-            }
-            let meta = ModelMeta {
-                kind: FileKind::Backbone,
-                backbone: kind,
-                input_size: 64,
-                ..ModelMeta::default()
-            };
-            let mut ws = WeightStore::from_tensors(tensors, meta, Path::new("<random>"));
-            let desc = BackboneDesc::load(&mut ws, kind, "");
+            let (desc, mut rng) = random_backbone(kind, 11, 0.05);
             let x: Vec<f32> = (0..64 * 64 * 3).map(|_| rng.f32()).collect();
             let ctx = Ctx {
                 kernels: crate::kernels::best(),
@@ -561,23 +568,8 @@ mod tests {
             BackboneKind::MobileNetV3Large,
             BackboneKind::EfficientNetLite0,
         ] {
-            let mut rng = Rng::new(5);
-            let mut tensors = BTreeMap::new();
-            for (name, shape) in expected_backbone_tensors(kind, "") {
-                let n = shape.iter().product();
-                // Signed convolution weights (so activations clip on both sides), positive BN.
-                let lo = if shape.len() == 4 { -0.5 } else { 0.05 };
-                let data = (0..n).map(|_| rng.range_f32(lo, 0.6)).collect();
-                tensors.insert(name, RawTensor { shape, data });
-            }
-            let meta = ModelMeta {
-                kind: FileKind::Backbone,
-                backbone: kind,
-                input_size: 64,
-                ..ModelMeta::default()
-            };
-            let mut ws = WeightStore::from_tensors(tensors, meta, Path::new("<random>"));
-            let mut desc = BackboneDesc::load(&mut ws, kind, "");
+            // Signed convolution weights (so activations clip on both sides), positive BN.
+            let (mut desc, mut rng) = random_backbone(kind, 5, -0.5);
             let x: Vec<f32> = (0..64 * 64 * 3).map(|_| rng.f32()).collect();
             // Quantise every layer int8 runs over one fixed range (no calibration: its table is
             // process-wide and other tests record into it).
