@@ -162,12 +162,27 @@ impl Kernels {
         accumulate: bool,
     ) -> Result<(), KernelError> {
         check_buf("gemm_q8 a", a.len(), m, w.k, lda)?;
+        self.gemm_q8_rows(m, Q8Rows::F32(a, lda), w, act, c, ldc, accumulate)
+    }
+
+    /// The quantised GEMM on input rows the caller has checked: checks `c`, then dispatches.
+    #[allow(clippy::too_many_arguments)]
+    fn gemm_q8_rows(
+        &self,
+        m: usize,
+        a: Q8Rows<'_>,
+        w: &QuantWeights,
+        act: Act,
+        c: &mut [f32],
+        ldc: usize,
+        accumulate: bool,
+    ) -> Result<(), KernelError> {
         check_buf("gemm_q8 c", c.len(), m, w.n, ldc)?;
         if m == 0 {
             return Ok(());
         }
-        // SAFETY: lengths and strides checked above.
-        unsafe { (self.gemm_q8)(m, Q8Rows::F32(a, lda), w, act, c, ldc, accumulate) };
+        // SAFETY: `a` checked by the callers, `c` above.
+        unsafe { (self.gemm_q8)(m, a, w, act, c, ldc, accumulate) };
         Ok(())
     }
 
@@ -204,13 +219,7 @@ impl Kernels {
                 needed,
             });
         }
-        check_buf("gemm_q8 c", c.len(), m, w.n, ldc)?;
-        if m == 0 {
-            return Ok(());
-        }
-        // SAFETY: lengths and strides checked above.
-        unsafe { (self.gemm_q8)(m, Q8Rows::U8(a, lda), w, act, c, ldc, accumulate) };
-        Ok(())
+        self.gemm_q8_rows(m, Q8Rows::U8(a, lda), w, act, c, ldc, accumulate)
     }
 
     /// Activation and input quantisation in one pass: `dst[p * ld_dst + ch] =

@@ -116,21 +116,16 @@ impl Features {
                 }
                 Unit::Block(b) => run_block(
                     ctx,
-                    Plan {
-                        fuse_min_bytes: self.fuse_min_bytes,
-                        u8_handoff: self.u8_handoff,
-                    },
+                    self.fuse_min_bytes,
                     i * 5,
                     b,
                     x,
                     xs,
                     out,
-                    Bufs {
-                        expanded: &mut self.expanded,
-                        depthwise: &mut self.depthwise,
-                        codes: &mut self.codes,
-                        scratch: &mut self.scratch,
-                    },
+                    &mut self.expanded,
+                    &mut self.depthwise,
+                    &mut self.scratch,
+                    self.u8_handoff.then_some(&mut self.codes),
                 )?,
             }
         }
@@ -159,27 +154,12 @@ const FUSE_MIN_BYTES: usize = 2 << 20;
 /// depthwise conv reads it).
 const BAND_BYTES: usize = 256 * 1024;
 
-/// How blocks run (see [`Features`]'s fields).
-#[derive(Debug, Clone, Copy)]
-struct Plan {
-    fuse_min_bytes: usize,
-    u8_handoff: bool,
-}
-
-/// The buffers a block works in.
-struct Bufs<'a> {
-    expanded: &'a mut [f32],
-    depthwise: &'a mut [f32],
-    codes: &'a mut [u8],
-    scratch: &'a mut [f32],
-}
-
 /// Expand 1x1 and depthwise of block `b` in strips of output rows: the expanded rows a strip
 /// reads are computed into a band at the start of `expanded` (rows shared with the next strip
 /// are moved to its front, not recomputed), then the depthwise conv reads the band while it is
 /// in cache. Same arithmetic as the two whole-tensor passes. With `project` (blocks without
 /// SE) each strip's depthwise rows are also activated and projected into it while hot (see
-/// [`project_rows`]). Returns the output size.
+/// [`project_rows`], which takes `codes`). Returns the output size.
 #[allow(clippy::too_many_arguments)]
 fn expand_depthwise_in_strips(
     ctx: &Ctx,
@@ -187,16 +167,12 @@ fn expand_depthwise_in_strips(
     conv: &super::layers::Conv2d,
     x: &[f32],
     xs: Shape,
-    bufs: Bufs<'_>,
+    band: &mut [f32],
+    out: &mut [f32],
     mut project: Option<&mut [f32]>,
-    u8_handoff: bool,
+    scratch: &mut [f32],
+    mut codes: Option<&mut [u8]>,
 ) -> Result<(usize, usize), NnError> {
-    let Bufs {
-        expanded: band,
-        depthwise: out,
-        codes,
-        scratch,
-    } = bufs;
     let hidden = b.dw.cout;
     let g = b.dw.geom(xs.h, xs.w);
     let (ks, s, win) = (b.dw.k, b.dw.stride, g.window());
@@ -232,8 +208,16 @@ fn expand_depthwise_in_strips(
             o0..o1,
         )?;
         if let Some(pout) = project.as_deref_mut() {
-            let codes = u8_handoff.then_some(&mut *codes);
-            project_rows(ctx, b, out, pout, o0..o1, g.ow, scratch, codes)?;
+            project_rows(
+                ctx,
+                b,
+                out,
+                pout,
+                o0..o1,
+                g.ow,
+                scratch,
+                codes.as_deref_mut(),
+            )?;
         }
         o0 = o1;
     }
@@ -243,8 +227,7 @@ fn expand_depthwise_in_strips(
 /// Post-depthwise activation and project 1x1 of output rows `rows` (`ow` pixels each) of a
 /// block without SE: `dw` holds the whole depthwise output (only `rows` are touched), `out`
 /// the whole block output. Row by row the same arithmetic as the whole-tensor passes. With
-/// `codes` and a quantised project layer the activation is fused into the quantisation of its
-/// input ([`project_codes`]).
+/// `codes` (a quantised project layer) the rows reach it as codes ([`project_codes`]).
 #[allow(clippy::too_many_arguments)]
 fn project_rows(
     ctx: &Ctx,
@@ -259,28 +242,29 @@ fn project_rows(
     let (hidden, cout) = (b.dw.cout, b.project.cout);
     let npix = rows.len() * ow;
     let d = &mut dw[rows.start * ow * hidden..rows.end * ow * hidden];
-    let o = &mut out[rows.start * ow * cout..];
-    if let Some(codes) = codes.filter(|_| b.project.u8_input().is_some()) {
-        return project_codes(ctx, b, d, npix, b.post_se_act, codes, o);
-    }
     ops::act_inplace(d, npix, hidden, hidden, b.post_se_act);
-    b.project
-        .forward(ctx, d, rows.len(), ow, hidden, o, cout, scratch)?;
-    Ok(())
+    let o = &mut out[rows.start * ow * cout..];
+    match codes {
+        Some(codes) => project_codes(ctx, b, d, npix, codes, o),
+        None => b
+            .project
+            .forward(ctx, d, rows.len(), ow, hidden, o, cout, scratch)
+            .map(|_| ()),
+    }
 }
 
-/// The int8 hand-over from the depthwise conv to a quantised project 1x1: `act` and the
-/// project's input quantisation in one pass over `npix x hidden` floats (`Kernels::
-/// quantize_act_u8`, the same codes as the activation followed by the GEMM's own
-/// quantisation), into rows of the GEMM's `row_bytes` at the start of `codes`, then the GEMM
-/// on the codes. The project's input is read once as floats and once as bytes, instead of
-/// twice as floats and once more by the activation.
+/// The int8 hand-over from the depthwise conv to a quantised project 1x1: the project's input
+/// quantisation in one pass over `npix x hidden` floats (`Kernels::quantize_act_u8` without an
+/// activation: the same codes as the GEMM's own quantisation), into rows of the GEMM's
+/// `row_bytes` at the start of `codes`, then the GEMM on the codes, which then reads bytes
+/// instead of quantising floats block by block beside its weight panels. (The activation is
+/// not fused here: a block without SE has none after its depthwise conv, whose kernel applies
+/// it, and after SE, SE applies it.)
 fn project_codes(
     ctx: &Ctx,
     b: &InvertedResidual,
     d: &[f32],
     npix: usize,
-    act: super::layers::Act,
     codes: &mut [u8],
     out: &mut [f32],
 ) -> Result<(), NnError> {
@@ -297,16 +281,16 @@ fn project_codes(
     };
     let n = (npix * ld).min(codes.len());
     let codes = &mut codes[..n];
-    let act = ops::kernel_act(act);
     // Split over threads as the GEMM is (the pass is memory-bound: weigh it like the
     // depthwise conv).
     let macs = npix * hidden * 8;
     let err = std::sync::Mutex::new(None);
     ops::par_rows(ctx, npix, ld, macs, codes, |rows, c: &mut [u8]| {
         let src = &d[rows.start * hidden..rows.end * hidden];
+        let none = crate::kernels::Act::None;
         if let Err(e) = ctx
             .kernels
-            .quantize_act_u8(src, rows.len(), hidden, hidden, act, q, c, ld)
+            .quantize_act_u8(src, rows.len(), hidden, hidden, none, q, c, ld)
         {
             *err.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
         }
@@ -347,21 +331,26 @@ fn depthwise_project_in_strips(
     Ok((g.oh, g.ow))
 }
 
+/// One block. `codes` is the buffer for the int8 hand-over to the project 1x1 ([`project_codes`];
+/// `None`: the hand-over is off), used when that layer runs in int8.
 #[allow(clippy::too_many_arguments)]
 fn run_block(
     ctx: &Ctx,
-    plan: Plan,
+    fuse_min_bytes: usize,
     slot: usize,
     b: &InvertedResidual,
     x: &[f32],
     xs: Shape,
     out: &mut [f32],
-    bufs: Bufs<'_>,
+    expanded: &mut [f32],
+    depthwise: &mut [f32],
+    scratch: &mut [f32],
+    codes: Option<&mut [u8]>,
 ) -> Result<(), NnError> {
+    let mut codes = codes.filter(|_| b.project.u8_input().is_some());
     let hidden = b.dw.cout;
     let g = b.dw.geom(xs.h, xs.w);
     let band = b.dw.supports_depthwise_band();
-    let fuse_min_bytes = plan.fuse_min_bytes;
     let strip_expand = matches!(&b.expand, Some(conv)
         if band && xs.npix() * hidden * 4 >= fuse_min_bytes && xs.c == conv.cin);
     // Blocks without SE whose depthwise output is over L2 project each strip while hot.
@@ -378,103 +367,51 @@ fn run_block(
                 conv,
                 x,
                 xs,
-                Bufs {
-                    expanded: &mut *bufs.expanded,
-                    depthwise: &mut *bufs.depthwise,
-                    codes: &mut *bufs.codes,
-                    scratch: &mut *bufs.scratch,
-                },
+                expanded,
+                depthwise,
                 project,
-                plan.u8_handoff,
+                scratch,
+                codes.as_deref_mut(),
             );
             drop(t);
             r?
         }
         Some(conv) => {
-            conv.forward(
-                ctx,
-                x,
-                xs.h,
-                xs.w,
-                xs.c,
-                bufs.expanded,
-                hidden,
-                bufs.scratch,
-            )?;
+            conv.forward(ctx, x, xs.h, xs.w, xs.c, expanded, hidden, scratch)?;
             drop(t);
             let _t = profile::span(slot + 2);
             b.dw.forward(
-                ctx,
-                bufs.expanded,
-                xs.h,
-                xs.w,
-                hidden,
-                bufs.depthwise,
-                hidden,
-                bufs.scratch,
+                ctx, expanded, xs.h, xs.w, hidden, depthwise, hidden, scratch,
             )?
         }
         None if strip_dw => {
             drop(t);
             // Profiled as the depthwise step (slot + 2): it includes the projection.
             let _t = profile::span(slot + 2);
-            let codes = plan.u8_handoff.then_some(&mut *bufs.codes);
-            depthwise_project_in_strips(ctx, b, x, xs, bufs.depthwise, out, bufs.scratch, codes)?
+            let codes = codes.as_deref_mut();
+            depthwise_project_in_strips(ctx, b, x, xs, depthwise, out, scratch, codes)?
         }
         None => {
             drop(t);
             let _t = profile::span(slot + 2);
-            b.dw.forward(
-                ctx,
-                x,
-                xs.h,
-                xs.w,
-                hidden,
-                bufs.depthwise,
-                hidden,
-                bufs.scratch,
-            )?
+            b.dw.forward(ctx, x, xs.h, xs.w, hidden, depthwise, hidden, scratch)?
         }
     };
     let npix = oh * ow;
     if !(fuse_project && strip_expand || strip_dw) {
-        let depthwise = &mut *bufs.depthwise;
-        // A quantised project takes the depthwise output as codes, the activation fused into
-        // their quantisation (after SE: SE applies it, the quantisation none).
-        let codes = plan.u8_handoff && b.project.u8_input().is_some();
         let t = profile::span(slot + 3);
         match &b.se {
-            Some(se) => se.forward(ctx, depthwise, npix, hidden, bufs.scratch, b.post_se_act)?,
-            None if codes => {}
+            Some(se) => se.forward(ctx, depthwise, npix, hidden, scratch, b.post_se_act)?,
             None => ops::act_inplace(depthwise, npix, hidden, hidden, b.post_se_act),
         }
         drop(t);
         let _t = profile::span(slot + 4);
-        if codes {
-            let act = match &b.se {
-                Some(_) => super::layers::Act::Identity,
-                None => b.post_se_act,
-            };
-            project_codes(
-                ctx,
-                b,
-                &depthwise[..npix * hidden],
-                npix,
-                act,
-                bufs.codes,
-                out,
-            )?;
-        } else {
-            b.project.forward(
-                ctx,
-                depthwise,
-                oh,
-                ow,
-                hidden,
-                out,
-                b.project.cout,
-                bufs.scratch,
-            )?;
+        match codes {
+            Some(codes) => project_codes(ctx, b, &depthwise[..npix * hidden], npix, codes, out)?,
+            None => {
+                b.project
+                    .forward(ctx, depthwise, oh, ow, hidden, out, b.project.cout, scratch)?;
+            }
         }
     }
     if b.residual {
@@ -557,10 +494,9 @@ mod tests {
         }
     }
 
-    /// Int8: a quantised project 1x1 that takes the depthwise output as codes (fused
-    /// activation + quantisation) gives the bits of the float hand-over (activation pass, then
-    /// the GEMM quantising its float input), in whole-tensor passes and in strips, for every
-    /// backbone and every kernel set.
+    /// Int8: a quantised project 1x1 that takes the depthwise output as codes gives the bits of
+    /// the float hand-over (the GEMM quantising its float input), in whole-tensor passes and in
+    /// strips, for every backbone and every kernel set.
     #[test]
     fn u8_handoff_equals_float_handoff() {
         for kind in [
