@@ -91,6 +91,7 @@ fn held_out_files_stay_out_of_training_and_form_the_real_sets() {
                 split_halves: split,
                 max_side: None,
                 fabric_by_class: false,
+                floor_by_class: false,
             },
         )
         .expect("training photos");

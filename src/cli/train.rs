@@ -139,6 +139,11 @@ pub struct Args {
     /// (class identities) instead of another crop of itself; with --resume: switched on there.
     #[arg(long)]
     pub real_fabric_classes: bool,
+    /// With --real-train: a floor photo's reference is another floor of its class (carpet,
+    /// tiles, wood), and no floor of that class is among the other regions, instead of each photo
+    /// being its own identity; with --resume: switched on there.
+    #[arg(long)]
+    pub real_floor_classes: bool,
     /// Probability that a collage layer or reference is a perspective view (a floor seen from
     /// a robot's camera, up to 4x foreshortened at the top) [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
@@ -192,6 +197,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         real_val: a.real_val.clone(),
         split_halves: a.split_halves.then_some(true),
         real_fabric_classes: a.real_fabric_classes.then_some(true),
+        real_floor_classes: a.real_floor_classes.then_some(true),
         perspective: a.perspective,
         colour: a.colour,
         scale_range: scale_range(&a.scale)?,
@@ -356,6 +362,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         real_val_samples: a.real_val_samples,
         split_halves: a.split_halves,
         real_fabric_classes: a.real_fabric_classes,
+        real_floor_classes: a.real_floor_classes,
         perspective: a.perspective.unwrap_or(0.0),
         colour: a.colour.unwrap_or(0.0),
         scale_range: scale_range(&a.scale)?.unwrap_or(TrainConfig::default().scale_range),

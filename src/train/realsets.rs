@@ -299,12 +299,17 @@ pub struct RealTrainOptions {
     /// another photo of the pattern class, as in the DTD protocol); off: each photo is its own
     /// identity.
     pub fabric_by_class: bool,
+    /// Floor photos match their whole floor class (carpet, tiles, wood: the reference is another
+    /// floor of the class, as in `floors3`, and the other regions are never floors of the
+    /// target's class); off: each photo is its own identity and class, so another carpet can be
+    /// the target's "not this floor".
+    pub floor_by_class: bool,
 }
 
-/// Regroup a set so that every image's identity is its whole class: one identity per *image*
-/// (so a class is drawn as target as often as it has images, as before), each holding all images
-/// of its class (so the reference is usually another image of the class). The label mode stays
-/// as it was; only the grouping changes.
+/// Regroup a set so that every identity becomes its whole class: one entry per identity of
+/// `set` (per photo, also when the photo was split into two halves: so a class is drawn as target
+/// as often as before), each holding all images of its class (so the reference is usually another
+/// image of the class). The label mode stays as it was; only the grouping changes.
 pub fn class_identities_by_image(mut set: TextureSet) -> TextureSet {
     let by_class: Vec<Vec<usize>> = (0..set.classes.len())
         .map(|c| {
@@ -313,14 +318,9 @@ pub fn class_identities_by_image(mut set: TextureSet) -> TextureSet {
                 .collect()
         })
         .collect();
-    set.identities = set
-        .images
-        .iter()
-        .map(|t| Identity {
-            class: t.class,
-            images: by_class[t.class].clone(),
-        })
-        .collect();
+    for id in &mut set.identities {
+        id.images = by_class[id.class].clone();
+    }
     set
 }
 
@@ -349,7 +349,11 @@ pub fn load_real_training(
         opts.max_side,
     )?;
     floors.drop_top(FLOOR_TOP_DROP);
-    let mut floors = class_per_identity(split(floors));
+    let mut floors = if opts.floor_by_class {
+        class_identities_by_image(split(floors))
+    } else {
+        class_per_identity(split(floors))
+    };
     let mut fabric = split(load(
         &fabric_dir,
         ClassSelection::Exclude(FABRIC_HOLDOUT.map(String::from).to_vec()),
@@ -494,6 +498,7 @@ mod tests {
                 split_halves: true,
                 max_side: None,
                 fabric_by_class: false,
+                floor_by_class: false,
             },
         )
         .unwrap();
@@ -519,6 +524,62 @@ mod tests {
             .identities
             .iter()
             .filter(|id| train.classes[id.class].starts_with(FLOORS_DIR))
+            .count();
+        assert_eq!(floors, 1762 - 208);
+    }
+
+    #[test]
+    fn floor_classes_group_the_training_floors_by_class() {
+        let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/textures"));
+        if !root.join(FLOORS_DIR).is_dir() || !root.join(FABRIC_DIR).is_dir() {
+            eprintln!(
+                "skipping: {} has no {FLOORS_DIR}/ and {FABRIC_DIR}/ (shared data absent)",
+                root.display()
+            );
+            return;
+        }
+        let opts = RealTrainOptions {
+            split_halves: false,
+            max_side: Some(64),
+            fabric_by_class: false,
+            floor_by_class: true,
+        };
+        let train = load_real_training(root, opts).unwrap();
+        let floor_classes: Vec<&str> = train
+            .classes
+            .iter()
+            .map(String::as_str)
+            .filter(|c| c.starts_with(FLOORS_DIR))
+            .collect();
+        assert_eq!(floor_classes.len(), 3, "{floor_classes:?}");
+        let mut floors = 0;
+        for id in &train.identities {
+            if !train.classes[id.class].starts_with(FLOORS_DIR) {
+                // Fabric stays one identity per photo.
+                assert_eq!(id.images.len(), 1);
+                continue;
+            }
+            floors += 1;
+            // Every floor of the class, and only those.
+            let of_class = train.images.iter().filter(|t| t.class == id.class).count();
+            assert_eq!(id.images.len(), of_class);
+            assert!(id.images.iter().all(|&i| train.images[i].class == id.class));
+        }
+        // Still one entry per photo, so each photo is drawn as target as often as before.
+        assert_eq!(floors, 1762 - 208);
+        // Also when the photos are split into halves.
+        let split = load_real_training(
+            root,
+            RealTrainOptions {
+                split_halves: true,
+                ..opts
+            },
+        )
+        .unwrap();
+        let floors = split
+            .identities
+            .iter()
+            .filter(|id| split.classes[id.class].starts_with(FLOORS_DIR))
             .count();
         assert_eq!(floors, 1762 - 208);
     }

@@ -70,6 +70,8 @@ pub struct Overrides {
     pub split_halves: Option<bool>,
     /// Fabric photos match their whole class (changes the data stream from here on).
     pub real_fabric_classes: Option<bool>,
+    /// Floor photos match their whole floor class (changes the data stream from here on).
+    pub real_floor_classes: Option<bool>,
     /// Perspective-view probability (changes the data stream from here on).
     pub perspective: Option<f32>,
     /// Colour-change probability (changes the data stream from here on).
@@ -110,6 +112,9 @@ impl Overrides {
         }
         if let Some(f) = self.real_fabric_classes {
             cfg.real_fabric_classes = f;
+        }
+        if let Some(f) = self.real_floor_classes {
+            cfg.real_floor_classes = f;
         }
         if let Some(p) = self.perspective {
             cfg.perspective = p;

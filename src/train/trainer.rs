@@ -156,6 +156,10 @@ pub struct TrainConfig {
     /// the class) instead of only themselves ([`super::realsets::class_identities_by_image`]).
     #[serde(default)]
     pub real_fabric_classes: bool,
+    /// Real floor photos match their whole floor class (carpet, tiles, wood) instead of only
+    /// themselves (`RealTrainOptions::floor_by_class`).
+    #[serde(default)]
+    pub real_floor_classes: bool,
     /// Probability that a collage layer or reference is seen in perspective, as a floor from a
     /// robot's camera ([`super::augment::AugmentConfig::perspective`]); 0 = never.
     #[serde(default)]
@@ -216,6 +220,7 @@ impl Default for TrainConfig {
             real_val_samples: 0,
             split_halves: false,
             real_fabric_classes: false,
+            real_floor_classes: false,
             perspective: 0.0,
             colour: 0.0,
             scale_range: default_scale_range(),
@@ -413,6 +418,7 @@ impl Trainer {
                     split_halves: cfg.split_halves,
                     max_side: (cfg.max_side > 0).then_some(cfg.max_side),
                     fabric_by_class: cfg.real_fabric_classes,
+                    floor_by_class: cfg.real_floor_classes,
                 },
             )?;
             log::info!(
