@@ -482,16 +482,25 @@ mod tests {
         assert_eq!(after.data[..], before.data[25 * 30..]);
     }
 
+    /// `shared/textures/` when it holds the real floor and fabric photos (`None`, said on
+    /// stderr, where the shared data is absent).
+    fn shared_photos() -> Option<&'static Path> {
+        let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/textures"));
+        if root.join(FLOORS_DIR).is_dir() && root.join(FABRIC_DIR).is_dir() {
+            return Some(root);
+        }
+        eprintln!(
+            "skipping: {} has no {FLOORS_DIR}/ and {FABRIC_DIR}/ (shared data absent)",
+            root.display()
+        );
+        None
+    }
+
     #[test]
     fn real_sets_never_share_a_file_with_training() {
-        let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/textures"));
-        if !root.join(FLOORS_DIR).is_dir() || !root.join(FABRIC_DIR).is_dir() {
-            eprintln!(
-                "skipping: {} has no {FLOORS_DIR}/ and {FABRIC_DIR}/ (shared data absent)",
-                root.display()
-            );
+        let Some(root) = shared_photos() else {
             return;
-        }
+        };
         let train = load_real_training(
             root,
             RealTrainOptions {
@@ -530,14 +539,9 @@ mod tests {
 
     #[test]
     fn floor_classes_group_the_training_floors_by_class() {
-        let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/textures"));
-        if !root.join(FLOORS_DIR).is_dir() || !root.join(FABRIC_DIR).is_dir() {
-            eprintln!(
-                "skipping: {} has no {FLOORS_DIR}/ and {FABRIC_DIR}/ (shared data absent)",
-                root.display()
-            );
+        let Some(root) = shared_photos() else {
             return;
-        }
+        };
         let opts = RealTrainOptions {
             split_halves: false,
             max_side: Some(64),
