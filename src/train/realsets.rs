@@ -295,7 +295,7 @@ pub struct RealTrainOptions {
     pub split_halves: bool,
     /// Downscale images whose longer side exceeds this (`None`: native size).
     pub max_side: Option<usize>,
-    /// Fabric photos match their whole class ([`class_identities_by_image`]: the reference is
+    /// Fabric photos match their whole class ([`class_identities`]: the reference is
     /// another photo of the pattern class, as in the DTD protocol); off: each photo is its own
     /// identity.
     pub fabric_by_class: bool,
@@ -310,7 +310,7 @@ pub struct RealTrainOptions {
 /// `set` (per photo, also when the photo was split into two halves: so a class is drawn as target
 /// as often as before), each holding all images of its class (so the reference is usually another
 /// image of the class). The label mode stays as it was; only the grouping changes.
-pub fn class_identities_by_image(mut set: TextureSet) -> TextureSet {
+pub fn class_identities(mut set: TextureSet) -> TextureSet {
     let by_class: Vec<Vec<usize>> = (0..set.classes.len())
         .map(|c| {
             (0..set.images.len())
@@ -350,7 +350,7 @@ pub fn load_real_training(
     )?;
     floors.drop_top(FLOOR_TOP_DROP);
     let mut floors = if opts.floor_by_class {
-        class_identities_by_image(split(floors))
+        class_identities(split(floors))
     } else {
         class_per_identity(split(floors))
     };
@@ -362,7 +362,7 @@ pub fn load_real_training(
         opts.max_side,
     )?);
     if opts.fabric_by_class {
-        fabric = class_identities_by_image(fabric);
+        fabric = class_identities(fabric);
     }
     floors.prefix_classes(FLOORS_DIR);
     fabric.prefix_classes(FABRIC_DIR);
@@ -463,7 +463,7 @@ mod tests {
             LabelMode::Identity,
         )
         .unwrap();
-        let g = class_identities_by_image(set);
+        let g = class_identities(set);
         assert_eq!(g.identities.len(), 3);
         assert_eq!(g.identities[0].images, vec![0, 2]);
         assert_eq!(g.identities[1].images, vec![1]);

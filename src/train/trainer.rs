@@ -153,7 +153,7 @@ pub struct TrainConfig {
     #[serde(default)]
     pub split_halves: bool,
     /// Real fabric photos match their whole pattern class (the reference is another photo of
-    /// the class) instead of only themselves ([`super::realsets::class_identities_by_image`]).
+    /// the class) instead of only themselves ([`super::realsets::class_identities`]).
     #[serde(default)]
     pub real_fabric_classes: bool,
     /// Real floor photos match their whole floor class (carpet, tiles, wood) instead of only
