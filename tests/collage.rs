@@ -249,7 +249,11 @@ fn perlin_regions_are_unbalanced_disconnected_and_curved_voronoi_not() {
 #[test]
 fn collage_is_deterministic_for_a_seed() {
     let set = synthetic_set(LabelMode::Class);
-    for kind in [CollageKind::Perlin, CollageKind::Voronoi] {
+    for kind in [
+        CollageKind::Perlin,
+        CollageKind::Voronoi,
+        CollageKind::Mixed,
+    ] {
         let mut g1 = CollageGenerator::new(collage_cfg(kind)).unwrap();
         let mut g2 = CollageGenerator::new(collage_cfg(kind)).unwrap();
         // g2 first makes other samples: sample (seed, index) must not depend on history.
@@ -271,6 +275,41 @@ fn collage_is_deterministic_for_a_seed() {
         assert_eq!(reused.query, a.query);
         assert_eq!(reused.label, a.label);
     }
+}
+
+#[test]
+fn mixed_collages_are_perlin_or_voronoi_per_sample() {
+    let set = synthetic_set(LabelMode::Class);
+    let mut g = CollageGenerator::new(collage_cfg(CollageKind::Mixed)).unwrap();
+    let (mut perlin, mut voronoi) = (0, 0);
+    for i in 0..60 {
+        let c = g.sample(&set, 5, i).unwrap();
+        let spec = c.spec.as_ref().unwrap();
+        let k = spec.layers.len();
+        let parts = components(&c.owner, c.size, k);
+        match spec.kind {
+            CollageKind::Voronoi => {
+                voronoi += 1;
+                // Convex cells: each present layer is one piece.
+                assert!(
+                    parts.iter().all(|&n| n <= 1),
+                    "voronoi sample {i}: {parts:?}"
+                );
+            }
+            CollageKind::Perlin => perlin += 1,
+            CollageKind::Mixed => panic!("sample {i}: a drawn spec holds mixed"),
+        }
+    }
+    assert!(
+        perlin >= 15 && voronoi >= 15,
+        "{perlin} perlin, {voronoi} voronoi of 60"
+    );
+    // The other kinds keep their streams: a Perlin generator's spec is the Perlin one.
+    let mut p = CollageGenerator::new(collage_cfg(CollageKind::Perlin)).unwrap();
+    assert_eq!(
+        p.sample(&set, 5, 3).unwrap().spec.unwrap().kind,
+        CollageKind::Perlin
+    );
 }
 
 #[test]

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use mosts::eval::real::evaluate_real;
+use mosts::train::collage::CollageKind;
 use mosts::train::realsets::RealValOptions;
 
 use super::eval_textures::PredictorArgs;
@@ -28,6 +29,10 @@ pub struct Args {
     /// Collage side in pixels.
     #[arg(long, default_value_t = 256)]
     pub size: usize,
+    /// Collage masks of every set: perlin, voronoi (default: the protocol's, Voronoi for
+    /// fabric3 and floors3, Perlin for floor-same).
+    #[arg(long)]
+    pub kind: Option<CollageKind>,
     /// Worker threads (samples in parallel; the result does not depend on it).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -43,6 +48,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         size: args.size,
         samples: args.samples,
         seed: args.seed,
+        kind: args.kind,
     };
     let t0 = std::time::Instant::now();
     let reports = evaluate_real(&args.root, opts, args.threads, &predictor)

@@ -68,9 +68,10 @@ pub struct Args {
     /// backbone forward per sample), then image-space collages as usual (0 = off).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub feature_warmup: u64,
-    /// Training collages: perlin (the paper) or voronoi.
-    #[arg(long, default_value = "perlin")]
-    pub kind: CollageKind,
+    /// Training collages: perlin (the paper), voronoi, or mixed (each sample one of the two,
+    /// equally likely) [default: perlin]; with --resume: from there on.
+    #[arg(long)]
+    pub kind: Option<CollageKind>,
     /// Input side in pixels, a multiple of 32 [default: 256]; with --resume: changes the size
     /// from here on (the head's parameters do not depend on it, e.g. 128 first, then 256).
     #[arg(long)]
@@ -203,6 +204,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         scale_range: scale_range(&a.scale)?,
         keep_points: a.keep_points.then_some(true),
         baseline_residual: a.baseline_residual,
+        kind: a.kind,
     };
     let (out, start) = match (&a.out, &a.resume) {
         (out, Some(path)) if path.is_file() => {
@@ -337,7 +339,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         steps: a.steps,
         batch: a.batch,
         size: a.size.unwrap_or(256),
-        kind: a.kind,
+        kind: a.kind.unwrap_or_default(),
         threads: a.threads.unwrap_or(2),
         seed: a.seed,
         optim: OptimConfig {

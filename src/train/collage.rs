@@ -47,6 +47,21 @@ pub enum CollageKind {
     Perlin,
     /// Nearest of one random point per texture (earlier work; the authors' ablation loader).
     Voronoi,
+    /// Each sample draws Perlin or Voronoi with equal probability (training only; a drawn
+    /// [`CollageSpec`] always holds one of the two).
+    Mixed,
+}
+
+impl CollageKind {
+    /// The mask generator of one sample: `self`, or for [`CollageKind::Mixed`] Perlin or Voronoi
+    /// by one draw from `rng` (the other kinds draw nothing, so their streams are unchanged).
+    pub fn resolve(self, rng: &mut Rng) -> Self {
+        match self {
+            Self::Mixed if rng.below(2) == 0 => Self::Perlin,
+            Self::Mixed => Self::Voronoi,
+            k => k,
+        }
+    }
 }
 
 impl std::str::FromStr for CollageKind {
@@ -55,8 +70,9 @@ impl std::str::FromStr for CollageKind {
         match s.to_ascii_lowercase().as_str() {
             "perlin" => Ok(Self::Perlin),
             "voronoi" => Ok(Self::Voronoi),
+            "mixed" => Ok(Self::Mixed),
             _ => Err(format!(
-                "unknown collage kind {s:?}: expected perlin or voronoi"
+                "unknown collage kind {s:?}: expected perlin, voronoi or mixed"
             )),
         }
     }
@@ -67,6 +83,7 @@ impl std::fmt::Display for CollageKind {
         f.write_str(match self {
             Self::Perlin => "perlin",
             Self::Voronoi => "voronoi",
+            Self::Mixed => "mixed",
         })
     }
 }
@@ -306,7 +323,7 @@ impl CollageGenerator {
         }
         let reference = mk(target, imgs[ri], rng);
         CollageSpec {
-            kind: self.cfg.kind,
+            kind: self.cfg.kind.resolve(rng),
             layers,
             reference,
         }
@@ -380,9 +397,9 @@ impl CollageGenerator {
     /// the mask of the image-space sample (used by the feature-space collages of
     /// [`super::featspace`]).
     pub fn draw_owner(&mut self, kind: CollageKind, k: usize, rng: &mut Rng, owner: &mut [u8]) {
-        match kind {
-            CollageKind::Perlin => self.perlin_owner(k, rng, owner),
+        match kind.resolve(rng) {
             CollageKind::Voronoi => voronoi_owner(self.cfg.size, k, rng, owner),
+            _ => self.perlin_owner(k, rng, owner),
         }
     }
 
@@ -440,6 +457,7 @@ mod tests {
             "voronoi".parse::<CollageKind>().unwrap(),
             CollageKind::Voronoi
         );
+        assert_eq!("mixed".parse::<CollageKind>().unwrap(), CollageKind::Mixed);
         assert!("grid".parse::<CollageKind>().is_err());
     }
 

@@ -178,15 +178,19 @@ pub struct RealValOptions {
     pub samples: Option<usize>,
     /// Seed of the evaluation samples.
     pub seed: u64,
+    /// Collage masks of every set; `None`: the protocol's (Voronoi for `fabric3` and `floors3`,
+    /// Perlin for `floor-same`). A check that a gain is not the mask shape's alone.
+    pub kind: Option<CollageKind>,
 }
 
 impl Default for RealValOptions {
-    /// 256 px, one sample per image, seed 7.
+    /// 256 px, one sample per image, seed 7, the protocol's masks.
     fn default() -> Self {
         Self {
             size: 256,
             samples: None,
             seed: 7,
+            kind: None,
         }
     }
 }
@@ -211,7 +215,11 @@ pub fn load_real_validation(
     )?;
     let fabric_s = EvalSampler::new(
         &fabric,
-        CollageConfig::evaluation(CollageKind::Voronoi, opts.size, SmallImage::Upscale),
+        CollageConfig::evaluation(
+            opts.kind.unwrap_or(CollageKind::Voronoi),
+            opts.size,
+            SmallImage::Upscale,
+        ),
         opts.samples,
         opts.seed,
     )?;
@@ -226,7 +234,11 @@ pub fn load_real_validation(
     floors.drop_top(FLOOR_TOP_DROP);
     let floors_s = EvalSampler::new(
         &floors,
-        CollageConfig::evaluation(CollageKind::Voronoi, opts.size, SmallImage::Upscale),
+        CollageConfig::evaluation(
+            opts.kind.unwrap_or(CollageKind::Voronoi),
+            opts.size,
+            SmallImage::Upscale,
+        ),
         opts.samples,
         opts.seed,
     )?;
@@ -261,7 +273,11 @@ pub fn load_real_validation(
     let same = TextureSet::merge(vec![same_floors, same_fabric])?;
     let same_s = EvalSampler::for_targets(
         &same,
-        CollageConfig::evaluation(CollageKind::Perlin, opts.size, SmallImage::MirrorTile),
+        CollageConfig::evaluation(
+            opts.kind.unwrap_or(CollageKind::Perlin),
+            opts.size,
+            SmallImage::MirrorTile,
+        ),
         &targets,
         floor_classes,
         opts.samples,

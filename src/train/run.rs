@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::checkpoint::{export_model, load_state, model_path, read_config, save_state};
+use super::collage::CollageKind;
 use super::committed::{check_pair, load_pair, read_pair_config};
 use super::frozen::BackboneWeights;
 use super::log::{progress_line, read_real_baseline, CsvLog, LogRow, RealLog, RealRow};
@@ -82,6 +83,8 @@ pub struct Overrides {
     pub keep_points: Option<bool>,
     /// Baseline residual scale from here on (changes the output; the weights are kept).
     pub baseline_residual: Option<f32>,
+    /// Collage kind (changes the data stream from here on).
+    pub kind: Option<CollageKind>,
 }
 
 impl Overrides {
@@ -130,6 +133,9 @@ impl Overrides {
         }
         if let Some(s) = self.baseline_residual {
             cfg.baseline_residual = s;
+        }
+        if let Some(k) = self.kind {
+            cfg.kind = k;
         }
     }
 }
@@ -540,6 +546,14 @@ mod tests {
         .apply(&mut cfg);
         assert_eq!(cfg.scale_range, [0.5, 2.0]);
         assert_eq!(cfg.threads, 1);
+        assert_eq!(cfg.kind, CollageKind::Perlin);
+        Overrides {
+            kind: Some(CollageKind::Mixed),
+            ..Overrides::default()
+        }
+        .apply(&mut cfg);
+        assert_eq!(cfg.kind, CollageKind::Mixed);
+        assert_eq!(cfg.scale_range, [0.5, 2.0]);
     }
 
     #[test]
