@@ -315,19 +315,19 @@ fn embedded_default_runs_in_int8_and_the_config_accepts_it() {
     let (fp, q8) = (probs("fp32"), probs("int8"));
     assert!(fp != q8, "int8 changed nothing");
     let d = mean_abs_diff(&fp, &q8);
-    // Decisions at the model's operating threshold (0.2) that int8 flips.
+    // Decisions at the model's operating threshold (0.1) that int8 flips.
     let flips = fp
         .iter()
         .zip(&q8)
-        .filter(|(a, b)| (**a >= 0.2) != (**b >= 0.2))
+        .filter(|(a, b)| (**a >= 0.1) != (**b >= 0.1))
         .count();
     let flipped = flips as f64 / fp.len() as f64;
     eprintln!(
         "embedded default: int8 vs fp32 mean abs prob diff {d:.4}, decisions flipped {flipped:.4}"
     );
-    // Measured: 0.018 mean difference (the baseline residual's scale of 20 magnifies the int8
-    // backbone's change of the cosine map), 0.18 % of the decisions flipped (v4; v3 at its 0.1:
-    // 0.026 and 0.08 %).
+    // Measured: 0.017 mean difference (the baseline residual, scale 10, magnifies the int8
+    // backbone's change of the cosine map), 0.09 % of the decisions flipped (v5; v4 at its 0.2:
+    // 0.018 and 0.18 %).
     assert!(d < 0.05, "embedded default: int8 {d} off fp32 on average");
     assert!(flipped < 0.02, "int8 flips {flipped} of the decisions");
 
