@@ -29,7 +29,7 @@ pub struct Args {
     /// Seed: sample i is the same for a seed whatever the count.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Region masks: perlin (the paper) or voronoi (earlier work).
+    /// Region masks: perlin (the paper), voronoi (earlier work) or mixed (each sample one of the two).
     #[arg(long, default_value = "perlin")]
     pub kind: CollageKind,
     /// Side of the square outputs in pixels.

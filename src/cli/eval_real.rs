@@ -29,8 +29,8 @@ pub struct Args {
     /// Collage side in pixels.
     #[arg(long, default_value_t = 256)]
     pub size: usize,
-    /// Collage masks of every set: perlin, voronoi (default: the protocol's, Voronoi for
-    /// fabric3 and floors3, Perlin for floor-same).
+    /// Collage masks of every set: perlin, voronoi or mixed (each sample one of the two)
+    /// (default: the protocol's, Voronoi for fabric3 and floors3, Perlin for floor-same).
     #[arg(long)]
     pub kind: Option<CollageKind>,
     /// Worker threads (samples in parallel; the result does not depend on it).

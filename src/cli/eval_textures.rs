@@ -102,7 +102,7 @@ pub struct Args {
     /// Seed of the evaluation set.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Collages: voronoi (the authors' evaluation collages) or perlin.
+    /// Collages: voronoi (the authors' evaluation collages), perlin, or mixed (each sample one of the two).
     #[arg(long, default_value = "voronoi")]
     pub kind: CollageKind,
     /// Collage side in pixels (labels and predictions are compared at this size).

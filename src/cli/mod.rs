@@ -53,7 +53,7 @@ pub enum Command {
     Record(record::Args),
     /// Import a TUM RGB-D sequence or a folder of colour / depth pairs into the replay format.
     Import(import::Args),
-    /// Write Perlin or Voronoi training collages (query, reference, label PNGs) from a texture folder.
+    /// Write Perlin, Voronoi or mixed training collages (query, reference, label PNGs) from a texture folder.
     Collage(collage::Args),
     /// Print the generated C header of the shared-memory payloads, or write it to a file.
     CHeader(c_header::Args),

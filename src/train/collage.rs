@@ -47,8 +47,8 @@ pub enum CollageKind {
     Perlin,
     /// Nearest of one random point per texture (earlier work; the authors' ablation loader).
     Voronoi,
-    /// Each sample draws Perlin or Voronoi with equal probability (training only; a drawn
-    /// [`CollageSpec`] always holds one of the two).
+    /// Each sample draws Perlin or Voronoi with equal probability (a drawn [`CollageSpec`]
+    /// always holds one of the two; deterministic per seed and sample like the others).
     Mixed,
 }
 
