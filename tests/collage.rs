@@ -304,12 +304,13 @@ fn mixed_collages_are_perlin_or_voronoi_per_sample() {
         perlin >= 15 && voronoi >= 15,
         "{perlin} perlin, {voronoi} voronoi of 60"
     );
-    // The other kinds keep their streams: a Perlin generator's spec is the Perlin one.
-    let mut p = CollageGenerator::new(collage_cfg(CollageKind::Perlin)).unwrap();
-    assert_eq!(
-        p.sample(&set, 5, 3).unwrap().spec.unwrap().kind,
-        CollageKind::Perlin
-    );
+    // The other kinds keep their streams: resolving them draws nothing.
+    for kind in [CollageKind::Perlin, CollageKind::Voronoi] {
+        let mut a = Rng::new(11);
+        let mut b = a.clone();
+        assert_eq!(kind.resolve(&mut a), kind);
+        assert_eq!(a.next_u64(), b.next_u64(), "{kind} drew from the stream");
+    }
 }
 
 #[test]

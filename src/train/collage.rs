@@ -397,9 +397,11 @@ impl CollageGenerator {
     /// the mask of the image-space sample (used by the feature-space collages of
     /// [`super::featspace`]).
     pub fn draw_owner(&mut self, kind: CollageKind, k: usize, rng: &mut Rng, owner: &mut [u8]) {
-        match kind.resolve(rng) {
+        // A drawn spec holds Perlin or Voronoi (`spec_for` resolves `Mixed`); a `Mixed` given
+        // here directly draws Perlin, so the mask step never draws more than its mask.
+        match kind {
             CollageKind::Voronoi => voronoi_owner(self.cfg.size, k, rng, owner),
-            _ => self.perlin_owner(k, rng, owner),
+            CollageKind::Perlin | CollageKind::Mixed => self.perlin_owner(k, rng, owner),
         }
     }
 
