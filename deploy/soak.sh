@@ -179,6 +179,7 @@ wait "$svc" || restart_rc=$?
 sleep 1
 left_restart=$(new_segments)
 nodes_restart=$(nodes_left)
+find "$root" -mindepth 1 -not -type d >"$out/root_left_after_restart.txt" 2>/dev/null || true
 rm -rf "$root"
 
 # Figures.
@@ -207,7 +208,7 @@ cpu_mean=$(awk -F, 'NR > 2 {s += $3; n++} END {if (n) printf "%.1f", s / n}' "$o
 [ "$left_term" -eq 0 ] || fail+=("$left_term shared-memory segments left after SIGTERM")
 [ "$left_restart" -eq 0 ] || fail+=("$left_restart shared-memory segments left after SIGKILL + restart + SIGTERM")
 [ "$nodes_term" -eq 0 ] && [ "$nodes_restart" -eq 0 ] ||
-    fail+=("iceoryx2 root not empty: $nodes_term entries after SIGTERM, $nodes_restart after the restart")
+    fail+=("iceoryx2 root not empty: $nodes_term entries after SIGTERM, $nodes_restart after the restart: $(sed "s|^$root/||" "$out/root_left_after_sigterm.txt" "$out/root_left_after_restart.txt" | sort -u | tr '\n' ' ')")
 {
     echo "soak of $minutes min on $(uname -n), $(nproc) CPUs ($(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //'))"
     echo "service at the end: $last"

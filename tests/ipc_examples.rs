@@ -230,3 +230,72 @@ fn set_reference_swaps_the_reference() {
     assert!(text.contains("reference 42 sent to 1 service(s)"), "{text}");
     assert!(text.contains("reference 42 active from seq"), "{text}");
 }
+
+/// Files under the iceoryx2 root (node and service records; empty folders do not count).
+fn files_under(root: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// A planner that gets SIGTERM while `Client::open` creates its node and services (a supervisor
+/// stopping it right after a restart) must still remove everything it wrote under the iceoryx2
+/// root: the default action of SIGTERM would kill it halfway, leaving records that no dead-node
+/// cleanup removes (the 1-minute soak caught one). Each planner is stopped at a different moment
+/// of its start-up, from before `open` to after it; none may leave a file.
+#[test]
+fn planner_stopped_while_opening_leaves_nothing() {
+    let Some(planner) = example("planner") else {
+        return;
+    };
+    let root = Root::new("sigterm-open");
+    let cfg = &root.0;
+    let mut captured = 0;
+    for i in 0..30u64 {
+        let child = Command::new(&planner)
+            .args(["--prefix", &cfg.prefix, "--root", &cfg.root_path])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn planner");
+        std::thread::sleep(std::time::Duration::from_micros(500 * (i % 15)));
+        let ok = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .expect("kill");
+        assert!(ok.success());
+        let out = child.wait_with_output().expect("wait planner");
+        // Exit 0 with a summary: the signal was captured (during `open` or later); killed by the
+        // signal: it came before `open`, when nothing was written yet.
+        if out.status.success() {
+            captured += 1;
+        }
+        let left = files_under(Path::new(&cfg.root_path));
+        assert!(
+            left.is_empty(),
+            "planner {i} stopped {} us after its start ({:?}) left {} file(s) under {}: {:?}",
+            500 * (i % 15),
+            out.status,
+            left.len(),
+            cfg.root_path,
+            left
+        );
+    }
+    assert!(
+        captured > 0,
+        "no planner got as far as opening its client before the SIGTERM"
+    );
+}

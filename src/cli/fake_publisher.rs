@@ -36,6 +36,12 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = PublishConfig::with_prefix_and_root(&args.prefix, &args.root);
     cfg.validate()?;
+    // SIGINT / SIGTERM end the loop so the node is removed cleanly (iceoryx2's handler only sets
+    // a flag; it is installed by the first query). Query once before the node exists, so a SIGTERM
+    // during its creation is captured instead of killing the process halfway through writing its
+    // records. The first query returns a signal that came between installing and reading.
+    let stop = iceoryx2_bb_posix::signal::SignalHandler::termination_requested;
+    let stopped_early = stop();
     let publisher = Publisher::create(&cfg).context("creating the publisher")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(0.1));
     let (mut reference_id, mut reference_hash) = (0u64, fnv1a64(&[]));
@@ -43,10 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut frame = args.first_frame;
     let mut sent = 0u64;
     println!("fake-publisher ready prefix {}", cfg.prefix);
-    // SIGINT / SIGTERM end the loop so the node is removed cleanly (iceoryx2's handler only sets
-    // a flag; it is installed by the first query).
-    let stop = iceoryx2_bb_posix::signal::SignalHandler::termination_requested;
-    while (args.frames == 0 || sent < args.frames) && !stop() {
+    while !stopped_early && (args.frames == 0 || sent < args.frames) && !stop() {
         let mut flags = 0;
         if let Some(r) = publisher.try_receive_reference()? {
             reference_id = r.header().header.reference_id;

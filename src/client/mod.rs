@@ -29,6 +29,8 @@
 pub mod grid;
 
 use std::cell::OnceCell;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use iceoryx2::node::Node;
@@ -39,6 +41,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::signal::SignalHandler;
 
 use crate::publish::payload::{
     fnv1a64, FrameHeader, GridHeader, GroundPlane, ReferenceHeader, Status,
@@ -431,11 +434,43 @@ pub struct Client {
     reference_sequence: std::cell::Cell<u64>,
 }
 
+/// Set by SIGINT / SIGTERM from the first [`Client::open`] on (and by one that iceoryx2 had already
+/// captured then); cleared by [`Client::stop_requested`] and by a [`Client::wait`] that reports it.
+static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+
+/// Make SIGINT / SIGTERM set [`STOP`] from here on, before the node exists: otherwise a SIGTERM
+/// that arrives while the node and its services are being created takes the default action and
+/// kills the process halfway through writing its records under the iceoryx2 root, records that no
+/// later dead-node cleanup removes. Two handlers, chained: iceoryx2's capture (installed lazily by
+/// its first query; its `WaitSet` reports `TerminationRequest` from it), then a flag of ours on top
+/// (signal-hook calls the handler it replaced), because iceoryx2 clears its own record while it
+/// zeroes new shared memory, which would lose a signal that came during `open`.
+fn capture_termination_signals() -> &'static AtomicBool {
+    STOP.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(SignalHandler::termination_requested()));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&flag)) {
+                log::warn!(
+                    "signal {sig}: cannot install the stop flag ({e}); iceoryx2's capture only"
+                );
+            }
+        }
+        flag
+    })
+}
+
 impl Client {
     /// Open every output service under the configured prefix and root as it exists (whatever
     /// queue limits the service was configured with), or create it with this `cfg`'s settings when
     /// the service is not running yet; then the service must use settings no larger than these.
+    ///
+    /// The first `open` in a process installs the SIGINT / SIGTERM capture that
+    /// [`Client::stop_requested`] and [`Client::wait`] report (before it creates anything, so a
+    /// signal during `open` is reported afterwards, never fatal). An application with handlers of
+    /// its own installs them after this, chaining to ours (signal-hook does): iceoryx2 installs
+    /// its capture with a plain `sigaction`, which replaces any handler installed before.
     pub fn open(cfg: &PublishConfig) -> Result<Self, ClientError> {
+        capture_termination_signals();
         let node =
             services::create_node::<Ipc>(cfg, &format!("mosts-client-{}", std::process::id()))?;
         let traversability_image = SliceSubscriber::open(
@@ -502,7 +537,9 @@ impl Client {
     /// returned [`Wait::Interrupted`]). iceoryx2 catches both signals, so a planner that works for
     /// long between waits (or drains a backlog without waiting) checks this to stop on time.
     pub fn stop_requested() -> bool {
-        iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+        // Both records are consumed, so neither may short-circuit the other.
+        let ours = capture_termination_signals().swap(false, Ordering::Relaxed);
+        SignalHandler::termination_requested() | ours
     }
 
     /// Block until a sample is waiting on any subscriber, `timeout` passes, or SIGINT/SIGTERM
@@ -510,7 +547,14 @@ impl Client {
     /// when samples are already queued.
     pub fn wait(&self, timeout: Duration) -> Result<Wait, ClientError> {
         let deadline = std::time::Instant::now() + timeout;
+        let stop = capture_termination_signals();
         loop {
+            if stop.swap(false, Ordering::Relaxed) {
+                // The same signal also sits in iceoryx2's record: clear it, or the next wait
+                // would report it a second time.
+                let _ = SignalHandler::termination_requested();
+                return Ok(Wait::Interrupted);
+            }
             self.drain_events()?;
             if self.any_samples()? {
                 return Ok(Wait::Ready);
@@ -533,7 +577,8 @@ impl Client {
             drop(guard);
             match result {
                 WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest => {
-                    return Ok(Wait::Interrupted)
+                    stop.store(false, Ordering::Relaxed);
+                    return Ok(Wait::Interrupted);
                 }
                 WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
             }
