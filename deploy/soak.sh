@@ -75,12 +75,19 @@ start_service() { # $1: log file
     echo "soak: no frame published within 30 s, see $1" >&2
     return 1
 }
+planner_exe="$(readlink -f "$bin/examples/planner")"
 planner() { # $1: name, then extra arguments; sets $planner_pid
     local name="$1"
     shift
     "$bin/examples/planner" --prefix "$prefix" --root "$root" "$@" >>"$out/planner_$name.log" 2>&1 &
     planner_pid=$!
     pids+=("$planner_pid")
+    # Until the exec, the child is a copy of this shell, and a signal it catches then is lost:
+    # wait for the planner itself before anything may signal it.
+    for _ in $(seq 1 200); do
+        [ "$(readlink "/proc/$planner_pid/exe" 2>/dev/null)" = "$planner_exe" ] && return 0
+        sleep 0.01
+    done
 }
 
 start_service "$out/service.log"

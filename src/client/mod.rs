@@ -30,7 +30,6 @@ pub mod grid;
 
 use std::cell::OnceCell;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use iceoryx2::node::Node;
@@ -434,29 +433,20 @@ pub struct Client {
     reference_sequence: std::cell::Cell<u64>,
 }
 
-/// Set by SIGINT / SIGTERM from the first [`Client::open`] on (and by one that iceoryx2 had already
-/// captured then); cleared by [`Client::stop_requested`] and by a [`Client::wait`] that reports it.
-static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+/// A SIGINT / SIGTERM returned by the query that installed iceoryx2's capture (it came between
+/// the installation and the read); reported by the next [`Client::stop_requested`] or
+/// [`Client::wait`].
+static STOP_BEFORE_OPEN: AtomicBool = AtomicBool::new(false);
 
-/// Make SIGINT / SIGTERM set [`STOP`] from here on, before the node exists: otherwise a SIGTERM
-/// that arrives while the node and its services are being created takes the default action and
-/// kills the process halfway through writing its records under the iceoryx2 root, records that no
-/// later dead-node cleanup removes. Two handlers, chained: iceoryx2's capture (installed lazily by
-/// its first query; its `WaitSet` reports `TerminationRequest` from it), then a flag of ours on top
-/// (signal-hook calls the handler it replaced), because iceoryx2 clears its own record while it
-/// zeroes new shared memory, which would lose a signal that came during `open`.
-fn capture_termination_signals() -> &'static AtomicBool {
-    STOP.get_or_init(|| {
-        let flag = Arc::new(AtomicBool::new(SignalHandler::termination_requested()));
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&flag)) {
-                log::warn!(
-                    "signal {sig}: cannot install the stop flag ({e}); iceoryx2's capture only"
-                );
-            }
-        }
-        flag
-    })
+/// iceoryx2 installs its SIGINT / SIGTERM capture lazily, on the first query (its `WaitSet` reports
+/// `TerminationRequest` from it). Query it before the node exists: otherwise a SIGTERM that
+/// arrives while the node and its services are being created takes the default action and kills
+/// the process halfway through writing its records under the iceoryx2 root, records that no later
+/// dead-node cleanup removes.
+fn capture_termination_signals() {
+    if SignalHandler::termination_requested() {
+        STOP_BEFORE_OPEN.store(true, Ordering::Relaxed);
+    }
 }
 
 impl Client {
@@ -464,11 +454,11 @@ impl Client {
     /// queue limits the service was configured with), or create it with this `cfg`'s settings when
     /// the service is not running yet; then the service must use settings no larger than these.
     ///
-    /// The first `open` in a process installs the SIGINT / SIGTERM capture that
-    /// [`Client::stop_requested`] and [`Client::wait`] report (before it creates anything, so a
-    /// signal during `open` is reported afterwards, never fatal). An application with handlers of
-    /// its own installs them after this, chaining to ours (signal-hook does): iceoryx2 installs
-    /// its capture with a plain `sigaction`, which replaces any handler installed before.
+    /// The first `open` in a process installs iceoryx2's SIGINT / SIGTERM capture, which
+    /// [`Client::stop_requested`] and [`Client::wait`] report, before it creates anything: a
+    /// signal during `open` is reported afterwards, never fatal. An application with handlers of
+    /// its own installs them after this, chaining to iceoryx2's (signal-hook does): iceoryx2
+    /// installs its capture with a plain `sigaction`, which replaces any handler installed before.
     pub fn open(cfg: &PublishConfig) -> Result<Self, ClientError> {
         capture_termination_signals();
         let node =
@@ -538,8 +528,8 @@ impl Client {
     /// long between waits (or drains a backlog without waiting) checks this to stop on time.
     pub fn stop_requested() -> bool {
         // Both records are consumed, so neither may short-circuit the other.
-        let ours = capture_termination_signals().swap(false, Ordering::Relaxed);
-        SignalHandler::termination_requested() | ours
+        let early = STOP_BEFORE_OPEN.swap(false, Ordering::Relaxed);
+        SignalHandler::termination_requested() | early
     }
 
     /// Block until a sample is waiting on any subscriber, `timeout` passes, or SIGINT/SIGTERM
@@ -547,14 +537,10 @@ impl Client {
     /// when samples are already queued.
     pub fn wait(&self, timeout: Duration) -> Result<Wait, ClientError> {
         let deadline = std::time::Instant::now() + timeout;
-        let stop = capture_termination_signals();
+        if STOP_BEFORE_OPEN.swap(false, Ordering::Relaxed) {
+            return Ok(Wait::Interrupted);
+        }
         loop {
-            if stop.swap(false, Ordering::Relaxed) {
-                // The same signal also sits in iceoryx2's record: clear it, or the next wait
-                // would report it a second time.
-                let _ = SignalHandler::termination_requested();
-                return Ok(Wait::Interrupted);
-            }
             self.drain_events()?;
             if self.any_samples()? {
                 return Ok(Wait::Ready);
@@ -577,8 +563,7 @@ impl Client {
             drop(guard);
             match result {
                 WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest => {
-                    stop.store(false, Ordering::Relaxed);
-                    return Ok(Wait::Interrupted);
+                    return Ok(Wait::Interrupted)
                 }
                 WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
             }
