@@ -265,9 +265,9 @@ fn planner_stopped_while_opening_leaves_nothing() {
     let cfg = &root.0;
     let mut captured = 0;
     for i in 0..30u64 {
-        let child = Command::new(&planner)
+        let mut child = Command::new(&planner)
             .args(["--prefix", &cfg.prefix, "--root", &cfg.root_path])
-            .stdout(Stdio::piped())
+            .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .expect("spawn planner");
@@ -277,10 +277,10 @@ fn planner_stopped_while_opening_leaves_nothing() {
             .status()
             .expect("kill");
         assert!(ok.success());
-        let out = child.wait_with_output().expect("wait planner");
-        // Exit 0 with a summary: the signal was captured (during `open` or later); killed by the
-        // signal: it came before `open`, when nothing was written yet.
-        if out.status.success() {
+        let status = child.wait().expect("wait planner");
+        // Exit 0: the signal was captured (during `open` or later); killed by the signal: it came
+        // before `open`, when nothing was written yet.
+        if status.success() {
             captured += 1;
         }
         let left = files_under(Path::new(&cfg.root_path));
@@ -288,7 +288,7 @@ fn planner_stopped_while_opening_leaves_nothing() {
             left.is_empty(),
             "planner {i} stopped {} us after its start ({:?}) left {} file(s) under {}: {:?}",
             500 * (i % 15),
-            out.status,
+            status,
             left.len(),
             cfg.root_path,
             left

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use mosts::publish::layout::{self, STAGE_END_TO_END};
 use mosts::publish::payload::fnv1a64;
-use mosts::publish::services::monotonic_ns;
+use mosts::publish::services::{self, monotonic_ns};
 use mosts::publish::{fake, GridKind, GroundPlane, PublishConfig, Publisher, Status};
 
 /// Arguments of `mosts fake-publisher`.
@@ -36,12 +36,10 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = PublishConfig::with_prefix_and_root(&args.prefix, &args.root);
     cfg.validate()?;
-    // SIGINT / SIGTERM end the loop so the node is removed cleanly (iceoryx2's handler only sets
-    // a flag; it is installed by the first query). Query once before the node exists, so a SIGTERM
-    // during its creation is captured instead of killing the process halfway through writing its
-    // records. The first query returns a signal that came between installing and reading.
+    // SIGINT / SIGTERM end the loop so the node is removed cleanly; captured from before the node
+    // exists.
+    let stopped_early = services::capture_termination_signals();
     let stop = iceoryx2_bb_posix::signal::SignalHandler::termination_requested;
-    let stopped_early = stop();
     let publisher = Publisher::create(&cfg).context("creating the publisher")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(0.1));
     let (mut reference_id, mut reference_hash) = (0u64, fnv1a64(&[]));

@@ -433,21 +433,10 @@ pub struct Client {
     reference_sequence: std::cell::Cell<u64>,
 }
 
-/// A SIGINT / SIGTERM returned by the query that installed iceoryx2's capture (it came between
-/// the installation and the read); reported by the next [`Client::stop_requested`] or
+/// A SIGINT / SIGTERM that came while [`Client::open`] installed iceoryx2's capture
+/// ([`services::capture_termination_signals`]); reported by the next [`Client::stop_requested`] or
 /// [`Client::wait`].
 static STOP_BEFORE_OPEN: AtomicBool = AtomicBool::new(false);
-
-/// iceoryx2 installs its SIGINT / SIGTERM capture lazily, on the first query (its `WaitSet` reports
-/// `TerminationRequest` from it). Query it before the node exists: otherwise a SIGTERM that
-/// arrives while the node and its services are being created takes the default action and kills
-/// the process halfway through writing its records under the iceoryx2 root, records that no later
-/// dead-node cleanup removes.
-fn capture_termination_signals() {
-    if SignalHandler::termination_requested() {
-        STOP_BEFORE_OPEN.store(true, Ordering::Relaxed);
-    }
-}
 
 impl Client {
     /// Open every output service under the configured prefix and root as it exists (whatever
@@ -460,7 +449,9 @@ impl Client {
     /// its own installs them after this, chaining to iceoryx2's (signal-hook does): iceoryx2
     /// installs its capture with a plain `sigaction`, which replaces any handler installed before.
     pub fn open(cfg: &PublishConfig) -> Result<Self, ClientError> {
-        capture_termination_signals();
+        if services::capture_termination_signals() {
+            STOP_BEFORE_OPEN.store(true, Ordering::Relaxed);
+        }
         let node =
             services::create_node::<Ipc>(cfg, &format!("mosts-client-{}", std::process::id()))?;
         let traversability_image = SliceSubscriber::open(

@@ -75,8 +75,21 @@ pub fn iceoryx_config(cfg: &PublishConfig) -> Result<IoxConfig, PublishError> {
     Ok(c)
 }
 
+/// Install iceoryx2's SIGINT / SIGTERM capture now, for a process that stops on it (a planner,
+/// `mosts fake-publisher`), and return whether one came between the installation and this read
+/// (the query consumes it). iceoryx2 installs the capture lazily, on the first query; call this
+/// before [`create_node`]: otherwise a SIGTERM that arrives while the node and its services are
+/// being created takes the default action and kills the process halfway through writing its
+/// records under the iceoryx2 root, records that no later dead-node cleanup removes. Not for a
+/// process with handlers of its own installed before (`mosts run`): iceoryx2 installs its capture
+/// with a plain `sigaction`, which replaces them.
+pub fn capture_termination_signals() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
 /// Create a node named `name` with the explicit config. iceoryx2 removes the resources of dead
-/// nodes (a previous run killed with SIGKILL) here. Signal handling stays with the application.
+/// nodes (a previous run killed with SIGKILL) here. Signal handling stays with the application
+/// (see [`capture_termination_signals`]).
 pub fn create_node<S: Service>(cfg: &PublishConfig, name: &str) -> Result<Node<S>, PublishError> {
     let iox = iceoryx_config(cfg)?;
     std::fs::create_dir_all(&cfg.root_path).map_err(|e| PublishError::InvalidName {
