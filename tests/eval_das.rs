@@ -389,3 +389,85 @@ fn cli_make_das_then_eval_das() {
         "{stderr}"
     );
 }
+
+/// Write a one-scene DAS folder of 4x2 frames by hand: query grey, label, ground and (optionally)
+/// ignore masks as given (1 = set).
+fn hand_folder(dir: &Path, label: &[u8; 8], ground: &[u8; 8], ignore: Option<&[u8; 8]>) {
+    let scene = dir.join("s");
+    let mut subs = vec!["query", "label", "ground"];
+    if ignore.is_some() {
+        subs.push("ignore");
+    }
+    for sub in subs {
+        std::fs::create_dir_all(scene.join(sub)).expect("mkdir");
+    }
+    let save = |p: PathBuf, data: &[u8], ch: image::ExtendedColorType| {
+        image::save_buffer(p, data, 4, 2, ch).expect("png")
+    };
+    let mask = |m: &[u8; 8]| m.iter().map(|&v| v * 255).collect::<Vec<u8>>();
+    image::save_buffer(
+        scene.join("reference.png"),
+        &[128u8; 12],
+        2,
+        2,
+        image::ExtendedColorType::Rgb8,
+    )
+    .expect("png");
+    let l8 = image::ExtendedColorType::L8;
+    save(
+        scene.join("query/000000.png"),
+        &[128u8; 24],
+        image::ExtendedColorType::Rgb8,
+    );
+    save(scene.join("label/000000.png"), &mask(label), l8);
+    save(scene.join("ground/000000.png"), &mask(ground), l8);
+    if let Some(ig) = ignore {
+        save(scene.join("ignore/000000.png"), &mask(ig), l8);
+    }
+}
+
+#[test]
+fn ignored_pixels_leave_every_score() {
+    let label = [1, 1, 0, 0, 1, 0, 1, 0];
+    let ground = [1, 0, 1, 0, 1, 1, 0, 0];
+    let ignore = [0, 1, 1, 0, 0, 0, 1, 0];
+    let kept: Vec<usize> = (0..8).filter(|&i| ignore[i] == 0).collect();
+    let with = tempfile::tempdir().expect("tempdir");
+    hand_folder(with.path(), &label, &ground, Some(&ignore));
+    // The same frame with the ignored pixels cut out scores the same: a 5x1 folder.
+    let mut direct = ConfusionMatrix::new(1);
+    let l: Vec<u8> = kept.iter().map(|&i| label[i]).collect();
+    let g: Vec<f32> = kept.iter().map(|&i| f32::from(ground[i])).collect();
+    direct.add(0, &l, &g).expect("add");
+    let ds = DasDataset::open(with.path()).expect("open");
+    assert!(ds.frames[0].ignore.is_some());
+    let s = ground_only_score(&ds).expect("ground only");
+    assert_eq!(s.confusion, direct);
+    // label 1,0,1,0,0 / ground 1,0,1,1,0 on the kept pixels: TP 2, FP 1, TN 2, FN 0.
+    assert!((s.drivable_iou.expect("d") - 2.0 / 3.0).abs() < 1e-12);
+    assert!((s.not_drivable_iou.expect("n") - 2.0 / 3.0).abs() < 1e-12);
+    // The network's scores leave them out too: all-target marks the 5 kept pixels drivable.
+    let r = evaluate_das(&ds, &Predictor::AllTarget, 1).expect("eval");
+    let mut all = ConfusionMatrix::new(1);
+    all.add(0, &l, &[1.0; 5]).expect("add");
+    assert_eq!(r.network.confusion, all);
+    assert_eq!(r.ground.confusion, direct);
+
+    // Without the ignore masks every pixel counts: another score.
+    let without = tempfile::tempdir().expect("tempdir");
+    hand_folder(without.path(), &label, &ground, None);
+    let s2 = ground_only_score(&DasDataset::open(without.path()).expect("open")).expect("score");
+    assert_ne!(s2.confusion, direct);
+
+    // A wrong-size ignore mask and a missing one are errors naming the file.
+    let ig = with.path().join("s/ignore/000000.png");
+    image::save_buffer(&ig, &[0u8; 4], 2, 2, image::ExtendedColorType::L8).expect("png");
+    let err = ground_only_score(&ds).expect_err("wrong size");
+    assert!(
+        err.to_string().contains(&ig.display().to_string()) && err.to_string().contains("2x2"),
+        "{err}"
+    );
+    std::fs::remove_file(&ig).expect("rm");
+    let err = DasDataset::open(with.path()).expect_err("missing ignore mask");
+    assert!(err.to_string().contains(&ig.display().to_string()), "{err}");
+}

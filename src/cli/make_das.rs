@@ -1,20 +1,33 @@
 //! `mosts make-das --synthetic`: write a DAS folder (layout in `mosts::eval::das`) from the
 //! synthetic camera: masked queries from the ground stage, the floor texture as reference, the
 //! drivable label from the per-pixel truth (see `mosts::eval::synthetic_das`).
+//! `mosts make-das --rgbd DIR`: the same layout from the real RGB-D frames of Open3D's samples
+//! (see `mosts::eval::rgbd_das`).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use mosts::config::Config;
+use mosts::eval::rgbd_das::{make_rgbd_das, RgbdDasOptions};
 use mosts::eval::synthetic_das::{make_synthetic_das, SyntheticDasOptions};
 
 /// Arguments of `mosts make-das`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Render the synthetic camera. Required: it is the only source today.
-    #[arg(long)]
+    /// Render the synthetic camera.
+    #[arg(long, conflicts_with = "rgbd")]
     pub synthetic: bool,
-    /// Frames per scene.
+    /// Instead: the real RGB-D frames (TUM, SUN RGB-D, NYU) of Open3D's samples in DIR (e.g.
+    /// ../shared/rgbd/open3d), one scene each; label = the floor geometry finds, pixels without
+    /// depth ignored, reference = the floor square in front of the camera.
+    #[arg(long, value_name = "DIR")]
+    pub rgbd: Option<PathBuf>,
+    /// With --rgbd: the query is the whole colour frame (to score the network alone), not the
+    /// ground stage's masked image.
+    #[arg(long)]
+    pub full_frame: bool,
+    /// Frames per scene (--synthetic; --frames, --scenes, --seed and the reference sizes do not
+    /// apply to --rgbd, which writes one scene per real frame).
     #[arg(long, default_value_t = 10)]
     pub frames: u64,
     /// Number of scenes (rooms); scene k uses seed + k.
@@ -44,13 +57,54 @@ pub struct Args {
 
 /// Run `mosts make-das`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if !args.synthetic {
-        anyhow::bail!("pass --synthetic: the synthetic camera is the only source of make-das");
-    }
     let mut cfg = match &args.config {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
+    if let Some(dir) = &args.rgbd {
+        if args.floor_patches.is_some() {
+            anyhow::bail!(
+                "--floor-patches applies to --synthetic only (real frames have their own floors)"
+            );
+        }
+        let opts = RgbdDasOptions {
+            ground: cfg.ground,
+            attitude: cfg.attitude,
+            full_frame: args.full_frame,
+        };
+        let frames = make_rgbd_das(dir, &opts, &args.out)
+            .with_context(|| format!("writing DAS folder {}", args.out.display()))?;
+        for f in &frames {
+            println!(
+                "{}: floor {:.3}, no depth (ignored) {:.3}, reference {} px at ({}, {})",
+                f.scene,
+                f.floor_fraction,
+                f.ignored_fraction,
+                f.reference.side,
+                f.reference.x,
+                f.reference.y
+            );
+        }
+        println!(
+            "wrote {} real frames to {} ({} queries)",
+            frames.len(),
+            args.out.display(),
+            if args.full_frame {
+                "whole-frame"
+            } else {
+                "masked"
+            }
+        );
+        return Ok(());
+    }
+    if args.full_frame {
+        anyhow::bail!(
+            "--full-frame applies to --rgbd only (the synthetic set's queries are masked)"
+        );
+    }
+    if !args.synthetic {
+        anyhow::bail!("pass --synthetic (the synthetic camera) or --rgbd DIR (real frames)");
+    }
     if let Some(n) = args.floor_patches {
         cfg.synthetic.floor_patches_per_room = n;
         cfg.synthetic

@@ -9,12 +9,15 @@
 //!                                  stage's masked image, camera resolution)
 //! DIR/<scene>/label/NNNNNN.png     8-bit, same size: non-zero = drivable (255 written), 0 = not
 //! DIR/<scene>/ground/NNNNNN.png    optional, same size: the ground-plane mask (non-zero = ground)
+//! DIR/<scene>/ignore/NNNNNN.png    optional, same size: non-zero = left out of every score (e.g.
+//!                                  pixels without depth, whose truth is unknown)
 //! ```
 //!
 //! Scenes are the sub-folders holding `query/` (sorted by name), frames the `query/*.png` files
 //! (sorted); every query needs its label (and, when `ground/` exists, its mask) under the same
-//! name. A scene that sees two floor types is two scene folders. Without `ground/` the ground mask
-//! is read off the query: a pixel is ground unless it is exactly black.
+//! name (and, when `ignore/` exists, its ignore mask). A scene that sees two floor types is two scene
+//! folders. Without `ground/` the ground mask is read off the query: a pixel is ground unless it is
+//! exactly black. The network always sees the whole query; ignored pixels only leave the counts.
 //!
 //! Metric (the paper's DAS mIoU): a 2-class confusion matrix (drivable, not drivable) accumulated
 //! over every pixel of every frame; IoU of each class; mIoU = their mean. Three predictions are
@@ -42,6 +45,8 @@ pub struct DasFrame {
     pub label: PathBuf,
     /// The ground mask, when the scene has `ground/`.
     pub ground: Option<PathBuf>,
+    /// The ignore mask, when the scene has `ignore/`.
+    pub ignore: Option<PathBuf>,
 }
 
 /// One scene of a DAS folder.
@@ -103,6 +108,7 @@ impl DasDataset {
                 });
             }
             let has_ground = dir.join("ground").is_dir();
+            let has_ignore = dir.join("ignore").is_dir();
             let scene = scenes.len();
             for q in sorted_dir(&dir.join("query"))?.into_iter().filter(|p| {
                 p.is_file()
@@ -130,11 +136,24 @@ impl DasDataset {
                 } else {
                     None
                 };
+                let ignore = if has_ignore {
+                    let g = dir.join("ignore").join(&file);
+                    if !g.is_file() {
+                        return Err(EvalError::Missing {
+                            what: "ignore mask",
+                            path: g,
+                        });
+                    }
+                    Some(g)
+                } else {
+                    None
+                };
                 frames.push(DasFrame {
                     scene,
                     query: q,
                     label,
                     ground,
+                    ignore,
                 });
             }
             scenes.push(DasScene { name, reference });
@@ -273,6 +292,8 @@ impl Tally {
 }
 
 /// A decoded frame: masked query, label and ground mask, each checked against the query's size.
+/// With an ignore mask, `label` and `ground` hold only the scored pixels, in image order, and
+/// `scored` their indices; [`DecodedFrame::keep_scored`] brings a full-size map to the same pixels.
 #[derive(Debug, Clone)]
 pub struct DecodedFrame {
     /// Masked query RGB8.
@@ -281,10 +302,23 @@ pub struct DecodedFrame {
     pub width: usize,
     /// Height.
     pub height: usize,
-    /// Drivable label, 0/1.
+    /// Drivable label, 0/1, of the scored pixels.
     pub label: Vec<u8>,
-    /// Ground mask, 0/1.
+    /// Ground mask, 0/1, of the scored pixels.
     pub ground: Vec<u8>,
+    /// Indices of the scored pixels when the frame has an ignore mask (`None`: every pixel).
+    pub scored: Option<Vec<usize>>,
+}
+
+impl DecodedFrame {
+    /// `full` (one value per pixel of the frame) restricted to the scored pixels, into `out`.
+    pub fn keep_scored(&self, full: &[f32], out: &mut Vec<f32>) {
+        out.clear();
+        match &self.scored {
+            Some(idx) => out.extend(idx.iter().map(|&i| full[i])),
+            None => out.extend_from_slice(full),
+        }
+    }
 }
 
 /// Decode one frame; wrong sizes are errors naming the file.
@@ -305,8 +339,8 @@ pub fn decode_frame(frame: &DasFrame) -> Result<DecodedFrame, EvalError> {
     };
     let (label, lw, lh) = read_gray8(&frame.label)?;
     check(&frame.label, lw, lh, "the label must have its query's size")?;
-    let label = label.iter().map(|&v| u8::from(v != 0)).collect();
-    let ground = match &frame.ground {
+    let label: Vec<u8> = label.iter().map(|&v| u8::from(v != 0)).collect();
+    let ground: Vec<u8> = match &frame.ground {
         Some(path) => {
             let (g, gw, gh) = read_gray8(path)?;
             check(path, gw, gh, "the ground mask must have its query's size")?;
@@ -317,12 +351,23 @@ pub fn decode_frame(frame: &DasFrame) -> Result<DecodedFrame, EvalError> {
             .map(|p| u8::from(p != [0, 0, 0]))
             .collect(),
     };
+    let (label, ground, scored) = match &frame.ignore {
+        Some(path) => {
+            let (ig, iw, ih) = read_gray8(path)?;
+            check(path, iw, ih, "the ignore mask must have its query's size")?;
+            let idx: Vec<usize> = (0..ig.len()).filter(|&i| ig[i] == 0).collect();
+            let pick = |v: &[u8]| idx.iter().map(|&i| v[i]).collect::<Vec<u8>>();
+            (pick(&label), pick(&ground), Some(idx))
+        }
+        None => (label, ground, None),
+    };
     Ok(DecodedFrame {
         query,
         width: w,
         height: h,
         label,
         ground,
+        scored,
     })
 }
 
@@ -382,6 +427,7 @@ pub fn evaluate_das_sweep(
                     let mut tally = Tally::new(thresholds.len());
                     let mut current = None;
                     let (mut prob, mut both, mut ground) = (Vec::new(), Vec::new(), Vec::new());
+                    let mut full = Vec::new();
                     let mut at = Vec::new();
                     for f in ds.frames.iter().skip(t).step_by(threads) {
                         if current != Some(f.scene) {
@@ -395,9 +441,10 @@ pub fn evaluate_das_sweep(
                             current = Some(f.scene);
                         }
                         let d = decode_frame(f)?;
-                        prob.resize(d.width * d.height, 0.0);
+                        full.resize(d.width * d.height, 0.0);
                         predictor
-                            .predict(&d.query, d.width, d.height, d.width, d.height, &mut prob)?;
+                            .predict(&d.query, d.width, d.height, d.width, d.height, &mut full)?;
+                        d.keep_scored(&full, &mut prob);
                         both.clear();
                         both.extend(
                             prob.iter()

@@ -26,6 +26,7 @@ pub mod baseline;
 pub mod das;
 pub mod predictor;
 pub mod real;
+pub mod rgbd_das;
 pub mod synthetic_das;
 pub mod textures;
 
