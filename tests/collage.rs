@@ -720,3 +720,54 @@ fn collage_command_writes_triples_and_an_index() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/textures"));
 }
+
+#[test]
+fn negative_collages_show_no_layer_of_the_reference_identity() {
+    let set = synthetic_set(LabelMode::Class);
+    let cfg = CollageConfig {
+        negatives: 1.0,
+        ..collage_cfg(CollageKind::Mixed)
+    };
+    let mut g = CollageGenerator::new(cfg.clone()).unwrap();
+    for i in 0..30 {
+        let c = g.sample(&set, 5, i).unwrap();
+        let spec = c.spec.as_ref().unwrap();
+        assert!(spec.negative, "sample {i}");
+        assert!(
+            c.label.iter().all(|&v| v == 0),
+            "sample {i}: label not empty"
+        );
+        let r = spec.reference.identity;
+        assert!(
+            spec.layers.iter().all(|l| l.identity != r),
+            "sample {i}: a layer shows the reference's identity {r}"
+        );
+        assert!(spec.layers.len() >= cfg.min_textures, "sample {i}");
+    }
+    // Half of them at 0.5; the positives are as before (the target shows, layer 0).
+    let mut g = CollageGenerator::new(CollageConfig {
+        negatives: 0.5,
+        ..cfg.clone()
+    })
+    .unwrap();
+    let mut neg = 0;
+    for i in 0..80 {
+        let c = g.sample(&set, 9, i).unwrap();
+        let spec = c.spec.as_ref().unwrap();
+        if spec.negative {
+            neg += 1;
+        } else {
+            assert_eq!(spec.layers[0].identity, spec.reference.identity);
+            assert!(c.label.iter().any(|&v| v != 0), "positive sample {i}");
+        }
+    }
+    assert!((20..=60).contains(&neg), "{neg} negatives of 80");
+    // Out of range is refused.
+    for bad in [-0.1f32, 1.5, f32::NAN] {
+        let e = CollageGenerator::new(CollageConfig {
+            negatives: bad,
+            ..cfg.clone()
+        });
+        assert!(e.is_err(), "negatives {bad}");
+    }
+}

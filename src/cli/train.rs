@@ -154,6 +154,11 @@ pub struct Args {
     /// on colour alone [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
     pub colour: Option<f32>,
+    /// Probability that a training collage is a negative: the reference shows a texture no layer
+    /// of the query shows, the label is empty (teaches that nothing may match, as most of a room
+    /// matches no floor) [default: 0]; with --resume: from there on.
+    #[arg(long, value_name = "P")]
+    pub negatives: Option<f32>,
     /// Crop scale range MIN,MAX (source pixels per output pixel, each view drawn on its own, so
     /// a target and its reference differ in scale by up to MAX / MIN) [default: 0.8,1.25]; with
     /// --resume: from there on.
@@ -201,6 +206,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         real_floor_classes: a.real_floor_classes.then_some(true),
         perspective: a.perspective,
         colour: a.colour,
+        negatives: a.negatives,
         scale_range: scale_range(&a.scale)?,
         keep_points: a.keep_points.then_some(true),
         baseline_residual: a.baseline_residual,
@@ -367,6 +373,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         real_floor_classes: a.real_floor_classes,
         perspective: a.perspective.unwrap_or(0.0),
         colour: a.colour.unwrap_or(0.0),
+        negatives: a.negatives.unwrap_or(0.0),
         scale_range: scale_range(&a.scale)?.unwrap_or(TrainConfig::default().scale_range),
         keep_points: a.keep_points,
         baseline_residual: a.baseline_residual.unwrap_or(0.0),

@@ -102,6 +102,11 @@ pub struct CollageConfig {
     pub max_textures: usize,
     /// Augmentation of every layer and of the reference.
     pub augment: AugmentConfig,
+    /// Probability that a training collage is a negative: the reference shows the target
+    /// identity, but no layer of the query does, so the label is empty (a query in which nothing
+    /// matches, as most of a whole room matches no floor). 0 draws nothing extra, so the sample
+    /// streams of runs without negatives are unchanged.
+    pub negatives: f32,
 }
 
 impl Default for CollageConfig {
@@ -113,6 +118,7 @@ impl Default for CollageConfig {
             min_textures: 2,
             max_textures: 5,
             augment: AugmentConfig::default(),
+            negatives: 0.0,
         }
     }
 }
@@ -152,6 +158,13 @@ impl CollageConfig {
                 expected: "2 <= min_textures <= max_textures <= 8",
             });
         }
+        if !(0.0..=1.0).contains(&self.negatives) {
+            return Err(TrainDataError::OutOfRange {
+                field: "negatives",
+                value: self.negatives.to_string(),
+                expected: "a probability in [0, 1]",
+            });
+        }
         self.augment.validate()
     }
 }
@@ -172,10 +185,12 @@ pub struct Layer {
 pub struct CollageSpec {
     /// Mask generator.
     pub kind: CollageKind,
-    /// Layers; `layers[0]` is the target.
+    /// Layers; `layers[0]` is the target (unless `negative`).
     pub layers: Vec<Layer>,
     /// The reference: an image of the target identity and its view.
     pub reference: Layer,
+    /// A negative: no layer shows the reference's identity and the label is empty.
+    pub negative: bool,
 }
 
 /// A generated sample. Buffers are reused by [`CollageGenerator::generate_into`].
@@ -248,6 +263,28 @@ impl CollageGenerator {
         let span = self.cfg.max_textures - self.cfg.min_textures + 1;
         let k = self.cfg.min_textures + rng.below(span);
         let target = rng.below(n_id);
+        if self.cfg.negatives > 0.0 && rng.chance(self.cfg.negatives) {
+            // Every layer another identity (other classes first); the reference the target's.
+            let others = self.draw_others(set, target, k, None, rng);
+            if let Some((&first, rest)) = others.split_first() {
+                let mut spec = self.spec_for(set, first, rest, rng);
+                let imgs = &set.identities[target].images;
+                let image = imgs[rng.below(imgs.len())];
+                let view = View::random(
+                    &set.images[image].image,
+                    self.cfg.size,
+                    &self.cfg.augment,
+                    rng,
+                );
+                spec.reference = Layer {
+                    identity: target,
+                    image,
+                    view,
+                };
+                spec.negative = true;
+                return Ok(spec);
+            }
+        }
         let others = self.draw_others(set, target, k - 1, None, rng);
         Ok(self.spec_for(set, target, &others, rng))
     }
@@ -326,6 +363,7 @@ impl CollageGenerator {
             kind: self.cfg.kind.resolve(rng),
             layers,
             reference,
+            negative: false,
         }
     }
 
@@ -381,7 +419,7 @@ impl CollageGenerator {
                 let o = out.owner[p] as usize;
                 let img = &set.images[spec.layers[o].image].image;
                 out.query[p * 3..p * 3 + 3].copy_from_slice(&self.tables[o].pixel(img, x, y));
-                out.label[p] = u8::from(o == 0);
+                out.label[p] = u8::from(o == 0 && !spec.negative);
             }
         }
         let r = spec.reference;

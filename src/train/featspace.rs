@@ -274,11 +274,14 @@ pub fn blend_level(weights: &[f32], k: usize, c: usize, sources: &[&[f32]], out:
 }
 
 /// A feature-space sample: layers `ids` (`ids[0]` the target) over `owner` (`size x size`,
-/// `bank.size`), blended into `out.query`, the target's reference features into `out.reference`,
-/// and the label (owner 0) into `out.label`. `weights` is scratch.
+/// `bank.size`), blended into `out.query`, the reference features of identity `reference` (the
+/// target's, `ids[0]`, unless the sample is a `negative`) into `out.reference`, and the label
+/// (owner 0; empty for a negative) into `out.label`. `weights` is scratch.
 pub fn blend_sample(
     bank: &FeatureBank,
     ids: &[usize],
+    reference: usize,
+    negative: bool,
     owner: &[u8],
     weights: &mut Vec<f32>,
     out: SampleOut<'_>,
@@ -290,11 +293,11 @@ pub fn blend_sample(
         let sources: Vec<&[f32]> = ids.iter().map(|&id| bank.query(id, l)).collect();
         blend_level(weights, k, s.c, &sources, dst);
     }
-    out.reference.copy_from_slice(bank.reference(ids[0]));
+    out.reference.copy_from_slice(bank.reference(reference));
     out.label
         .iter_mut()
         .zip(owner)
-        .for_each(|(d, &o)| *d = u8::from(o == 0));
+        .for_each(|(d, &o)| *d = u8::from(o == 0 && !negative));
 }
 
 #[cfg(test)]

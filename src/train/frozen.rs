@@ -225,7 +225,15 @@ impl Worker {
         owner.resize(size * size, 0);
         self.generator.draw_owner(spec.kind, k, rng, &mut owner);
         let ids: Vec<usize> = spec.layers[..k].iter().map(|l| l.identity).collect();
-        blend_sample(bank, &ids, &owner, &mut self.weights, out);
+        blend_sample(
+            bank,
+            &ids,
+            spec.reference.identity,
+            spec.negative,
+            &owner,
+            &mut self.weights,
+            out,
+        );
         self.collage.owner = owner;
         self.data_s += t0.elapsed().as_secs_f64();
         Ok(())

@@ -37,11 +37,32 @@ fn softplus(x: f64) -> f64 {
     }
 }
 
+/// Weight of every pixel's BCE term in a sample whose label is empty, when the run trains on
+/// negatives ([`combo_loss_with`]): the class-balanced BCE gives such a sample no BCE at all (its
+/// `beta` is 1), and the Dice term's gradient, `1 / (sum p + 1)^2`, vanishes exactly when the
+/// network accepts much of it. 0.5 weighs it as a sample with half its pixels on the target.
+pub const EMPTY_LABEL_BCE_WEIGHT: f64 = 0.5;
+
 /// Loss of logits `z` against `labels` (0 or 1, one byte per pixel); writes `dz = scale * dL/dz`.
 pub fn combo_loss(z: &[f32], labels: &[u8], scale: f32, dz: &mut [f32]) -> LossParts {
+    combo_loss_with(z, labels, scale, dz, None)
+}
+
+/// [`combo_loss`]; with `empty_weight`, a sample whose label is empty weighs its BCE by that
+/// (the balanced `1 - beta` of its pixels) instead of 0.
+pub fn combo_loss_with(
+    z: &[f32],
+    labels: &[u8],
+    scale: f32,
+    dz: &mut [f32],
+    empty_weight: Option<f64>,
+) -> LossParts {
     let n = z.len() as f64;
     let ysum: f64 = labels.iter().map(|&y| (y != 0) as u8 as f64).sum();
-    let beta = 1.0 - ysum / n;
+    let beta = match empty_weight {
+        Some(w) if ysum == 0.0 => 1.0 - w,
+        _ => 1.0 - ysum / n,
+    };
     let (mut bce, mut psum, mut inter) = (0.0f64, 0.0f64, 0.0f64);
     for (&zi, &yi) in z.iter().zip(labels) {
         let zi = zi as f64;
@@ -92,6 +113,35 @@ mod tests {
             0.5 * combo_loss(v, &y, 0.5, &mut scratch).total
         };
         assert_grad("combo loss", &z, &dz, f);
+    }
+
+    #[test]
+    fn empty_label_weight() {
+        // Without it an empty label has no BCE; with it, w * mean softplus(z), and its gradient.
+        let mut rng = Rng::new(52);
+        let n = 100;
+        let z: Vec<f32> = (0..n).map(|_| rng.normal()).collect();
+        let y = vec![0u8; n];
+        let mut dz = vec![0.0; n];
+        assert_eq!(combo_loss(&z, &y, 1.0, &mut dz).bce, 0.0);
+        let l = combo_loss_with(&z, &y, 1.0, &mut dz, Some(EMPTY_LABEL_BCE_WEIGHT));
+        let want: f64 = z.iter().map(|&v| softplus(v as f64)).sum::<f64>() / n as f64;
+        assert!(
+            (l.bce - EMPTY_LABEL_BCE_WEIGHT * want).abs() < 1e-9,
+            "{l:?}"
+        );
+        let f = |v: &[f32]| {
+            let mut scratch = vec![0.0; n];
+            combo_loss_with(v, &y, 1.0, &mut scratch, Some(EMPTY_LABEL_BCE_WEIGHT)).total
+        };
+        assert_grad("combo loss, empty label", &z, &dz, f);
+        // A label with a positive pixel is unchanged by the option.
+        let mut y1 = y.clone();
+        y1[3] = 1;
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        let la = combo_loss(&z, &y1, 1.0, &mut a);
+        let lb = combo_loss_with(&z, &y1, 1.0, &mut b, Some(EMPTY_LABEL_BCE_WEIGHT));
+        assert_eq!((la, a), (lb, b));
     }
 
     #[test]

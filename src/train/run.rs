@@ -77,6 +77,8 @@ pub struct Overrides {
     pub perspective: Option<f32>,
     /// Colour-change probability (changes the data stream from here on).
     pub colour: Option<f32>,
+    /// Negative-collage probability (changes the data stream and the loss from here on).
+    pub negatives: Option<f32>,
     /// Crop scale range (changes the data stream from here on).
     pub scale_range: Option<[f32; 2]>,
     /// Keep every validation point's model from here on (does not change the weights).
@@ -124,6 +126,9 @@ impl Overrides {
         }
         if let Some(c) = self.colour {
             cfg.colour = c;
+        }
+        if let Some(p) = self.negatives {
+            cfg.negatives = p;
         }
         if let Some(r) = self.scale_range {
             cfg.scale_range = r;

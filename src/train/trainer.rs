@@ -19,7 +19,7 @@ use super::dataset::{ClassSelection, LabelMode, LoadOptions, TextureSet};
 use super::featspace::{feature_bank_limit, FeatureBank};
 use super::frozen::{BackboneWeights, SampleOut, Worker};
 use super::head::{BatchFeatures, TrainHead};
-use super::loss::combo_loss;
+use super::loss::{combo_loss, combo_loss_with, EMPTY_LABEL_BCE_WEIGHT};
 use super::metrics::{ConfusionMatrix, EvalSampler};
 use super::optim::{OptimConfig, Optimizer};
 use super::realsets::{
@@ -168,6 +168,11 @@ pub struct TrainConfig {
     /// scaled channels: [`super::augment::AugmentConfig::colour`]); 0 = never.
     #[serde(default)]
     pub colour: f32,
+    /// Probability that a training collage is a negative (no layer shows the reference's
+    /// identity, empty label, [`super::collage::CollageConfig::negatives`]); 0 = never. Such a
+    /// sample's BCE weighs every pixel by [`super::loss::EMPTY_LABEL_BCE_WEIGHT`].
+    #[serde(default)]
+    pub negatives: f32,
     /// Range of the crops' scale (source pixels per output pixel,
     /// [`super::augment::AugmentConfig::scale_min`] / `scale_max`); each view draws its own, so a
     /// target and its reference differ in scale by up to `max / min`.
@@ -223,6 +228,7 @@ impl Default for TrainConfig {
             real_floor_classes: false,
             perspective: 0.0,
             colour: 0.0,
+            negatives: 0.0,
             scale_range: default_scale_range(),
             keep_points: false,
             baseline_residual: 0.0,
@@ -465,6 +471,7 @@ impl Trainer {
         };
         collage.augment.perspective = cfg.perspective;
         collage.augment.colour = cfg.colour;
+        collage.negatives = cfg.negatives;
         collage.augment.scale_min = cfg.scale_range[0];
         collage.augment.scale_max = cfg.scale_range[1];
         let generator = CollageGenerator::new(collage)?;
@@ -641,13 +648,16 @@ impl Trainer {
         let npx = self.cfg.size * self.cfg.size;
         let mut dz = vec![0.0f32; z.len()];
         let mut loss = 0.0;
+        // Runs without negatives keep the plain loss (bit for bit).
+        let empty = (self.cfg.negatives > 0.0).then_some(EMPTY_LABEL_BCE_WEIGHT);
         for s in 0..b {
             let r = s * npx..(s + 1) * npx;
-            loss += combo_loss(
+            loss += combo_loss_with(
                 &z[r.clone()],
                 &self.labels[r.clone()],
                 1.0 / b as f32,
                 &mut dz[r],
+                empty,
             )
             .total;
         }
