@@ -124,30 +124,20 @@ impl DasDataset {
                         path: label,
                     });
                 }
-                let ground = if has_ground {
-                    let g = dir.join("ground").join(&file);
-                    if !g.is_file() {
-                        return Err(EvalError::Missing {
-                            what: "ground mask",
-                            path: g,
-                        });
+                // An optional per-frame mask: required for every frame once its folder exists.
+                let optional = |present: bool, sub: &str, what: &'static str| {
+                    if !present {
+                        return Ok(None);
                     }
-                    Some(g)
-                } else {
-                    None
-                };
-                let ignore = if has_ignore {
-                    let g = dir.join("ignore").join(&file);
-                    if !g.is_file() {
-                        return Err(EvalError::Missing {
-                            what: "ignore mask",
-                            path: g,
-                        });
+                    let g = dir.join(sub).join(&file);
+                    if g.is_file() {
+                        Ok(Some(g))
+                    } else {
+                        Err(EvalError::Missing { what, path: g })
                     }
-                    Some(g)
-                } else {
-                    None
                 };
+                let ground = optional(has_ground, "ground", "ground mask")?;
+                let ignore = optional(has_ignore, "ignore", "ignore mask")?;
                 frames.push(DasFrame {
                     scene,
                     query: q,
