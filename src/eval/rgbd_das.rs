@@ -27,11 +27,8 @@ use std::path::Path;
 use super::{write_png, EvalError};
 use crate::cloud::{GroundConfig, GroundOutput, GroundStage, Label};
 use crate::ingest::attitude::AttitudeConfig;
-use crate::ingest::rgbd::{open3d_samples, read_pair};
+use crate::ingest::rgbd::{open3d_samples, primesense_intrinsics, read_pair};
 use crate::pipeline::floor_reference::{cut, find_floor_crop, FloorCrop};
-
-/// Pinhole intrinsics Open3D uses for all its sample frames (`camera_primesense.json`).
-pub const OPEN3D_INTRINSICS: [f32; 4] = [525.0, 525.0, 319.5, 239.5];
 
 /// Options of [`make_rgbd_das`].
 #[derive(Debug, Clone, Default)]
@@ -81,7 +78,7 @@ pub fn make_rgbd_das(
             message: e.to_string(),
         })
     };
-    let [fx, fy, cx, cy] = OPEN3D_INTRINSICS;
+    let pinhole = primesense_intrinsics();
     let mut written = Vec::new();
     for (name, color_path, depth_path, format) in samples {
         let scene = name.to_ascii_lowercase();
@@ -92,6 +89,7 @@ pub fn make_rgbd_das(
                 message: "already holds a DAS scene; not overwritten".into(),
             });
         }
+        let (fx, fy, cx, cy) = (pinhole.fx, pinhole.fy, pinhole.cx, pinhole.cy);
         let frame = read_pair(&color_path, &depth_path, format, fx, fy, cx, cy).map_err(|e| {
             EvalError::Read {
                 path: color_path.clone(),
