@@ -67,6 +67,10 @@ pub struct Args {
     /// per-channel gains).
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub colour: f32,
+    /// Probability that a sample is a synthetic room frame whose floor is the target texture
+    /// (`mosts train --rooms`); its index row has kind `room`.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub rooms: f32,
 }
 
 /// Run `mosts collage`.
@@ -115,6 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         size: args.size,
         kind: args.kind,
         augment,
+        rooms: args.rooms,
         ..CollageConfig::default()
     };
     let mut gen = CollageGenerator::new(cfg)?;
@@ -153,7 +158,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut label255 = Vec::new();
     for i in 0..args.count {
         let c: Collage = gen.sample(&set, args.seed, i)?;
-        let spec = c.spec.as_ref().context("collage without spec")?;
         let stem = args.out.join(format!("{i:06}"));
         let s = c.size as u32;
         let save =
@@ -167,8 +171,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         label255.clear();
         label255.extend(c.label.iter().map(|&v| v * 255));
         save("label", &label255, image::ExtendedColorType::L8)?;
-        let class_of =
-            |l: &mosts::train::collage::Layer| set.classes[set.images[l.image].class].clone();
+        let class_of_image = |i: usize| set.classes[set.images[i].class].clone();
+        if let Some((floor, patches)) = &c.room {
+            let others: Vec<String> = patches.iter().map(|&p| class_of_image(p)).collect();
+            writeln!(
+                index,
+                "{i},room,{},{},{},,{},{:.4}",
+                1 + patches.len(),
+                class_of_image(*floor),
+                file_name(*floor),
+                others.join(";"),
+                c.target_fraction()
+            )?;
+            continue;
+        }
+        let spec = c.spec.as_ref().context("collage without spec")?;
+        let class_of = |l: &mosts::train::collage::Layer| class_of_image(l.image);
         let others: Vec<String> = spec.layers[1..].iter().map(class_of).collect();
         writeln!(
             index,

@@ -159,6 +159,12 @@ pub struct Args {
     /// matches no floor) [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
     pub negatives: Option<f32>,
+    /// Probability that a training sample is a frame of a synthetic room whose floor is the
+    /// target texture, seen from robot height in perspective, with rugs of other textures, walls
+    /// and furniture; the reference is the floor square a robot would cut (the robot's view,
+    /// which collages never show) [default: 0]; with --resume: from there on.
+    #[arg(long, value_name = "P")]
+    pub rooms: Option<f32>,
     /// Crop scale range MIN,MAX (source pixels per output pixel, each view drawn on its own, so
     /// a target and its reference differ in scale by up to MAX / MIN) [default: 0.8,1.25]; with
     /// --resume: from there on.
@@ -207,6 +213,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         perspective: a.perspective,
         colour: a.colour,
         negatives: a.negatives,
+        rooms: a.rooms,
         scale_range: scale_range(&a.scale)?,
         keep_points: a.keep_points.then_some(true),
         baseline_residual: a.baseline_residual,
@@ -374,6 +381,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         perspective: a.perspective.unwrap_or(0.0),
         colour: a.colour.unwrap_or(0.0),
         negatives: a.negatives.unwrap_or(0.0),
+        rooms: a.rooms.unwrap_or(0.0),
         scale_range: scale_range(&a.scale)?.unwrap_or(TrainConfig::default().scale_range),
         keep_points: a.keep_points,
         baseline_residual: a.baseline_residual.unwrap_or(0.0),

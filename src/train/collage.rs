@@ -107,6 +107,9 @@ pub struct CollageConfig {
     /// matches, as most of a whole room matches no floor). 0 draws nothing extra, so the sample
     /// streams of runs without negatives are unchanged.
     pub negatives: f32,
+    /// Probability that a training sample is a frame of a synthetic room whose floor is the
+    /// target texture ([`super::rooms`]); 0 draws nothing extra.
+    pub rooms: f32,
 }
 
 impl Default for CollageConfig {
@@ -119,6 +122,7 @@ impl Default for CollageConfig {
             max_textures: 5,
             augment: AugmentConfig::default(),
             negatives: 0.0,
+            rooms: 0.0,
         }
     }
 }
@@ -158,12 +162,14 @@ impl CollageConfig {
                 expected: "2 <= min_textures <= max_textures <= 8",
             });
         }
-        if !(0.0..=1.0).contains(&self.negatives) {
-            return Err(TrainDataError::OutOfRange {
-                field: "negatives",
-                value: self.negatives.to_string(),
-                expected: "a probability in [0, 1]",
-            });
+        for (field, p) in [("negatives", self.negatives), ("rooms", self.rooms)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(TrainDataError::OutOfRange {
+                    field,
+                    value: p.to_string(),
+                    expected: "a probability in [0, 1]",
+                });
+            }
         }
         self.augment.validate()
     }
@@ -206,8 +212,11 @@ pub struct Collage {
     pub label: Vec<u8>,
     /// Layer shown at each query pixel (0 = target), `size * size`.
     pub owner: Vec<u8>,
-    /// What was drawn.
+    /// What was drawn (`None` for a room sample).
     pub spec: Option<CollageSpec>,
+    /// For a room sample ([`super::rooms`]): the floor's image (index into
+    /// [`TextureSet::images`]) and the patches' images.
+    pub room: Option<(usize, Vec<usize>)>,
 }
 
 impl Collage {
@@ -229,6 +238,8 @@ pub struct CollageGenerator {
     layer_mask: Vec<u8>,
     /// Sampling tables: one per layer, the last for the reference.
     tables: Vec<ViewTables>,
+    /// Room renderer scratch ([`super::rooms`]).
+    room: super::rooms::RoomScratch,
 }
 
 impl CollageGenerator {
@@ -241,6 +252,7 @@ impl CollageGenerator {
             tables: (0..=MAX_TEXTURES)
                 .map(|_| ViewTables::new(cfg.size))
                 .collect(),
+            room: super::rooms::RoomScratch::default(),
             cfg,
         })
     }
@@ -376,18 +388,26 @@ impl CollageGenerator {
     ) -> Result<Collage, TrainDataError> {
         let mut out = Collage::default();
         let mut rng = Rng::fork(seed, index);
-        let spec = self.draw_spec(set, &mut rng)?;
-        self.render(set, spec, &mut rng, &mut out);
+        self.generate_into(set, &mut rng, &mut out)?;
         Ok(out)
     }
 
-    /// Draw and render the next sample from `rng` into `out` (buffers reused).
+    /// Draw and render the next sample from `rng` into `out` (buffers reused): a room frame with
+    /// probability `rooms` ([`super::rooms`]; `out.spec` is then `None`), else a collage.
     pub fn generate_into(
         &mut self,
         set: &TextureSet,
         rng: &mut Rng,
         out: &mut Collage,
     ) -> Result<(), TrainDataError> {
+        if self.cfg.rooms > 0.0 && rng.chance(self.cfg.rooms) {
+            let mut scratch = std::mem::take(&mut self.room);
+            let ok = super::rooms::render_room(self, set, rng, &mut scratch, out);
+            self.room = scratch;
+            if ok {
+                return Ok(());
+            }
+        }
         let spec = self.draw_spec(set, rng)?;
         self.render(set, spec, rng, out);
         Ok(())
@@ -427,6 +447,7 @@ impl CollageGenerator {
         rt.prepare(&set.images[r.image].image, &r.view);
         rt.fill(&set.images[r.image].image, &mut out.reference);
         out.spec = Some(spec);
+        out.room = None;
     }
 
     /// The owner map of a `k`-layer collage (`size * size`, layer shown at each pixel, 0 = the

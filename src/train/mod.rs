@@ -33,6 +33,7 @@ pub mod optim;
 pub mod params;
 pub mod perlin;
 pub mod realsets;
+pub mod rooms;
 pub mod run;
 pub mod trainer;
 

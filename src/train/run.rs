@@ -79,6 +79,8 @@ pub struct Overrides {
     pub colour: Option<f32>,
     /// Negative-collage probability (changes the data stream and the loss from here on).
     pub negatives: Option<f32>,
+    /// Room-sample probability (changes the data stream from here on).
+    pub rooms: Option<f32>,
     /// Crop scale range (changes the data stream from here on).
     pub scale_range: Option<[f32; 2]>,
     /// Keep every validation point's model from here on (does not change the weights).
@@ -129,6 +131,9 @@ impl Overrides {
         }
         if let Some(p) = self.negatives {
             cfg.negatives = p;
+        }
+        if let Some(p) = self.rooms {
+            cfg.rooms = p;
         }
         if let Some(r) = self.scale_range {
             cfg.scale_range = r;

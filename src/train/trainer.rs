@@ -173,6 +173,10 @@ pub struct TrainConfig {
     /// sample's BCE weighs every pixel by [`super::loss::EMPTY_LABEL_BCE_WEIGHT`].
     #[serde(default)]
     pub negatives: f32,
+    /// Probability that a training sample is a synthetic room frame whose floor is the target
+    /// texture ([`super::rooms`], [`super::collage::CollageConfig::rooms`]); 0 = never.
+    #[serde(default)]
+    pub rooms: f32,
     /// Range of the crops' scale (source pixels per output pixel,
     /// [`super::augment::AugmentConfig::scale_min`] / `scale_max`); each view draws its own, so a
     /// target and its reference differ in scale by up to `max / min`.
@@ -229,6 +233,7 @@ impl Default for TrainConfig {
             perspective: 0.0,
             colour: 0.0,
             negatives: 0.0,
+            rooms: 0.0,
             scale_range: default_scale_range(),
             keep_points: false,
             baseline_residual: 0.0,
@@ -472,6 +477,7 @@ impl Trainer {
         collage.augment.perspective = cfg.perspective;
         collage.augment.colour = cfg.colour;
         collage.negatives = cfg.negatives;
+        collage.rooms = cfg.rooms;
         collage.augment.scale_min = cfg.scale_range[0];
         collage.augment.scale_max = cfg.scale_range[1];
         let generator = CollageGenerator::new(collage)?;

@@ -423,6 +423,30 @@ impl Scene {
         textures: &[Texture],
         groups: &[usize],
     ) -> Self {
+        Self::generate_impl(cfg, seed, textures, groups, None)
+    }
+
+    /// [`Self::generate_grouped`] with the floor given: `textures[floor]` covers it (an index out
+    /// of range falls back to the drawn floor). Floor patches still take tiles of other groups.
+    /// For training rooms ([`crate::train::rooms`]), whose floor is the sample's target texture.
+    pub fn generate_on_floor(
+        cfg: &SyntheticConfig,
+        seed: u64,
+        textures: &[Texture],
+        groups: &[usize],
+        floor: usize,
+    ) -> Self {
+        Self::generate_impl(cfg, seed, textures, groups, Some(floor))
+    }
+
+    fn generate_impl(
+        cfg: &SyntheticConfig,
+        seed: u64,
+        textures: &[Texture],
+        groups: &[usize],
+        floor: Option<usize>,
+    ) -> Self {
+        let floor = floor.filter(|&i| i < textures.len());
         let mut rng = Rng::fork(seed, 0x5CE7E);
         let size = Vec2::new(
             rng.range_f32(cfg.room_size_min_m, cfg.room_size_max_m),
@@ -437,10 +461,14 @@ impl Scene {
             Pattern::Tiles,
             Pattern::Concrete,
         ];
-        let use_image = !textures.is_empty() && trng.chance(cfg.image_texture_probability);
+        let use_image =
+            floor.is_some() || (!textures.is_empty() && trng.chance(cfg.image_texture_probability));
         let mut floor_image = None;
         let floor_pattern = if use_image {
-            let i = trng.below(textures.len());
+            let i = match floor {
+                Some(i) => i,
+                None => trng.below(textures.len()),
+            };
             materials.push(textures[i].clone());
             floor_image = Some(i);
             None
