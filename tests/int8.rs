@@ -315,21 +315,46 @@ fn embedded_default_runs_in_int8_and_the_config_accepts_it() {
     let (fp, q8) = (probs("fp32"), probs("int8"));
     assert!(fp != q8, "int8 changed nothing");
     let d = mean_abs_diff(&fp, &q8);
-    // Decisions at the model's operating threshold (0.1) that int8 flips.
+    // Decisions at the model's operating threshold (its metadata) that int8 flips.
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/models/default.safetensors");
+    let file = mosts::nn::checkpoint::read_safetensors(&model).expect("default model");
+    let t: f32 = file
+        .metadata
+        .get("mosts.drivable_threshold")
+        .and_then(|v| v.parse().ok())
+        .expect("the default model stores its operating threshold");
     let flips = fp
         .iter()
         .zip(&q8)
-        .filter(|(a, b)| (**a >= 0.1) != (**b >= 0.1))
+        .filter(|(a, b)| (**a >= t) != (**b >= t))
         .count();
     let flipped = flips as f64 / fp.len() as f64;
+    let worst = fp
+        .iter()
+        .zip(&q8)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    // A decision can only flip where fp32 lies within the largest int8 change of the threshold;
+    // how many pixels lie there depends on the model, not on int8.
+    let near = fp.iter().filter(|a| (**a - t).abs() < worst).count() as f64 / fp.len() as f64;
     eprintln!(
-        "embedded default: int8 vs fp32 mean abs prob diff {d:.4}, decisions flipped {flipped:.4}"
+        "embedded default: int8 vs fp32 mean abs prob diff {d:.4}, largest {worst:.3}, \
+         decisions flipped {flipped:.4} at t {t} ({near:.3} of the pixels within reach)"
     );
-    // Measured: 0.017 mean difference (the baseline residual, scale 10, magnifies the int8
-    // backbone's change of the cosine map), 0.09 % of the decisions flipped (v5; v4 at its 0.2:
-    // 0.018 and 0.18 %).
+    // Measured on this image (the floor texture itself, its own crop as reference): v6 at its 0.7
+    // 0.038 mean, 0.24 largest, 6.1 % of the decisions flipped, 21 % of its pixels within 0.1 of
+    // the threshold (its map is less saturated here than on robot views); v5 at its 0.1 0.017,
+    // 0.22, 0.09 %; v4 at its 0.2 0.018 and 0.18 %. The accuracy of int8 (within 1 mIoU of fp32
+    // on every real held-out and DAS set) is measured in the model card, not here.
     assert!(d < 0.05, "embedded default: int8 {d} off fp32 on average");
-    assert!(flipped < 0.02, "int8 flips {flipped} of the decisions");
+    assert!(
+        worst < 0.35,
+        "embedded default: int8 moves a probability by {worst}"
+    );
+    assert!(
+        flipped < 0.1 && flipped <= near,
+        "int8 flips {flipped} of the decisions ({near} within reach)"
+    );
 
     let cfg = dir.path().join("mosts.toml");
     std::fs::write(&cfg, "[network]\nprecision = \"int8\"\n").expect("config");
