@@ -865,7 +865,7 @@ fn room_samples_label_the_target_floor_and_cut_the_reference_from_it() {
         assert_eq!(again.reference, c.reference);
     }
     assert!(rooms >= 8, "only {rooms} of 12 samples were rooms");
-    // At 0.5 about half; at 0 none, and the stream is that of a generator without the option.
+    // At 0.5 about half; out of range is refused.
     let mut half = CollageGenerator::new(CollageConfig {
         rooms: 0.5,
         ..cfg.clone()
