@@ -801,70 +801,80 @@ fn room_samples_label_the_target_floor_and_cut_the_reference_from_it() {
         rooms: 1.0,
         ..collage_cfg(CollageKind::Mixed)
     };
-    let mut g = CollageGenerator::new(cfg.clone()).unwrap();
-    let near = |px: &[u8], rgb: [u8; 3]| match (chroma(px), chroma(&rgb)) {
-        (Some(a), Some(b)) => (a.0 - b.0).abs() < 0.04 && (a.1 - b.1).abs() < 0.04,
-        _ => false,
-    };
-    let mut rooms = 0;
-    for i in 0..12 {
-        let c = g.sample(&set, 3, i).unwrap();
-        assert_eq!(c.size, 256);
-        assert_eq!(c.query.len(), 256 * 256 * 3);
-        let Some((floor, patches)) = c.room.clone() else {
-            // No floor square in any pose: a collage instead.
-            assert!(c.spec.is_some(), "sample {i}: neither room nor collage");
-            continue;
+    // Low robot cameras, then high views (--rooms-high: more wall and ceiling in the frame).
+    for high in [0.0f32, 1.0] {
+        let mut g = CollageGenerator::new(CollageConfig {
+            rooms_high: high,
+            ..cfg.clone()
+        })
+        .unwrap();
+        let near = |px: &[u8], rgb: [u8; 3]| match (chroma(px), chroma(&rgb)) {
+            (Some(a), Some(b)) => (a.0 - b.0).abs() < 0.04 && (a.1 - b.1).abs() < 0.04,
+            _ => false,
         };
-        rooms += 1;
-        assert!(c.spec.is_none());
-        let fc = set.images[floor].class;
+        let mut rooms = 0;
+        for i in 0..12 {
+            let c = g.sample(&set, 3, i).unwrap();
+            assert_eq!(c.size, 256);
+            assert_eq!(c.query.len(), 256 * 256 * 3);
+            let Some((floor, patches)) = c.room.clone() else {
+                // No floor square in any pose: a collage instead.
+                assert!(c.spec.is_some(), "sample {i}: neither room nor collage");
+                continue;
+            };
+            rooms += 1;
+            assert!(c.spec.is_none());
+            let fc = set.images[floor].class;
+            assert!(
+                patches.iter().all(|&p| set.images[p].class != fc),
+                "sample {i}: a patch of the floor's class"
+            );
+            let rgb = palette[fc];
+            let floor_px: Vec<usize> = (0..c.label.len()).filter(|&p| c.label[p] != 0).collect();
+            assert!(
+                floor_px.len() > 256 * 256 / 50,
+                "high {high}, sample {i}: {} floor pixels",
+                floor_px.len()
+            );
+            let on = floor_px
+                .iter()
+                .filter(|&&p| near(&c.query[p * 3..p * 3 + 3], rgb))
+                .count();
+            assert!(
+                on as f64 >= 0.9 * floor_px.len() as f64,
+                "sample {i}: {on} of {} labelled pixels show the floor colour",
+                floor_px.len()
+            );
+            let ref_on = c
+                .reference
+                .chunks_exact(3)
+                .filter(|px| near(px, rgb))
+                .count();
+            assert!(
+                ref_on as f64 >= 0.9 * (256 * 256) as f64,
+                "sample {i}: {ref_on} reference pixels show the floor colour"
+            );
+            let off = (0..c.label.len())
+                .filter(|&p| c.label[p] == 0 && near(&c.query[p * 3..p * 3 + 3], rgb))
+                .count();
+            let unlabelled = c.label.len() - floor_px.len();
+            assert!(
+                (off as f64) < 0.1 * unlabelled.max(1) as f64,
+                "sample {i}: {off} of {unlabelled} pixels outside the label show the floor colour"
+            );
+            // Deterministic: the same index gives the same bytes.
+            let again = g.sample(&set, 3, i).unwrap();
+            assert_eq!(
+                (again.query, again.label),
+                (c.query.clone(), c.label.clone())
+            );
+            assert_eq!(again.reference, c.reference);
+        }
         assert!(
-            patches.iter().all(|&p| set.images[p].class != fc),
-            "sample {i}: a patch of the floor's class"
+            rooms >= 8,
+            "high {high}: only {rooms} of 12 samples were rooms"
         );
-        let rgb = palette[fc];
-        let floor_px: Vec<usize> = (0..c.label.len()).filter(|&p| c.label[p] != 0).collect();
-        assert!(
-            floor_px.len() > 256 * 256 / 50,
-            "sample {i}: {} floor pixels",
-            floor_px.len()
-        );
-        let on = floor_px
-            .iter()
-            .filter(|&&p| near(&c.query[p * 3..p * 3 + 3], rgb))
-            .count();
-        assert!(
-            on as f64 >= 0.9 * floor_px.len() as f64,
-            "sample {i}: {on} of {} labelled pixels show the floor colour",
-            floor_px.len()
-        );
-        let ref_on = c
-            .reference
-            .chunks_exact(3)
-            .filter(|px| near(px, rgb))
-            .count();
-        assert!(
-            ref_on as f64 >= 0.9 * (256 * 256) as f64,
-            "sample {i}: {ref_on} reference pixels show the floor colour"
-        );
-        let off = (0..c.label.len())
-            .filter(|&p| c.label[p] == 0 && near(&c.query[p * 3..p * 3 + 3], rgb))
-            .count();
-        let unlabelled = c.label.len() - floor_px.len();
-        assert!(
-            (off as f64) < 0.1 * unlabelled.max(1) as f64,
-            "sample {i}: {off} of {unlabelled} pixels outside the label show the floor colour"
-        );
-        // Deterministic: the same index gives the same bytes.
-        let again = g.sample(&set, 3, i).unwrap();
-        assert_eq!(
-            (again.query, again.label),
-            (c.query.clone(), c.label.clone())
-        );
-        assert_eq!(again.reference, c.reference);
     }
-    assert!(rooms >= 8, "only {rooms} of 12 samples were rooms");
     // At 0.5 about half; out of range is refused.
     let mut half = CollageGenerator::new(CollageConfig {
         rooms: 0.5,
@@ -881,5 +891,10 @@ fn room_samples_label_the_target_floor_and_cut_the_reference_from_it() {
             ..cfg.clone()
         });
         assert!(e.is_err(), "rooms {bad}");
+        let e = CollageGenerator::new(CollageConfig {
+            rooms_high: bad,
+            ..cfg.clone()
+        });
+        assert!(e.is_err(), "rooms_high {bad}");
     }
 }

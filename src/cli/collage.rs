@@ -71,6 +71,9 @@ pub struct Args {
     /// (`mosts train --rooms`); its index row has kind `room`.
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub rooms: f32,
+    /// Probability that a room sample's camera is a high view (`mosts train --rooms-high`).
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub rooms_high: f32,
 }
 
 /// Run `mosts collage`.
@@ -120,6 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         kind: args.kind,
         augment,
         rooms: args.rooms,
+        rooms_high: args.rooms_high,
         ..CollageConfig::default()
     };
     let mut gen = CollageGenerator::new(cfg)?;

@@ -165,6 +165,11 @@ pub struct Args {
     /// which collages never show) [default: 0]; with --resume: from there on.
     #[arg(long, value_name = "P")]
     pub rooms: Option<f32>,
+    /// Probability that a room sample's camera is a high view: 1-1.8 m above the floor, pitched
+    /// from 10 degrees up to 20 down, so more wall and ceiling fill the frame (real frames are
+    /// often taken from that height) [default: 0]; with --resume: from there on.
+    #[arg(long, value_name = "P")]
+    pub rooms_high: Option<f32>,
     /// Crop scale range MIN,MAX (source pixels per output pixel, each view drawn on its own, so
     /// a target and its reference differ in scale by up to MAX / MIN) [default: 0.8,1.25]; with
     /// --resume: from there on.
@@ -214,6 +219,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         colour: a.colour,
         negatives: a.negatives,
         rooms: a.rooms,
+        rooms_high: a.rooms_high,
         scale_range: scale_range(&a.scale)?,
         keep_points: a.keep_points.then_some(true),
         baseline_residual: a.baseline_residual,
@@ -382,6 +388,7 @@ fn new_config(a: &Args) -> anyhow::Result<TrainConfig> {
         colour: a.colour.unwrap_or(0.0),
         negatives: a.negatives.unwrap_or(0.0),
         rooms: a.rooms.unwrap_or(0.0),
+        rooms_high: a.rooms_high.unwrap_or(0.0),
         scale_range: scale_range(&a.scale)?.unwrap_or(TrainConfig::default().scale_range),
         keep_points: a.keep_points,
         baseline_residual: a.baseline_residual.unwrap_or(0.0),

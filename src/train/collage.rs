@@ -110,6 +110,10 @@ pub struct CollageConfig {
     /// Probability that a training sample is a frame of a synthetic room whose floor is the
     /// target texture ([`super::rooms`]); 0 draws nothing extra.
     pub rooms: f32,
+    /// Probability that a room sample's camera is a high view (1-1.8 m, pitched from 10 degrees
+    /// up to 20 down: more wall and ceiling in the frame, as a handheld or tall robot's camera
+    /// sees it, [`super::rooms::room_config`]); 0 draws nothing extra.
+    pub rooms_high: f32,
 }
 
 impl Default for CollageConfig {
@@ -123,6 +127,7 @@ impl Default for CollageConfig {
             augment: AugmentConfig::default(),
             negatives: 0.0,
             rooms: 0.0,
+            rooms_high: 0.0,
         }
     }
 }
@@ -162,7 +167,11 @@ impl CollageConfig {
                 expected: "2 <= min_textures <= max_textures <= 8",
             });
         }
-        for (field, p) in [("negatives", self.negatives), ("rooms", self.rooms)] {
+        for (field, p) in [
+            ("negatives", self.negatives),
+            ("rooms", self.rooms),
+            ("rooms_high", self.rooms_high),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(TrainDataError::OutOfRange {
                     field,

@@ -12,8 +12,10 @@
 //!   identities (other classes first, as the collages' other layers); walls, furniture, tables
 //!   and small objects keep the renderer's procedural materials. Rooms of 3-8 m.
 //! * **Camera**: 640 x 480 (4:3, like the Kinect and Xtion frames) or 848 x 480 (16:9, like a
-//!   D455), so the reference square has the pixels of a real one; horizontal field of view 55-90 degrees, height 0.2-1.3 m, mount pitch 0-30 degrees
-//!   down plus the synthetic camera's oscillation, at a random time of its path.
+//!   D455), so the reference square has the pixels of a real one; horizontal field of view 55-90
+//!   degrees, height 0.2-1.3 m, mount pitch 0-30 degrees down plus the synthetic camera's
+//!   oscillation, at a random time of its path. With probability `rooms_high` a high view
+//!   instead: 1-1.8 m, pitched from 10 degrees up to 20 down (more wall and ceiling).
 //! * **Query**: the frame resized (bilinear) to the training side, as the engine resizes a whole
 //!   frame. **Label**: 1 on open floor (the target texture), 0 on patches, objects, walls; the
 //!   truth resized by nearest neighbour.
@@ -51,13 +53,23 @@ pub struct RoomScratch {
 }
 
 /// The synthetic-camera settings of one room sample, drawn from `rng`.
-pub fn room_config(rng: &mut Rng, seed: u64) -> SyntheticConfig {
+///
+/// With probability `high` (drawn only when `high > 0`, so the streams of runs without it are
+/// unchanged) the camera is a high view: 1-1.8 m above the floor and pitched from 10 degrees up
+/// to 20 down, so walls and the ceiling fill more of the frame.
+pub fn room_config(rng: &mut Rng, seed: u64, high: f32) -> SyntheticConfig {
+    let high = high > 0.0 && rng.chance(high);
     let wide = rng.chance(0.5);
     let (width, height) = if wide { (848, 480) } else { (640, 480) };
     let hfov = rng.range_f32(55.0, 90.0);
     let aspect = width as f32 / height as f32;
     let vfov = (2.0 * ((0.5 * hfov).to_radians().tan() / aspect).atan()).to_degrees();
-    let height_m = rng.range_f32(0.2, 1.3);
+    let (heights, pitches) = if high {
+        ((1.0, 1.8), (-10.0, 20.0))
+    } else {
+        ((0.2, 1.3), (0.0, 30.0))
+    };
+    let height_m = rng.range_f32(heights.0, heights.1);
     SyntheticConfig {
         seed,
         width,
@@ -70,7 +82,7 @@ pub fn room_config(rng: &mut Rng, seed: u64) -> SyntheticConfig {
         camera_height_min_m: height_m,
         camera_height_max_m: height_m,
         max_tilt_deg: 8.0,
-        mount_pitch_deg: rng.range_f32(0.0, 30.0),
+        mount_pitch_deg: rng.range_f32(pitches.0, pitches.1),
         image_texture_probability: 1.0,
         image_texture_tile_m: rng.range_f32(0.25, 1.0),
         floor_patches_per_room: rng.below(3),
@@ -96,7 +108,7 @@ pub fn render_room(
     let mut rng = Rng::fork(rng.next_u64(), ROOM_STREAM);
     let target = rng.below(n_id);
     let seed = rng.next_u64();
-    let cfg = room_config(&mut rng, seed);
+    let cfg = room_config(&mut rng, seed, generator.config().rooms_high);
     let others = generator.draw_others(set, target, cfg.floor_patches_per_room, None, &mut rng);
     let mut textures = Vec::with_capacity(1 + others.len());
     let mut groups = Vec::with_capacity(1 + others.len());
@@ -270,9 +282,10 @@ mod tests {
     fn room_cameras_are_robot_cameras() {
         for s in 0..200 {
             let mut rng = Rng::new(s);
-            let c = room_config(&mut rng, s);
+            let c = room_config(&mut rng, s, 0.0);
             c.validate().expect("a valid synthetic config");
             assert!((0.2..=1.3).contains(&c.camera_height_min_m));
+            assert!((0.0..=30.0).contains(&c.mount_pitch_deg));
             assert_eq!(c.camera_height_min_m, c.camera_height_max_m);
             let aspect = c.width as f32 / c.height as f32;
             let k = c.intrinsics();
@@ -280,5 +293,32 @@ mod tests {
             assert!((k.fx - k.fy).abs() < 1e-3 * k.fx, "fx {} fy {}", k.fx, k.fy);
             assert!(aspect > 1.3 && aspect < 1.8);
         }
+    }
+
+    #[test]
+    fn high_views_are_tall_cameras_and_zero_draws_nothing() {
+        let mut highs = 0;
+        for s in 0..400 {
+            let mut rng = Rng::new(s);
+            let c = room_config(&mut rng, s, 0.5);
+            c.validate().expect("a valid synthetic config");
+            if c.camera_height_min_m >= 1.0 && c.mount_pitch_deg < 0.0 {
+                highs += 1;
+            }
+            if c.camera_height_min_m > 1.3 || c.mount_pitch_deg < 0.0 {
+                assert!((1.0..=1.8).contains(&c.camera_height_min_m));
+                assert!((-10.0..=20.0).contains(&c.mount_pitch_deg));
+            }
+            // Without high views a room draws six values (aspect, field of view, height, pitch,
+            // tile, patches), as before the option existed: old runs' streams are unchanged.
+            let (mut a, mut b) = (Rng::new(s), Rng::new(s));
+            room_config(&mut a, s, 0.0);
+            for _ in 0..6 {
+                b.next_u64();
+            }
+            assert_eq!(a.next_u64(), b.next_u64());
+        }
+        // Half the rooms are high and a third of those pitch up: about 67 of 400.
+        assert!((35..=100).contains(&highs), "{highs} high views pitched up");
     }
 }

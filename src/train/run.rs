@@ -81,6 +81,8 @@ pub struct Overrides {
     pub negatives: Option<f32>,
     /// Room-sample probability (changes the data stream from here on).
     pub rooms: Option<f32>,
+    /// High-view probability of room samples (changes the data stream from here on).
+    pub rooms_high: Option<f32>,
     /// Crop scale range (changes the data stream from here on).
     pub scale_range: Option<[f32; 2]>,
     /// Keep every validation point's model from here on (does not change the weights).
@@ -134,6 +136,9 @@ impl Overrides {
         }
         if let Some(p) = self.rooms {
             cfg.rooms = p;
+        }
+        if let Some(p) = self.rooms_high {
+            cfg.rooms_high = p;
         }
         if let Some(r) = self.scale_range {
             cfg.scale_range = r;

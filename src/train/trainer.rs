@@ -177,6 +177,10 @@ pub struct TrainConfig {
     /// texture ([`super::rooms`], [`super::collage::CollageConfig::rooms`]); 0 = never.
     #[serde(default)]
     pub rooms: f32,
+    /// Probability that a room sample's camera is a high view
+    /// ([`super::collage::CollageConfig::rooms_high`]); 0 = never.
+    #[serde(default)]
+    pub rooms_high: f32,
     /// Range of the crops' scale (source pixels per output pixel,
     /// [`super::augment::AugmentConfig::scale_min`] / `scale_max`); each view draws its own, so a
     /// target and its reference differ in scale by up to `max / min`.
@@ -234,6 +238,7 @@ impl Default for TrainConfig {
             colour: 0.0,
             negatives: 0.0,
             rooms: 0.0,
+            rooms_high: 0.0,
             scale_range: default_scale_range(),
             keep_points: false,
             baseline_residual: 0.0,
@@ -478,6 +483,7 @@ impl Trainer {
         collage.augment.colour = cfg.colour;
         collage.negatives = cfg.negatives;
         collage.rooms = cfg.rooms;
+        collage.rooms_high = cfg.rooms_high;
         collage.augment.scale_min = cfg.scale_range[0];
         collage.augment.scale_max = cfg.scale_range[1];
         let generator = CollageGenerator::new(collage)?;

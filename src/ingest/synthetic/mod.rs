@@ -231,13 +231,13 @@ impl SyntheticConfig {
             &f("camera_height_min_m"),
             self.camera_height_min_m,
             0.1,
-            1.5,
+            2.0,
         )?;
         check_range(
             &f("camera_height_max_m"),
             self.camera_height_max_m,
             self.camera_height_min_m,
-            1.5,
+            2.0_f32.min(self.room_height_m - 0.3),
         )?;
         check_range(&f("height_bob_m"), self.height_bob_m, 0.0, 0.1)?;
         check_range(&f("max_tilt_deg"), self.max_tilt_deg, 0.0, 45.0)?;
