@@ -341,11 +341,13 @@ fn embedded_default_runs_in_int8_and_the_config_accepts_it() {
         "embedded default: int8 vs fp32 mean abs prob diff {d:.4}, largest {worst:.3}, \
          decisions flipped {flipped:.4} at t {t} ({near:.3} of the pixels within reach)"
     );
-    // Measured on this image (the floor texture itself, its own crop as reference): v6 at its 0.7
-    // 0.038 mean, 0.24 largest, 6.1 % of the decisions flipped, 21 % of its pixels within 0.1 of
-    // the threshold (its map is less saturated here than on robot views); v5 at its 0.1 0.017,
-    // 0.22, 0.09 %; v4 at its 0.2 0.018 and 0.18 %. The accuracy of int8 (within 1 mIoU of fp32
-    // on every real held-out and DAS set) is measured in the model card, not here.
+    // Measured on this image (the floor texture itself, its own crop as reference): v7 at its 0.7
+    // 0.032 mean, 0.26 largest, 5.4 % of the decisions flipped (65 % of the pixels within reach;
+    // its map is less saturated here than on robot views); v6 at its 0.7 0.038, 0.24, 6.1 %; v5
+    // at its 0.1 0.017, 0.22, 0.09 %; v4 at its 0.2 0.018 and 0.18 %. The accuracy of int8 (v7:
+    // within 1.2 mIoU of fp32 per draw of the real held-out sets, within 0.1 in every DAS
+    // pipeline, up to 2.5 lower on the synthetic rooms' network-alone maps) is measured in the
+    // model card, not here.
     assert!(d < 0.05, "embedded default: int8 {d} off fp32 on average");
     assert!(
         worst < 0.35,
